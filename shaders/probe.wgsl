@@ -1,0 +1,21 @@
+// Entry point for tests and error measurements: cast arbitrary rays from a buffer (from inside
+// shapes, grazing, axis-aligned, ...) through the same traversal and intersection code as
+// cast.wgsl, and write t, normal and primitive index per ray.
+
+@compute @workgroup_size(64, 1, 1)
+fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= arrayLength(&rays) {
+        return;
+    }
+    let r = rays[i];
+    let hit = trace(r.origin, r.dir, r.t_max);
+    if hit.slot == NO_HIT {
+        aov[i] = vec4<f32>(0.0, 0.0, 0.0, bitcast<f32>(0x7f800000u));
+        prim_ids[i] = NO_HIT;
+        return;
+    }
+    let p = r.origin + r.dir * hit.t;
+    aov[i] = vec4<f32>(normal_slot(hit.slot, p), hit.t);
+    prim_ids[i] = hit_info[hit.slot].x;
+}

@@ -1,0 +1,57 @@
+// Woop, Benthin, Wald, "Watertight Ray/Triangle Intersection" (JCGT 2013): translate to the
+// ray origin, shear so the ray runs along +z, and test the signs of the three 2D edge functions.
+// Edges shared by two triangles are computed identically for both, so no ray slips through.
+// Zero edge functions count as inside (the paper's f64 fallback has no WGSL equivalent; the
+// inclusive test keeps the mesh closed). f64 twin: src/geom/triangle.rs `watertight`.
+
+// Per-ray shear: the axes (kx, ky, kz) and (Sx, Sy, Sz).
+var<private> wt_k: vec3<u32>;
+var<private> wt_s: vec3<f32>;
+
+fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {
+    let ad = abs(d);
+    var kz = 0u;
+    if ad.y > ad.x {
+        kz = 1u;
+    }
+    if ad.z > max(ad.x, ad.y) {
+        kz = 2u;
+    }
+    var kx = (kz + 1u) % 3u;
+    var ky = (kx + 1u) % 3u;
+    if d[kz] < 0.0 {
+        let tmp = kx;
+        kx = ky;
+        ky = tmp;
+    }
+    wt_k = vec3<u32>(kx, ky, kz);
+    wt_s = vec3<f32>(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]);
+}
+
+fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
+    let tri = triangles[i];
+    let a = tri.p0 - o;
+    let b = tri.p1 - o;
+    let c = tri.p2 - o;
+    let kx = wt_k.x;
+    let ky = wt_k.y;
+    let kz = wt_k.z;
+    let ax = a[kx] - wt_s.x * a[kz];
+    let ay = a[ky] - wt_s.y * a[kz];
+    let bx = b[kx] - wt_s.x * b[kz];
+    let by = b[ky] - wt_s.y * b[kz];
+    let cx = c[kx] - wt_s.x * c[kz];
+    let cy = c[ky] - wt_s.y * c[kz];
+    let u = cx * by - cy * bx;
+    let v = ax * cy - ay * cx;
+    let w = bx * ay - by * ax;
+    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+        return MISS;
+    }
+    let det = u + v + w;
+    if det == 0.0 {
+        return MISS;
+    }
+    let t = (u * a[kz] + v * b[kz] + w * c[kz]) * wt_s.z / det;
+    return select(MISS, t, t > 0.0 && t < t_max);
+}

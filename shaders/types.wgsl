@@ -1,0 +1,79 @@
+// Shared structs of every pinhole kernel.
+//
+// Each struct here is kept in sync with its `#[repr(C)]` twin in src/gpu/layout.rs (or
+// src/bvh.rs for BvhNode); the Rust side asserts the sizes at compile time. Every struct is laid
+// out in 16-byte rows (a vec3 and a scalar) so that WGSL's vec3 alignment never adds hidden
+// padding.
+
+// One node of the flattened BVH (src/bvh.rs FlatNode).
+// Interior: `index` is the second child (the first is the next node), `count` is 0.
+// Leaf: `index` is the first slot, `count` the number of primitives.
+struct BvhNode {
+    min: vec3<f32>,
+    index: u32,
+    max: vec3<f32>,
+    count: u32,
+}
+
+// Per-frame camera and shading constants (src/gpu/layout.rs GpuFrame).
+struct Frame {
+    eye: vec3<f32>,
+    width: u32,
+    towards: vec3<f32>,
+    height: u32,
+    // Up scaled by tan θ.
+    up: vec3<f32>,
+    depth_near: f32,
+    // Right scaled by tan θ · aspect.
+    right: vec3<f32>,
+    depth_far: f32,
+    background: vec3<f32>,
+    // Upper bound for the cost heat map (node visits + primitive tests).
+    cost_scale: f32,
+}
+
+// The part of the image one dispatch covers (src/gpu/layout.rs GpuTile).
+struct Tile {
+    origin: vec2<u32>,
+    size: vec2<u32>,
+}
+
+// Shading inputs of a material (src/gpu/layout.rs GpuMaterial).
+struct Material {
+    diffuse: vec3<f32>,
+    _pad0: u32,
+    // emissive + ambient reflectance × the scene's ambient light.
+    base: vec3<f32>,
+    _pad1: u32,
+}
+
+// A light (src/gpu/layout.rs GpuLight). kind: 0 point, 1 directional, 2 spot.
+struct Light {
+    // Position (point, spot) or the unit direction the light travels (directional).
+    vector: vec3<f32>,
+    kind: u32,
+    color: vec3<f32>,
+    // cos of the spot cone's half angle.
+    spot_cos: f32,
+    attenuation: vec3<f32>,
+    spot_exponent: f32,
+    spot_dir: vec3<f32>,
+    _pad: u32,
+}
+
+// What the kernel keeps of the closest hit while it searches.
+struct Hit {
+    t: f32,
+    // Slot of the primitive (index into the leaf-ordered arrays), NO_HIT for a miss.
+    slot: u32,
+}
+
+// A ray for the probe entry point (src/gpu/layout.rs GpuRay).
+struct ProbeRay {
+    origin: vec3<f32>,
+    t_max: f32,
+    dir: vec3<f32>,
+    _pad: u32,
+}
+
+const NO_HIT: u32 = 0xffffffffu;

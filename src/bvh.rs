@@ -1,0 +1,470 @@
+//! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened depth-first into the
+//! 32-byte nodes the GPU walks.
+//!
+//! Two types, as in pbrt-v4: [`BuildNode`] is the tree the builder makes (f64 bounds, boxed
+//! children; the CPU reference walks it), [`FlatNode`] is the array the kernel reads. The builder
+//! never makes a tree deeper than [`MAX_DEPTH`], which is the size of the kernel's traversal
+//! stack, so the stack cannot overflow whatever the scene.
+
+use crate::geom::Aabb;
+use bytemuck::{Pod, Zeroable};
+use glam::DVec3;
+
+/// Deepest level a leaf may sit at (the root is level 0). The WGSL traversal stack holds this
+/// many entries: traversal pushes at most one node per level it descends.
+pub const MAX_DEPTH: usize = 64;
+
+/// Number of bins per axis of the binned SAH.
+const BINS: usize = 32;
+
+/// Cost of visiting an interior node (testing its two children's boxes), relative to one
+/// primitive test.
+pub const TRAVERSAL_COST: f64 = 1.0;
+
+/// Leaves never hold more primitives than this unless no split can separate them (all centroids
+/// coincide) or the depth limit is reached.
+pub const MAX_LEAF_SIZE: usize = 8;
+
+/// Above this many primitives a node's children are built on two threads.
+const PARALLEL_THRESHOLD: usize = 4096;
+
+/// One node of the tree the builder makes.
+#[derive(Debug)]
+pub struct BuildNode {
+    /// Bounds of everything below.
+    pub bounds: Aabb,
+    /// A leaf's primitives or an interior node's children.
+    pub content: BuildContent,
+}
+
+/// What a [`BuildNode`] holds.
+#[derive(Debug)]
+pub enum BuildContent {
+    /// Primitives `order[first .. first + count]` of the [`Bvh`].
+    Leaf {
+        /// First slot.
+        first: u32,
+        /// Number of slots (≥ 1).
+        count: u32,
+    },
+    /// Two children.
+    Interior {
+        /// The two subtrees; the first is the lower half along `axis`.
+        children: Box<[BuildNode; 2]>,
+        /// The axis the split was made on (0, 1, 2).
+        axis: u8,
+    },
+}
+
+/// A node of the flattened tree, as the kernel reads it.
+///
+/// The array is in depth-first order: an interior node's first child directly follows it, so
+/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/types.wgsl`.
+///
+/// | field | interior node | leaf |
+/// |---|---|---|
+/// | `min`, `max` | bounds of the subtree | bounds of its primitives |
+/// | `index` | index of the second child (the first is at `self + 1`) | first slot in the primitive arrays |
+/// | `count` | 0 | number of primitives (≥ 1) |
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct FlatNode {
+    /// Smallest corner, rounded down to f32.
+    pub min: [f32; 3],
+    /// Second child (interior) or first slot (leaf).
+    pub index: u32,
+    /// Largest corner, rounded up to f32.
+    pub max: [f32; 3],
+    /// 0 for interior nodes, else the number of primitives in the leaf.
+    pub count: u32,
+}
+const _: () = assert!(std::mem::size_of::<FlatNode>() == 32);
+
+/// Figures that describe a built tree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BvhStats {
+    /// Total nodes.
+    pub nodes: usize,
+    /// Leaves among them.
+    pub leaves: usize,
+    /// Deepest leaf level (root = 0).
+    pub depth: usize,
+    /// Largest leaf.
+    pub max_leaf_size: usize,
+    /// SAH cost of the tree relative to its root's area, in units of one primitive test.
+    pub sah_cost: f64,
+}
+
+/// A built hierarchy.
+#[derive(Debug)]
+pub struct Bvh {
+    /// The build tree.
+    pub root: BuildNode,
+    /// Slot → primitive index: leaves refer to runs of slots.
+    pub order: Vec<u32>,
+    /// The flattened tree.
+    pub nodes: Vec<FlatNode>,
+    /// Its figures.
+    pub stats: BvhStats,
+}
+
+#[derive(Clone, Copy)]
+struct Item {
+    bounds: Aabb,
+    centroid: DVec3,
+    prim: u32,
+}
+
+#[derive(Clone, Copy)]
+struct Bin {
+    bounds: Aabb,
+    count: usize,
+}
+
+impl Bvh {
+    /// Build over primitives with the given bounds, each costing `cost[i]` relative to a box test
+    /// pair (pass all ones for a plain SAH).
+    ///
+    /// Panics on no primitives (callers reject empty scenes first).
+    pub fn build(bounds: &[Aabb]) -> Bvh {
+        assert!(!bounds.is_empty(), "BVH over no primitives");
+        assert!(bounds.len() < u32::MAX as usize);
+        let mut items: Vec<Item> = bounds
+            .iter()
+            .enumerate()
+            .map(|(i, b)| Item {
+                bounds: *b,
+                centroid: b.center(),
+                prim: i as u32,
+            })
+            .collect();
+        let root = build_node(&mut items, 0, 0);
+        let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
+        let mut nodes = Vec::new();
+        let mut stats = BvhStats::default();
+        flatten(&root, 0, &mut nodes, &mut stats);
+        let root_area = root.bounds.surface_area();
+        stats.sah_cost = if root_area > 0.0 {
+            sah_cost(&root) / root_area
+        } else {
+            order.len() as f64
+        };
+        assert!(
+            stats.depth <= MAX_DEPTH,
+            "BVH depth {} exceeds the traversal stack ({MAX_DEPTH})",
+            stats.depth
+        );
+        Bvh {
+            root,
+            order,
+            nodes,
+            stats,
+        }
+    }
+
+    /// Bytes the flattened tree takes on the GPU.
+    pub fn gpu_bytes(&self) -> usize {
+        std::mem::size_of_val(self.nodes.as_slice())
+    }
+}
+
+fn leaf(items: &[Item], offset: usize) -> BuildNode {
+    BuildNode {
+        bounds: items.iter().fold(Aabb::EMPTY, |b, it| b.union(&it.bounds)),
+        content: BuildContent::Leaf {
+            first: offset as u32,
+            count: items.len() as u32,
+        },
+    }
+}
+
+/// Build the subtree over `items`, which occupy slots `offset..offset + items.len()`.
+fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
+    let n = items.len();
+    if n == 1 || depth >= MAX_DEPTH {
+        return leaf(items, offset);
+    }
+    let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(&it.bounds));
+    let cbounds = items.iter().fold(Aabb::EMPTY, |b, it| b.grow(it.centroid));
+    let extent = cbounds.diagonal();
+
+    // Best split over all three axes: (cost, axis, bin index of the first right bin).
+    let mut best: Option<(f64, usize, usize)> = None;
+    for axis in 0..3 {
+        if extent[axis] <= 0.0 {
+            continue;
+        }
+        let mut bins = [Bin {
+            bounds: Aabb::EMPTY,
+            count: 0,
+        }; BINS];
+        let scale = BINS as f64 / extent[axis];
+        for it in items.iter() {
+            let b = bin_of(it.centroid[axis], cbounds.min[axis], scale);
+            bins[b].count += 1;
+            bins[b].bounds = bins[b].bounds.union(&it.bounds);
+        }
+        // Sweep from the right to get the right-hand areas, then from the left.
+        let mut right_area = [0.0; BINS];
+        let mut right_count = [0usize; BINS];
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        for i in (1..BINS).rev() {
+            acc = acc.union(&bins[i].bounds);
+            cnt += bins[i].count;
+            right_area[i] = acc.surface_area();
+            right_count[i] = cnt;
+        }
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        for i in 1..BINS {
+            acc = acc.union(&bins[i - 1].bounds);
+            cnt += bins[i - 1].count;
+            if cnt == 0 || right_count[i] == 0 {
+                continue;
+            }
+            let cost = acc.surface_area() * cnt as f64 + right_area[i] * right_count[i] as f64;
+            if best.is_none_or(|(c, _, _)| cost < c) {
+                best = Some((cost, axis, i));
+            }
+        }
+    }
+
+    let area = bounds.surface_area();
+    let leaf_cost = n as f64;
+    let split = best.map(|(cost, axis, bin)| {
+        let c = if area > 0.0 {
+            TRAVERSAL_COST + cost / area
+        } else {
+            f64::INFINITY
+        };
+        (c, axis, bin)
+    });
+    let (axis, mid) = match split {
+        Some((cost, _, _)) if cost >= leaf_cost && n <= MAX_LEAF_SIZE => {
+            return leaf(items, offset);
+        }
+        Some((_, axis, bin)) => {
+            let scale = BINS as f64 / extent[axis];
+            let lo = cbounds.min[axis];
+            let mid = partition(items, |it| bin_of(it.centroid[axis], lo, scale) < bin);
+            (axis, mid)
+        }
+        None => {
+            // All centroids coincide: no plane separates them. Split the list in half so that
+            // leaves stay small (both halves have the same bounds, the cost is honest).
+            if n <= MAX_LEAF_SIZE {
+                return leaf(items, offset);
+            }
+            (0, n / 2)
+        }
+    };
+    debug_assert!(mid > 0 && mid < n);
+    let (left, right) = items.split_at_mut(mid);
+    let (a, b) = if n >= PARALLEL_THRESHOLD {
+        rayon::join(
+            || build_node(left, offset, depth + 1),
+            || build_node(right, offset + mid, depth + 1),
+        )
+    } else {
+        (
+            build_node(left, offset, depth + 1),
+            build_node(right, offset + mid, depth + 1),
+        )
+    };
+    BuildNode {
+        bounds,
+        content: BuildContent::Interior {
+            children: Box::new([a, b]),
+            axis: axis as u8,
+        },
+    }
+}
+
+fn bin_of(c: f64, lo: f64, scale: f64) -> usize {
+    (((c - lo) * scale) as usize).min(BINS - 1)
+}
+
+/// Move the items for which `left` holds to the front; returns how many there are.
+fn partition(items: &mut [Item], left: impl Fn(&Item) -> bool) -> usize {
+    let mut i = 0;
+    for j in 0..items.len() {
+        if left(&items[j]) {
+            items.swap(i, j);
+            i += 1;
+        }
+    }
+    i
+}
+
+/// Append `node`'s subtree to `out` in depth-first order; returns the node's index.
+fn flatten(node: &BuildNode, depth: usize, out: &mut Vec<FlatNode>, stats: &mut BvhStats) -> usize {
+    let index = out.len();
+    let (min, max) = round_out(&node.bounds);
+    out.push(FlatNode {
+        min,
+        index: 0,
+        max,
+        count: 0,
+    });
+    stats.nodes += 1;
+    match &node.content {
+        BuildContent::Leaf { first, count } => {
+            stats.leaves += 1;
+            stats.depth = stats.depth.max(depth);
+            stats.max_leaf_size = stats.max_leaf_size.max(*count as usize);
+            out[index].index = *first;
+            out[index].count = *count;
+        }
+        BuildContent::Interior { children, .. } => {
+            let first = flatten(&children[0], depth + 1, out, stats);
+            debug_assert_eq!(first, index + 1);
+            let second = flatten(&children[1], depth + 1, out, stats);
+            out[index].index = second as u32;
+        }
+    }
+    index
+}
+
+/// f64 bounds to f32, rounded outwards so the f32 box still holds the f64 one.
+pub fn round_out(b: &Aabb) -> ([f32; 3], [f32; 3]) {
+    let down = |x: f64| {
+        let f = x as f32;
+        if (f as f64) > x { f.next_down() } else { f }
+    };
+    let up = |x: f64| {
+        let f = x as f32;
+        if (f as f64) < x { f.next_up() } else { f }
+    };
+    (
+        [down(b.min.x), down(b.min.y), down(b.min.z)],
+        [up(b.max.x), up(b.max.y), up(b.max.z)],
+    )
+}
+
+/// Σ over nodes of area × (traversal cost for interior nodes, primitive count for leaves).
+fn sah_cost(node: &BuildNode) -> f64 {
+    let area = node.bounds.surface_area();
+    match &node.content {
+        BuildContent::Leaf { count, .. } => area * *count as f64,
+        BuildContent::Interior { children, .. } => {
+            area * TRAVERSAL_COST + sah_cost(&children[0]) + sah_cost(&children[1])
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    fn random_boxes(n: usize, seed: u64) -> Vec<Aabb> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let c = DVec3::new(rng.random(), rng.random(), rng.random()) * 100.0;
+                let h = DVec3::new(rng.random(), rng.random(), rng.random());
+                Aabb::new(c - h, c + h)
+            })
+            .collect()
+    }
+
+    /// Every primitive in exactly one leaf, every child inside its parent, the flat array a
+    /// faithful copy of the tree.
+    fn check_invariants(bvh: &Bvh, bounds: &[Aabb]) {
+        let mut seen = vec![0u32; bounds.len()];
+        for &p in &bvh.order {
+            seen[p as usize] += 1;
+        }
+        assert!(
+            seen.iter().all(|&s| s == 1),
+            "a primitive is missing or repeated"
+        );
+
+        fn walk(
+            node: &BuildNode,
+            bvh: &Bvh,
+            bounds: &[Aabb],
+            flat: usize,
+            leaves_seen: &mut Vec<u32>,
+        ) -> usize {
+            let f = bvh.nodes[flat];
+            let (min, max) = round_out(&node.bounds);
+            assert_eq!((f.min, f.max), (min, max));
+            match &node.content {
+                BuildContent::Leaf { first, count } => {
+                    assert_eq!((f.index, f.count), (*first, *count));
+                    for s in *first..first + count {
+                        let p = bvh.order[s as usize];
+                        assert!(node.bounds.contains(&bounds[p as usize]));
+                        leaves_seen.push(s);
+                    }
+                    flat + 1
+                }
+                BuildContent::Interior { children, .. } => {
+                    assert_eq!(f.count, 0);
+                    for c in children.iter() {
+                        assert!(node.bounds.contains(&c.bounds), "child outside parent");
+                    }
+                    let next = walk(&children[0], bvh, bounds, flat + 1, leaves_seen);
+                    assert_eq!(f.index as usize, next, "second child index");
+                    walk(&children[1], bvh, bounds, next, leaves_seen)
+                }
+            }
+        }
+        let mut slots = Vec::new();
+        let end = walk(&bvh.root, bvh, bounds, 0, &mut slots);
+        assert_eq!(end, bvh.nodes.len());
+        slots.sort_unstable();
+        assert!(
+            slots.iter().enumerate().all(|(i, &s)| i as u32 == s),
+            "slots covered once"
+        );
+        assert!(bvh.stats.depth <= MAX_DEPTH);
+    }
+
+    #[test]
+    fn invariants_on_random_boxes() {
+        for (n, seed) in [(1, 1), (2, 2), (7, 3), (100, 4), (5000, 5)] {
+            let b = random_boxes(n, seed);
+            let bvh = Bvh::build(&b);
+            check_invariants(&bvh, &b);
+            assert_eq!(bvh.stats.leaves * 2 - 1, bvh.stats.nodes);
+        }
+    }
+
+    #[test]
+    fn coincident_centroids_still_split_and_stay_shallow() {
+        // 10,000 identical boxes: no plane separates them; leaves must stay small and the depth
+        // bounded by log2.
+        let b = vec![Aabb::new(DVec3::ZERO, DVec3::ONE); 10_000];
+        let bvh = Bvh::build(&b);
+        check_invariants(&bvh, &b);
+        assert!(bvh.stats.max_leaf_size <= MAX_LEAF_SIZE);
+        assert!(bvh.stats.depth <= 14, "{}", bvh.stats.depth);
+    }
+
+    #[test]
+    fn depth_limit_holds_where_every_split_peels_one_box() {
+        // Centroids at 2^i: every binned split puts all but the largest box in the first bin,
+        // so an unbounded builder would make a tree 1,000 levels deep.
+        let b: Vec<Aabb> = (0..1000)
+            .map(|i| {
+                let c = 2f64.powi(i);
+                Aabb::new(DVec3::splat(c), DVec3::splat(c * 1.0001))
+            })
+            .collect();
+        let bvh = Bvh::build(&b);
+        check_invariants(&bvh, &b);
+        assert_eq!(bvh.stats.depth, MAX_DEPTH);
+    }
+
+    #[test]
+    fn rounding_out_holds_the_f64_box() {
+        let b = Aabb::new(DVec3::splat(0.1), DVec3::splat(1e5 + 0.3));
+        let (min, max) = round_out(&b);
+        for a in 0..3 {
+            assert!((min[a] as f64) <= b.min[a] && (max[a] as f64) >= b.max[a]);
+        }
+    }
+}

@@ -1,0 +1,188 @@
+//! f64 geometry: boxes, rays and the ray–primitive intersections of the CPU reference.
+//!
+//! These are the "what the kernel computes, in f64" half of the GPU/CPU diff. Each routine
+//! returns the nearest hit with t > 0 (the lecture's "first hit with positive t"), from outside
+//! or inside. The WGSL twins in `shaders/` compute the same in f32.
+
+pub mod sphere;
+pub mod triangle;
+
+use glam::DVec3;
+
+pub use sphere::SphereMethod;
+pub use triangle::TriangleMethod;
+
+/// An axis-aligned bounding box. An empty box has min > max.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    /// Smallest corner.
+    pub min: DVec3,
+    /// Largest corner.
+    pub max: DVec3,
+}
+
+impl Aabb {
+    /// The empty box, identity of [`Aabb::union`].
+    pub const EMPTY: Aabb = Aabb {
+        min: DVec3::splat(f64::INFINITY),
+        max: DVec3::splat(f64::NEG_INFINITY),
+    };
+
+    /// A box from its corners.
+    pub fn new(min: DVec3, max: DVec3) -> Aabb {
+        Aabb { min, max }
+    }
+
+    /// The smallest box holding all `points`.
+    pub fn from_points(points: impl IntoIterator<Item = DVec3>) -> Aabb {
+        points.into_iter().fold(Aabb::EMPTY, |b, p| b.grow(p))
+    }
+
+    /// This box grown to hold `p`.
+    pub fn grow(&self, p: DVec3) -> Aabb {
+        Aabb::new(self.min.min(p), self.max.max(p))
+    }
+
+    /// The smallest box holding both.
+    pub fn union(&self, o: &Aabb) -> Aabb {
+        Aabb::new(self.min.min(o.min), self.max.max(o.max))
+    }
+
+    /// Whether the box holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.min.cmpgt(self.max).any()
+    }
+
+    /// Centre point.
+    pub fn center(&self) -> DVec3 {
+        (self.min + self.max) * 0.5
+    }
+
+    /// max − min.
+    pub fn diagonal(&self) -> DVec3 {
+        self.max - self.min
+    }
+
+    /// Surface area (0 for an empty box).
+    pub fn surface_area(&self) -> f64 {
+        if self.is_empty() {
+            return 0.0;
+        }
+        let d = self.diagonal();
+        2.0 * (d.x * d.y + d.y * d.z + d.z * d.x)
+    }
+
+    /// Whether `o` lies inside this box (boundaries included).
+    pub fn contains(&self, o: &Aabb) -> bool {
+        o.is_empty() || (self.min.cmple(o.min).all() && self.max.cmpge(o.max).all())
+    }
+
+    /// The parametric entry distance of `ray` into the box, if it enters before `t_max`.
+    ///
+    /// Slab test; `inv_dir` holds 1/d with ±∞ for zero components, and a ray lying exactly in a
+    /// slab plane counts as inside (NaNs from 0·∞ are kept out by the comparisons' order).
+    pub fn hit(&self, ray: &Ray, t_max: f64) -> Option<f64> {
+        let mut t0 = 0.0f64;
+        let mut t1 = t_max;
+        for a in 0..3 {
+            let inv = ray.inv_dir[a];
+            let mut near = (self.min[a] - ray.origin[a]) * inv;
+            let mut far = (self.max[a] - ray.origin[a]) * inv;
+            if near > far {
+                std::mem::swap(&mut near, &mut far);
+            }
+            // `x > NaN` is false, so a NaN bound leaves t0/t1 as they were.
+            if near > t0 {
+                t0 = near;
+            }
+            if far < t1 {
+                t1 = far;
+            }
+            if t0 > t1 {
+                return None;
+            }
+        }
+        Some(t0)
+    }
+}
+
+/// A ray P = origin + t · dir.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// P0.
+    pub origin: DVec3,
+    /// V; unit length for camera rays, any length for transformed ones.
+    pub dir: DVec3,
+    /// Component-wise 1/V.
+    pub inv_dir: DVec3,
+}
+
+impl Ray {
+    /// A ray from `origin` along `dir`.
+    pub fn new(origin: DVec3, dir: DVec3) -> Ray {
+        Ray {
+            origin,
+            dir,
+            inv_dir: DVec3::ONE / dir,
+        }
+    }
+
+    /// The point at parameter t.
+    pub fn at(&self, t: f64) -> DVec3 {
+        self.origin + self.dir * t
+    }
+}
+
+/// The nearest positive root of a·t² + 2·h·t + c = 0 (note the half linear coefficient),
+/// computed without cancellation: q = −(h + sign(h)·√(h² − ac)), roots q/a and c/q.
+pub fn nearest_positive_root(a: f64, h: f64, c: f64, disc: f64) -> Option<f64> {
+    if disc < 0.0 || a == 0.0 {
+        return None;
+    }
+    let q = -(h + h.signum() * (disc).sqrt());
+    let (mut t0, mut t1) = (q / a, if q != 0.0 { c / q } else { q / a });
+    if t0 > t1 {
+        std::mem::swap(&mut t0, &mut t1);
+    }
+    if t0 > 0.0 {
+        Some(t0)
+    } else if t1 > 0.0 {
+        Some(t1)
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slabs_handle_axis_parallel_rays() {
+        let b = Aabb::new(DVec3::ZERO, DVec3::ONE);
+        // Along +x inside the y/z slabs, with ±0 in the other components.
+        for dir in [DVec3::new(1.0, 0.0, 0.0), DVec3::new(1.0, -0.0, -0.0)] {
+            let r = Ray::new(DVec3::new(-1.0, 0.5, 0.5), dir);
+            assert_eq!(b.hit(&r, f64::INFINITY), Some(1.0));
+        }
+        // Outside the y slab: miss.
+        let r = Ray::new(DVec3::new(-1.0, 2.0, 0.5), DVec3::X);
+        assert_eq!(b.hit(&r, f64::INFINITY), None);
+        // Origin exactly on a slab plane, parallel to it: 0·∞ is NaN and must not drop the box.
+        let r = Ray::new(DVec3::new(-1.0, 1.0, 0.5), DVec3::X);
+        assert_eq!(b.hit(&r, f64::INFINITY), Some(1.0));
+        // Starting inside: entry at 0.
+        let r = Ray::new(DVec3::splat(0.5), DVec3::NEG_Y);
+        assert_eq!(b.hit(&r, f64::INFINITY), Some(0.0));
+        // Behind: miss.
+        let r = Ray::new(DVec3::new(2.0, 0.5, 0.5), DVec3::X);
+        assert_eq!(b.hit(&r, f64::INFINITY), None);
+    }
+
+    #[test]
+    fn roots_without_cancellation() {
+        // t² − 1e8 t + 1 = 0 has a root near 1e-8 that the textbook formula loses.
+        let t = nearest_positive_root(1.0, -0.5e8, 1.0, 0.25e16 - 1.0).unwrap();
+        assert!((t - 1e-8).abs() / 1e-8 < 1e-12, "{t}");
+    }
+}

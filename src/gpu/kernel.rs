@@ -1,0 +1,859 @@
+//! Assembling the WGSL kernel a scene needs, and nothing more.
+//!
+//! A kernel is the concatenation of modules from `shaders/` and a generated prelude (constants,
+//! the bindings it uses) and dispatch (the switch over the primitive kinds present). Modules mark
+//! optional code with `// #if FLAG` / `// #else` / `// #endif` lines, where FLAG may be negated
+//! with `!`. A scene with only triangles gets a kernel without sphere code, without the kind switch
+//! and without the primitive-reference indirection; a kernel without AOVs writes only colour.
+//!
+//! The binding table here is the single source of both the WGSL declarations and the wgpu bind
+//! group layout, so the two cannot drift apart.
+
+use crate::geom::{SphereMethod, TriangleMethod};
+use crate::scene::Kind;
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+
+/// The WGSL sources, compiled into the binary.
+pub const MODULES: &[(&str, &str)] = &[
+    ("types.wgsl", include_str!("../../shaders/types.wgsl")),
+    ("bvh.wgsl", include_str!("../../shaders/bvh.wgsl")),
+    ("triangle.wgsl", include_str!("../../shaders/triangle.wgsl")),
+    (
+        "triangle_lecture.wgsl",
+        include_str!("../../shaders/triangle_lecture.wgsl"),
+    ),
+    (
+        "triangle_mt.wgsl",
+        include_str!("../../shaders/triangle_mt.wgsl"),
+    ),
+    (
+        "triangle_watertight.wgsl",
+        include_str!("../../shaders/triangle_watertight.wgsl"),
+    ),
+    ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
+    ("sphere.wgsl", include_str!("../../shaders/sphere.wgsl")),
+    (
+        "sphere_algebraic.wgsl",
+        include_str!("../../shaders/sphere_algebraic.wgsl"),
+    ),
+    (
+        "sphere_geometric.wgsl",
+        include_str!("../../shaders/sphere_geometric.wgsl"),
+    ),
+    (
+        "sphere_stable.wgsl",
+        include_str!("../../shaders/sphere_stable.wgsl"),
+    ),
+    (
+        "ellipsoid.wgsl",
+        include_str!("../../shaders/ellipsoid.wgsl"),
+    ),
+    ("shade.wgsl", include_str!("../../shaders/shade.wgsl")),
+    ("cast.wgsl", include_str!("../../shaders/cast.wgsl")),
+    ("probe.wgsl", include_str!("../../shaders/probe.wgsl")),
+];
+
+/// Every flag a module may test; a flag not listed here is an error, so typos cannot hide code.
+pub const FLAGS: &[&str] = &[
+    "TRIANGLE",
+    "SPHERE",
+    "ELLIPSOID",
+    "MULTI_KIND",
+    "SMOOTH",
+    "AOV",
+    "HIT_INFO",
+    "SHADED",
+    "SHADE_NORMAL",
+    "SHADE_DEPTH",
+    "SHADE_ID",
+    "SHADE_COST",
+    "COST",
+    "LIGHTS",
+    "LIGHT_DIRECTIONAL",
+    "LIGHT_SPOT",
+];
+
+/// Bit position of the kind code in a primitive reference (`kind << KIND_SHIFT | local index`).
+pub const KIND_SHIFT: u32 = 28;
+
+/// How the kernel colours a pixel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShadeMode {
+    /// Emission + ambient + Lambert from the scene's lights.
+    #[default]
+    Shaded,
+    /// The surface normal as colour, 0.5 + 0.5·n.
+    Normal,
+    /// Hit distance, white near and black far.
+    Depth,
+    /// A colour per primitive index.
+    Id,
+    /// Traversal cost (node visits + primitive tests) as a heat map.
+    Cost,
+}
+
+impl ShadeMode {
+    /// Every mode, for menus.
+    pub const ALL: [ShadeMode; 5] = [
+        ShadeMode::Shaded,
+        ShadeMode::Normal,
+        ShadeMode::Depth,
+        ShadeMode::Id,
+        ShadeMode::Cost,
+    ];
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ShadeMode::Shaded => "shaded",
+            ShadeMode::Normal => "normal",
+            ShadeMode::Depth => "depth",
+            ShadeMode::Id => "id",
+            ShadeMode::Cost => "cost",
+        }
+    }
+}
+
+/// Which entry point a kernel is built around.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Entry {
+    /// One camera ray per pixel (`shaders/cast.wgsl`).
+    Cast,
+    /// Rays from a buffer (`shaders/probe.wgsl`), for tests and error measurements.
+    Probe,
+}
+
+impl Entry {
+    /// The WGSL entry-point name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Entry::Cast => "cast_rays",
+            Entry::Probe => "probe_rays",
+        }
+    }
+
+    /// Workgroup size, kept in sync with the `@workgroup_size` of the entry point.
+    pub fn workgroup(self) -> (u32, u32) {
+        match self {
+            Entry::Cast => (8, 8),
+            Entry::Probe => (64, 1),
+        }
+    }
+}
+
+/// The light kinds a scene has, which decide the shading code.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct LightSet {
+    /// Number of lights.
+    pub count: u32,
+    /// Any directional light.
+    pub directional: bool,
+    /// Any spot light.
+    pub spot: bool,
+}
+
+/// Everything that decides what code a kernel contains.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct KernelSpec {
+    /// Entry point.
+    pub entry: Entry,
+    /// Primitive kinds present (at least one).
+    pub kinds: BTreeSet<Kind>,
+    /// Triangle routine.
+    pub triangle: TriangleMethod,
+    /// Sphere routine.
+    pub sphere: SphereMethod,
+    /// Whether some triangle has vertex normals.
+    pub smooth: bool,
+    /// Colouring.
+    pub shade: ShadeMode,
+    /// Lights, for the shaded mode.
+    pub lights: LightSet,
+    /// Whether to write t, normal and primitive index per pixel.
+    pub aov: bool,
+}
+
+/// What a binding holds; the renderer maps each to its buffer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Resource {
+    /// [`super::layout::GpuFrame`] uniform.
+    Frame,
+    /// [`super::layout::GpuTile`] uniform, dynamic offset.
+    Tile,
+    /// [`crate::bvh::FlatNode`] array.
+    Nodes,
+    /// The rgba8 colour image (storage texture).
+    Color,
+    /// [`super::layout::GpuAov`] per pixel or ray.
+    Aov,
+    /// Primitive index per pixel or ray.
+    PrimIds,
+    /// [`super::layout::GpuMaterial`] array.
+    Materials,
+    /// [`super::layout::GpuLight`] array.
+    Lights,
+    /// [`super::layout::GpuHitInfo`] per slot.
+    HitInfo,
+    /// `kind << KIND_SHIFT | local index` per slot (scenes of several kinds only).
+    PrimRefs,
+    /// [`super::layout::GpuTriangle`] array.
+    Triangles,
+    /// [`super::layout::GpuTriangleNormals`] array.
+    TriangleNormals,
+    /// [`super::layout::GpuSphere`] array.
+    Spheres,
+    /// [`super::layout::GpuEllipsoid`] array.
+    Ellipsoids,
+    /// [`super::layout::GpuRay`] array (probe kernels).
+    Rays,
+}
+
+/// How a binding is accessed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingType {
+    /// `var<uniform>`.
+    Uniform {
+        /// Bound with a dynamic offset.
+        dynamic: bool,
+    },
+    /// `var<storage, read>`.
+    StorageRead,
+    /// `var<storage, read_write>`.
+    StorageWrite,
+    /// `texture_storage_2d<rgba8unorm, write>`.
+    ColorTexture,
+}
+
+/// One binding of group 0.
+#[derive(Clone, Copy, Debug)]
+pub struct Binding {
+    /// Binding number.
+    pub binding: u32,
+    /// What it holds.
+    pub resource: Resource,
+    /// WGSL variable name.
+    pub name: &'static str,
+    /// WGSL type.
+    pub wgsl_type: &'static str,
+    /// Access.
+    pub ty: BindingType,
+}
+
+const fn b(
+    binding: u32,
+    resource: Resource,
+    name: &'static str,
+    wgsl_type: &'static str,
+    ty: BindingType,
+) -> Binding {
+    Binding {
+        binding,
+        resource,
+        name,
+        wgsl_type,
+        ty,
+    }
+}
+
+/// Every binding any kernel may have; a kernel declares the subset it uses.
+pub const BINDINGS: &[Binding] = &[
+    b(
+        0,
+        Resource::Frame,
+        "frame",
+        "Frame",
+        BindingType::Uniform { dynamic: false },
+    ),
+    b(
+        1,
+        Resource::Tile,
+        "tile",
+        "Tile",
+        BindingType::Uniform { dynamic: true },
+    ),
+    b(
+        2,
+        Resource::Nodes,
+        "nodes",
+        "array<BvhNode>",
+        BindingType::StorageRead,
+    ),
+    b(
+        3,
+        Resource::Color,
+        "color_out",
+        "texture_storage_2d<rgba8unorm, write>",
+        BindingType::ColorTexture,
+    ),
+    b(
+        4,
+        Resource::Aov,
+        "aov",
+        "array<vec4<f32>>",
+        BindingType::StorageWrite,
+    ),
+    b(
+        5,
+        Resource::PrimIds,
+        "prim_ids",
+        "array<u32>",
+        BindingType::StorageWrite,
+    ),
+    b(
+        6,
+        Resource::Materials,
+        "materials",
+        "array<Material>",
+        BindingType::StorageRead,
+    ),
+    b(
+        7,
+        Resource::Lights,
+        "lights",
+        "array<Light>",
+        BindingType::StorageRead,
+    ),
+    b(
+        8,
+        Resource::HitInfo,
+        "hit_info",
+        "array<vec2<u32>>",
+        BindingType::StorageRead,
+    ),
+    b(
+        9,
+        Resource::PrimRefs,
+        "prim_refs",
+        "array<u32>",
+        BindingType::StorageRead,
+    ),
+    b(
+        10,
+        Resource::Triangles,
+        "triangles",
+        "array<Triangle>",
+        BindingType::StorageRead,
+    ),
+    b(
+        11,
+        Resource::TriangleNormals,
+        "triangle_normals",
+        "array<TriangleNormals>",
+        BindingType::StorageRead,
+    ),
+    b(
+        12,
+        Resource::Spheres,
+        "spheres",
+        "array<Sphere>",
+        BindingType::StorageRead,
+    ),
+    b(
+        13,
+        Resource::Ellipsoids,
+        "ellipsoids",
+        "array<Ellipsoid>",
+        BindingType::StorageRead,
+    ),
+    b(
+        14,
+        Resource::Rays,
+        "rays",
+        "array<ProbeRay>",
+        BindingType::StorageRead,
+    ),
+];
+
+/// Per kind: its flag, its modules (after the method choice) and its function prefix.
+fn kind_parts(kind: Kind, spec: &KernelSpec) -> (&'static str, Vec<&'static str>, &'static str) {
+    match kind {
+        Kind::Triangle => (
+            "TRIANGLE",
+            vec![
+                "triangle.wgsl",
+                match spec.triangle {
+                    TriangleMethod::Lecture => "triangle_lecture.wgsl",
+                    TriangleMethod::Mt => "triangle_mt.wgsl",
+                    TriangleMethod::Watertight => "triangle_watertight.wgsl",
+                },
+            ],
+            "triangle",
+        ),
+        Kind::Sphere => (
+            "SPHERE",
+            vec![
+                "quadric.wgsl",
+                "sphere.wgsl",
+                match spec.sphere {
+                    SphereMethod::Algebraic => "sphere_algebraic.wgsl",
+                    SphereMethod::Geometric => "sphere_geometric.wgsl",
+                    SphereMethod::Stable => "sphere_stable.wgsl",
+                },
+            ],
+            "sphere",
+        ),
+        Kind::Ellipsoid => (
+            "ELLIPSOID",
+            vec!["quadric.wgsl", "ellipsoid.wgsl"],
+            "ellipsoid",
+        ),
+    }
+}
+
+impl KernelSpec {
+    /// The flags this kernel is assembled with.
+    pub fn flags(&self) -> BTreeSet<&'static str> {
+        let mut f = BTreeSet::new();
+        for &k in &self.kinds {
+            f.insert(kind_parts(k, self).0);
+        }
+        if self.kinds.len() > 1 {
+            f.insert("MULTI_KIND");
+        }
+        if self.smooth && self.kinds.contains(&Kind::Triangle) {
+            f.insert("SMOOTH");
+        }
+        match self.entry {
+            Entry::Probe => {
+                f.insert("AOV");
+                f.insert("HIT_INFO");
+            }
+            Entry::Cast => {
+                let shade = match self.shade {
+                    ShadeMode::Shaded => "SHADED",
+                    ShadeMode::Normal => "SHADE_NORMAL",
+                    ShadeMode::Depth => "SHADE_DEPTH",
+                    ShadeMode::Id => "SHADE_ID",
+                    ShadeMode::Cost => "SHADE_COST",
+                };
+                f.insert(shade);
+                if self.shade == ShadeMode::Cost {
+                    f.insert("COST");
+                }
+                if self.aov {
+                    f.insert("AOV");
+                }
+                if matches!(self.shade, ShadeMode::Shaded | ShadeMode::Id) || self.aov {
+                    f.insert("HIT_INFO");
+                }
+                if self.shade == ShadeMode::Shaded && self.lights.count > 0 {
+                    f.insert("LIGHTS");
+                    if self.lights.directional {
+                        f.insert("LIGHT_DIRECTIONAL");
+                    }
+                    if self.lights.spot {
+                        f.insert("LIGHT_SPOT");
+                    }
+                }
+            }
+        }
+        f
+    }
+
+    /// The bindings this kernel declares, in binding order.
+    pub fn bindings(&self) -> Vec<Binding> {
+        let f = self.flags();
+        let has = |flag: &str| f.contains(flag);
+        BINDINGS
+            .iter()
+            .copied()
+            .filter(|b| match b.resource {
+                Resource::Frame => self.entry == Entry::Cast,
+                Resource::Tile | Resource::Color => self.entry == Entry::Cast,
+                Resource::Nodes => true,
+                Resource::Aov | Resource::PrimIds => has("AOV"),
+                Resource::Materials => has("SHADED"),
+                Resource::Lights => has("LIGHTS"),
+                Resource::HitInfo => has("HIT_INFO"),
+                Resource::PrimRefs => has("MULTI_KIND"),
+                Resource::Triangles => has("TRIANGLE"),
+                Resource::TriangleNormals => has("SMOOTH"),
+                Resource::Spheres => has("SPHERE"),
+                Resource::Ellipsoids => has("ELLIPSOID"),
+                Resource::Rays => self.entry == Entry::Probe,
+            })
+            .collect()
+    }
+
+    /// A short description: kinds and methods, shading, lights, outputs.
+    pub fn name(&self) -> String {
+        let kinds: Vec<String> = self
+            .kinds
+            .iter()
+            .map(|k| format!("{}s", k.name()))
+            .collect();
+        let mut methods = Vec::new();
+        if self.kinds.contains(&Kind::Triangle) {
+            methods.push(self.triangle.name());
+        }
+        if self.kinds.contains(&Kind::Sphere) {
+            methods.push(self.sphere.name());
+        }
+        let mut s = kinds.join("+");
+        if !methods.is_empty() {
+            let _ = write!(s, " ({})", methods.join(", "));
+        }
+        if self.smooth && self.kinds.contains(&Kind::Triangle) {
+            s.push_str(", smooth normals");
+        }
+        match self.entry {
+            Entry::Probe => s.push_str(", probe"),
+            Entry::Cast => {
+                match self.shade {
+                    ShadeMode::Shaded => {
+                        let n = self.lights.count;
+                        let _ = write!(s, ", lambert, {n} light{}", if n == 1 { "" } else { "s" });
+                    }
+                    m => {
+                        let _ = write!(s, ", {} view", m.name());
+                    }
+                }
+                if self.aov {
+                    s.push_str(", aov");
+                }
+            }
+        }
+        s
+    }
+
+    /// The complete WGSL source.
+    pub fn source(&self) -> Result<String, String> {
+        assert!(
+            !self.kinds.is_empty(),
+            "a kernel needs at least one primitive kind"
+        );
+        let flags = self.flags();
+        let module = |name: &str| -> Result<String, String> {
+            let src = MODULES
+                .iter()
+                .find(|(n, _)| *n == name)
+                .ok_or_else(|| format!("no shader module {name}"))?
+                .1;
+            preprocess(src, &flags).map_err(|e| format!("{name}: {e}"))
+        };
+        let mut out = String::new();
+        let _ = writeln!(out, "// pinhole kernel: {}", self.name());
+        let _ = writeln!(
+            out,
+            "// flags: {}",
+            flags.iter().copied().collect::<Vec<_>>().join(" ")
+        );
+        out.push_str(&module("types.wgsl")?);
+        out.push_str(&self.prelude());
+        let parts: Vec<_> = self.kinds.iter().map(|&k| kind_parts(k, self)).collect();
+        // Modules shared by several kinds (quadric.wgsl) come once.
+        let mut seen = BTreeSet::new();
+        for (_, modules, _) in &parts {
+            for m in modules {
+                if seen.insert(*m) {
+                    out.push_str(&module(m)?);
+                }
+            }
+        }
+        out.push_str(&self.dispatch());
+        out.push_str(&module("bvh.wgsl")?);
+        match self.entry {
+            Entry::Cast => {
+                out.push_str(&module("shade.wgsl")?);
+                out.push_str(&module("cast.wgsl")?);
+            }
+            Entry::Probe => out.push_str(&module("probe.wgsl")?),
+        }
+        Ok(out)
+    }
+
+    fn prelude(&self) -> String {
+        let mut s = String::from("\n// ---- generated prelude (src/gpu/kernel.rs) ----\n");
+        let _ = writeln!(s, "const STACK_SIZE: u32 = {}u;", crate::bvh::MAX_DEPTH);
+        let _ = writeln!(
+            s,
+            "// No hit: larger than any distance; WGSL has no infinity literal."
+        );
+        let _ = writeln!(s, "const MISS: f32 = 3.0e38;");
+        let _ = writeln!(s, "const LIGHT_COUNT: u32 = {}u;", self.lights.count);
+        for b in self.bindings() {
+            let var = match b.ty {
+                BindingType::Uniform { .. } => "var<uniform>",
+                BindingType::StorageRead => "var<storage, read>",
+                BindingType::StorageWrite => "var<storage, read_write>",
+                BindingType::ColorTexture => "var",
+            };
+            let _ = writeln!(
+                s,
+                "@group(0) @binding({}) {var} {}: {};",
+                b.binding, b.name, b.wgsl_type
+            );
+        }
+        s
+    }
+
+    fn dispatch(&self) -> String {
+        let mut s = String::from("\n// ---- generated dispatch (src/gpu/kernel.rs) ----\n");
+        let prefixes: Vec<(u32, &str)> = self
+            .kinds
+            .iter()
+            .map(|&k| (kind_code(k), kind_parts(k, self).2))
+            .collect();
+        s.push_str("fn setup_ray(o: vec3<f32>, d: vec3<f32>) {\n");
+        for (_, p) in &prefixes {
+            let _ = writeln!(s, "    {p}_setup(o, d);");
+        }
+        s.push_str("}\n\n");
+        let calls = |f: &str, args: &str, default: &str| -> String {
+            let mut s = String::new();
+            if prefixes.len() == 1 {
+                // One kind: slots index its buffer directly.
+                let _ = writeln!(s, "    return {}_{f}(slot, {args});", prefixes[0].1);
+            } else {
+                s.push_str("    let r = prim_refs[slot];\n");
+                let _ = writeln!(s, "    let local = r & {:#x}u;", (1u32 << KIND_SHIFT) - 1);
+                let _ = writeln!(s, "    switch r >> {KIND_SHIFT}u {{");
+                for (code, p) in &prefixes {
+                    let _ = writeln!(
+                        s,
+                        "        case {code}u: {{ return {p}_{f}(local, {args}); }}"
+                    );
+                }
+                let _ = writeln!(s, "        default: {{ return {default}; }}");
+                s.push_str("    }\n");
+            }
+            s
+        };
+        s.push_str(
+            "fn intersect_slot(slot: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {\n",
+        );
+        s.push_str(&calls("intersect", "o, d, t_max", "MISS"));
+        s.push_str("}\n\n");
+        s.push_str("fn normal_slot(slot: u32, p: vec3<f32>) -> vec3<f32> {\n");
+        s.push_str(&calls("normal", "p", "vec3<f32>(0.0)"));
+        s.push_str("}\n\n");
+        s
+    }
+}
+
+/// The kind code stored in primitive references: the kind's position in [`Kind::ALL`].
+pub fn kind_code(kind: Kind) -> u32 {
+    Kind::ALL
+        .iter()
+        .position(|&k| k == kind)
+        .expect("kind listed in Kind::ALL") as u32
+}
+
+/// Keep or drop the lines between `// #if FLAG`, `// #else` and `// #endif` by `flags`.
+pub fn preprocess(src: &str, flags: &BTreeSet<&str>) -> Result<String, String> {
+    let mut out = String::with_capacity(src.len());
+    // Per open #if: (this branch is kept, the enclosing context is kept, line of the #if).
+    let mut stack: Vec<(bool, bool, usize)> = Vec::new();
+    let active = |stack: &Vec<(bool, bool, usize)>| stack.last().is_none_or(|&(k, p, _)| k && p);
+    for (i, line) in src.lines().enumerate() {
+        let lineno = i + 1;
+        let directive = line.trim_start().strip_prefix("// #");
+        match directive.map(|d| d.split_whitespace().collect::<Vec<_>>()) {
+            Some(words) if words.first() == Some(&"if") => {
+                let expr = *words
+                    .get(1)
+                    .ok_or(format!("line {lineno}: #if without a flag"))?;
+                let (neg, name) = match expr.strip_prefix('!') {
+                    Some(n) => (true, n),
+                    None => (false, expr),
+                };
+                if !FLAGS.contains(&name) {
+                    return Err(format!("line {lineno}: unknown flag `{name}`"));
+                }
+                let parent = active(&stack);
+                stack.push((flags.contains(name) != neg, parent, lineno));
+            }
+            Some(words) if words.first() == Some(&"else") => {
+                let top = stack
+                    .last_mut()
+                    .ok_or(format!("line {lineno}: #else without #if"))?;
+                top.0 = !top.0;
+            }
+            Some(words) if words.first() == Some(&"endif") => {
+                stack
+                    .pop()
+                    .ok_or(format!("line {lineno}: #endif without #if"))?;
+            }
+            _ => {
+                if active(&stack) {
+                    out.push_str(line);
+                }
+                out.push('\n');
+            }
+        }
+    }
+    if let Some(&(_, _, line)) = stack.last() {
+        return Err(format!("line {line}: #if is never closed"));
+    }
+    Ok(out)
+}
+
+/// Parse and validate WGSL with naga, as wgpu will; no GPU needed.
+pub fn validate(src: &str) -> Result<naga::Module, String> {
+    let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(src))?;
+    Ok(module)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(kinds: &[Kind]) -> KernelSpec {
+        KernelSpec {
+            entry: Entry::Cast,
+            kinds: kinds.iter().copied().collect(),
+            triangle: TriangleMethod::default(),
+            sphere: SphereMethod::default(),
+            smooth: false,
+            shade: ShadeMode::Shaded,
+            lights: LightSet {
+                count: 2,
+                directional: true,
+                spot: false,
+            },
+            aov: false,
+        }
+    }
+
+    fn all_kind_sets() -> Vec<Vec<Kind>> {
+        (1u32..(1 << Kind::ALL.len()))
+            .map(|mask| {
+                Kind::ALL
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| mask & (1 << i) != 0)
+                    .map(|(_, &k)| k)
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Every kernel any scene can get is valid WGSL: each set of kinds with each shading mode,
+    /// output and entry point, and each intersection method, checked by naga without a GPU.
+    #[test]
+    fn every_kernel_variant_validates() {
+        let mut checked = 0;
+        for kinds in all_kind_sets() {
+            for entry in [Entry::Cast, Entry::Probe] {
+                for shade in ShadeMode::ALL {
+                    for aov in [false, true] {
+                        for smooth in [false, true] {
+                            let mut s = spec(&kinds);
+                            s.entry = entry;
+                            s.shade = shade;
+                            s.aov = aov;
+                            s.smooth = smooth;
+                            s.lights = LightSet {
+                                count: 3,
+                                directional: true,
+                                spot: smooth,
+                            };
+                            let src = s.source().unwrap();
+                            validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+                            checked += 1;
+                        }
+                    }
+                }
+            }
+            for triangle in [
+                TriangleMethod::Lecture,
+                TriangleMethod::Mt,
+                TriangleMethod::Watertight,
+            ] {
+                for sphere in [
+                    SphereMethod::Algebraic,
+                    SphereMethod::Geometric,
+                    SphereMethod::Stable,
+                ] {
+                    let mut s = spec(&kinds);
+                    s.triangle = triangle;
+                    s.sphere = sphere;
+                    s.lights = LightSet::default();
+                    validate(&s.source().unwrap()).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 100);
+    }
+
+    #[test]
+    fn each_module_parses_where_it_stands_alone() {
+        // types.wgsl is the only module without dependencies; the rest are checked assembled.
+        validate(MODULES[0].1).unwrap();
+    }
+
+    #[test]
+    fn kernels_hold_only_what_the_scene_needs() {
+        let tri = spec(&[Kind::Triangle]).source().unwrap();
+        assert!(
+            !tri.contains("fn sphere_intersect")
+                && !tri.contains("prim_refs")
+                && !tri.contains("switch r")
+        );
+        assert!(!tri.contains("aov[") && !tri.contains("triangle_normals"));
+        assert!(
+            !tri.contains("cost"),
+            "no cost counters outside the cost view"
+        );
+        let mixed = spec(&[Kind::Triangle, Kind::Sphere]).source().unwrap();
+        assert!(mixed.contains("fn sphere_intersect") && mixed.contains("prim_refs"));
+        assert!(!mixed.contains("ellipsoid"));
+        let mut no_lights = spec(&[Kind::Sphere]);
+        no_lights.lights = LightSet::default();
+        assert!(!no_lights.source().unwrap().contains("lights["));
+        let mut cost = spec(&[Kind::Sphere]);
+        cost.shade = ShadeMode::Cost;
+        let src = cost.source().unwrap();
+        assert!(src.contains("cost += 1u") && !src.contains("materials"));
+    }
+
+    #[test]
+    fn preprocessor_rejects_unknown_flags_and_unbalanced_blocks() {
+        let f: BTreeSet<&str> = ["SPHERE"].into_iter().collect();
+        assert!(
+            preprocess("// #if SPHRE\n// #endif\n", &f)
+                .unwrap_err()
+                .contains("unknown flag")
+        );
+        assert!(
+            preprocess("// #if SPHERE\n", &f)
+                .unwrap_err()
+                .contains("never closed")
+        );
+        assert!(preprocess("// #endif\n", &f).is_err());
+        let out = preprocess(
+            "a\n// #if SPHERE\nb\n// #else\nc\n// #endif\n// #if !SPHERE\nd\n// #endif\n",
+            &f,
+        )
+        .unwrap();
+        assert_eq!(
+            out.lines().filter(|l| !l.is_empty()).collect::<Vec<_>>(),
+            ["a", "b"]
+        );
+        // Nested blocks inside a dropped branch stay dropped.
+        let out = preprocess(
+            "// #if TRIANGLE\n// #if SPHERE\nx\n// #endif\n// #endif\n",
+            &f,
+        )
+        .unwrap();
+        assert!(!out.contains('x'));
+    }
+
+    #[test]
+    fn names_describe_the_variant() {
+        let s = spec(&[Kind::Triangle, Kind::Sphere]);
+        assert_eq!(
+            s.name(),
+            "triangles+spheres (watertight, stable), lambert, 2 lights"
+        );
+    }
+}

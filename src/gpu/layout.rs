@@ -1,0 +1,178 @@
+//! The structs the kernels read and write, byte for byte.
+//!
+//! Each is `#[repr(C)]` + `Pod`, laid out in 16-byte rows (a vec3 and a scalar), with its size
+//! asserted at compile time. Each is kept in sync with its twin in `shaders/` (named in its doc);
+//! WGSL aligns vec3 to 16 bytes, and the rows make that alignment explicit on both sides.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Camera and shading constants of a frame. Kept in sync with `Frame` in `shaders/types.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuFrame {
+    /// Eye position.
+    pub eye: [f32; 3],
+    /// Image width in pixels.
+    pub width: u32,
+    /// Unit view direction.
+    pub towards: [f32; 3],
+    /// Image height in pixels.
+    pub height: u32,
+    /// Up × tan θ.
+    pub up: [f32; 3],
+    /// Distance shown white in the depth view.
+    pub depth_near: f32,
+    /// Right × tan θ × aspect.
+    pub right: [f32; 3],
+    /// Distance shown black in the depth view.
+    pub depth_far: f32,
+    /// Colour of rays that hit nothing.
+    pub background: [f32; 3],
+    /// Node visits + primitive tests shown red in the cost view.
+    pub cost_scale: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuFrame>() == 80);
+
+/// The region of the image one dispatch covers. Kept in sync with `Tile` in `shaders/types.wgsl`.
+///
+/// Stored in a uniform buffer at 256-byte strides (the dynamic-offset alignment).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuTile {
+    /// Top-left pixel.
+    pub origin: [u32; 2],
+    /// Width and height in pixels.
+    pub size: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<GpuTile>() == 16);
+
+/// Shading inputs of a material. Kept in sync with `Material` in `shaders/types.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuMaterial {
+    /// Lambertian reflectance.
+    pub diffuse: [f32; 3],
+    /// Unused.
+    pub _pad0: u32,
+    /// Emission plus ambient reflectance × the scene's ambient light.
+    pub base: [f32; 3],
+    /// Unused.
+    pub _pad1: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 32);
+
+/// A light. Kept in sync with `Light` in `shaders/types.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuLight {
+    /// Position (point, spot) or unit travel direction (directional).
+    pub vector: [f32; 3],
+    /// 0 point, 1 directional, 2 spot.
+    pub kind: u32,
+    /// Colour and intensity.
+    pub color: [f32; 3],
+    /// cos of the spot cone's half angle.
+    pub spot_cos: f32,
+    /// Constant, linear, quadratic attenuation.
+    pub attenuation: [f32; 3],
+    /// Spot fall-off exponent.
+    pub spot_exponent: f32,
+    /// Spot axis.
+    pub spot_dir: [f32; 3],
+    /// Unused.
+    pub _pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuLight>() == 64);
+
+/// A triangle's corners. Kept in sync with `Triangle` in `shaders/triangle.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuTriangle {
+    /// Corner 0.
+    pub p0: [f32; 3],
+    /// Unused.
+    pub _pad0: u32,
+    /// Corner 1.
+    pub p1: [f32; 3],
+    /// Unused.
+    pub _pad1: u32,
+    /// Corner 2.
+    pub p2: [f32; 3],
+    /// Unused.
+    pub _pad2: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuTriangle>() == 48);
+
+/// Vertex normals of a triangle; w = 1 where smooth, 0 where flat.
+/// Kept in sync with `TriangleNormals` in `shaders/triangle.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuTriangleNormals {
+    /// Normal at corner 0, and the smooth flag.
+    pub n0: [f32; 4],
+    /// Normal at corner 1.
+    pub n1: [f32; 4],
+    /// Normal at corner 2.
+    pub n2: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<GpuTriangleNormals>() == 48);
+
+/// A sphere. Kept in sync with `Sphere` in `shaders/sphere.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSphere {
+    /// Centre.
+    pub center: [f32; 3],
+    /// Radius.
+    pub radius: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuSphere>() == 16);
+
+/// World-to-object rows of an ellipsoid's affine map (the object is the unit sphere).
+/// Kept in sync with `Ellipsoid` in `shaders/ellipsoid.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuEllipsoid {
+    /// Rows of the 3×4 matrix: linear part in xyz, translation in w.
+    pub rows: [[f32; 4]; 3],
+}
+const _: () = assert!(std::mem::size_of::<GpuEllipsoid>() == 48);
+
+/// Per slot: the primitive's index in the scene and its material.
+/// Kept in sync with `hit_info: array<vec2<u32>>` in the generated prelude (src/gpu/kernel.rs).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuHitInfo {
+    /// Index in [`crate::scene::Scene::shapes`].
+    pub prim: u32,
+    /// Index in the material buffer.
+    pub material: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuHitInfo>() == 8);
+
+/// A ray for the probe kernel. Kept in sync with `ProbeRay` in `shaders/types.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuRay {
+    /// Origin.
+    pub origin: [f32; 3],
+    /// Largest t that counts as a hit.
+    pub t_max: f32,
+    /// Direction (any length).
+    pub dir: [f32; 3],
+    /// Unused.
+    pub _pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuRay>() == 32);
+
+/// What the kernel writes per pixel (or per probe ray) when it has AOVs: the surface normal and
+/// the hit distance (+∞ for a miss). Kept in sync with `aov: array<vec4<f32>>`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuAov {
+    /// Unit surface normal, not turned to face the ray (zero for a miss).
+    pub normal: [f32; 3],
+    /// Distance along the unit ray direction; +∞ for a miss.
+    pub t: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuAov>() == 16);

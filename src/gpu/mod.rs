@@ -1,0 +1,252 @@
+//! The GPU side: device creation (in one place), buffers, kernels and the renderer.
+//!
+//! [`Gpu::new`] is the only place that picks an adapter and creates a device. Everything else
+//! takes `&wgpu::Device` and `&wgpu::Queue`, so the command line, the viewer and the tests run
+//! the very same render path.
+
+pub mod kernel;
+pub mod layout;
+pub mod renderer;
+
+use std::sync::{Arc, Mutex};
+
+/// What can go wrong on the GPU side.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    /// No adapter at all.
+    #[error(
+        "no GPU adapter found{detail}. Install a Vulkan driver: on Debian/Ubuntu \
+         `apt-get install mesa-vulkan-drivers` gives lavapipe, Mesa's software Vulkan; \
+         with a real GPU, install its vendor driver"
+    )]
+    NoAdapter {
+        /// More about what was tried.
+        detail: String,
+    },
+    /// The adapter refused the device.
+    #[error("the GPU adapter `{adapter}` refused to create a device: {message}")]
+    RequestDevice {
+        /// Adapter name.
+        adapter: String,
+        /// wgpu's message.
+        message: String,
+    },
+    /// A buffer larger than the adapter allows.
+    #[error(
+        "the scene's {what} needs {need} bytes, more than this adapter's {limit_name} ({limit} bytes)"
+    )]
+    TooLarge {
+        /// Which buffer.
+        what: String,
+        /// Its size.
+        need: u64,
+        /// Which limit it breaks.
+        limit_name: &'static str,
+        /// The limit.
+        limit: u64,
+    },
+    /// The device ran out of memory.
+    #[error("the GPU ran out of memory while {during}: {message}")]
+    OutOfMemory {
+        /// What was being done.
+        during: String,
+        /// wgpu's message.
+        message: String,
+    },
+    /// The device was lost (driver reset, watchdog, unplugged).
+    #[error("the GPU device was lost: {0}")]
+    DeviceLost(String),
+    /// wgpu rejected something pinhole did: a bug in pinhole.
+    #[error("GPU validation error (a bug in pinhole, please report it): {0}")]
+    Validation(String),
+    /// A kernel failed to assemble or compile.
+    #[error("kernel `{kernel}`: {message}")]
+    Shader {
+        /// The kernel's name.
+        kernel: String,
+        /// The compiler's message.
+        message: String,
+    },
+    /// Waiting for the GPU failed or timed out.
+    #[error("waiting for the GPU failed: {0}")]
+    Poll(String),
+}
+
+/// Errors wgpu reports outside error scopes, collected instead of panicking (wgpu's default).
+#[derive(Clone, Default)]
+pub struct ErrorSink {
+    errors: Arc<Mutex<Vec<wgpu::Error>>>,
+    lost: Arc<Mutex<Option<String>>>,
+}
+
+impl ErrorSink {
+    /// Route `device`'s uncaptured errors and device loss here.
+    pub fn install(device: &wgpu::Device) -> ErrorSink {
+        let sink = ErrorSink::default();
+        let errors = sink.errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            log::error!("wgpu: {e}");
+            errors.lock().unwrap_or_else(|p| p.into_inner()).push(e);
+        }));
+        let lost = sink.lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            // Dropping the device on exit reports `Destroyed`; that is no loss.
+            if reason != wgpu::DeviceLostReason::Destroyed {
+                *lost.lock().unwrap_or_else(|p| p.into_inner()) =
+                    Some(format!("{reason:?}: {message}"));
+            }
+        });
+        sink
+    }
+
+    /// The first error reported since the last check, as a [`GpuError`].
+    pub fn check(&self, during: &str) -> Result<(), GpuError> {
+        if let Some(lost) = self.lost.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            return Err(GpuError::DeviceLost(lost));
+        }
+        let mut errors = self.errors.lock().unwrap_or_else(|p| p.into_inner());
+        match errors.drain(..).next() {
+            None => Ok(()),
+            Some(e) => Err(classify(e, during)),
+        }
+    }
+}
+
+/// A wgpu error as a [`GpuError`].
+pub fn classify(e: wgpu::Error, during: &str) -> GpuError {
+    match e {
+        wgpu::Error::OutOfMemory { .. } => GpuError::OutOfMemory {
+            during: during.into(),
+            message: e.to_string(),
+        },
+        other => GpuError::Validation(format!("while {during}: {other}")),
+    }
+}
+
+/// A device, its queue and what pinhole knows about them.
+pub struct Gpu {
+    /// The instance the adapter came from.
+    pub instance: wgpu::Instance,
+    /// The adapter.
+    pub adapter: wgpu::Adapter,
+    /// The device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// The adapter's description.
+    pub info: wgpu::AdapterInfo,
+    /// Errors reported outside scopes.
+    pub errors: ErrorSink,
+}
+
+fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let device = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    };
+    let backend = match info.backend {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        _ => 1,
+    };
+    (device, backend)
+}
+
+impl Gpu {
+    /// Pick the best adapter (a discrete GPU over an integrated one over a software one, native
+    /// APIs over GL) and create a device with every limit it offers and timestamp queries where it
+    /// has them. `PINHOLE_ADAPTER` (a substring of the adapter name) picks one by name;
+    /// `WGPU_BACKEND` restricts the backends.
+    pub fn new() -> Result<Gpu, GpuError> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let names: Vec<String> = adapters
+            .iter()
+            .map(|a| {
+                let i = a.get_info();
+                format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+            })
+            .collect();
+        adapters.sort_by_key(|a| rank(&a.get_info()));
+        let adapter = match std::env::var("PINHOLE_ADAPTER") {
+            Ok(want) => {
+                let want = want.to_lowercase();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&want))
+                    .ok_or_else(|| GpuError::NoAdapter {
+                        detail: format!(
+                            " matching PINHOLE_ADAPTER={want} (adapters: {})",
+                            if names.is_empty() {
+                                "none".into()
+                            } else {
+                                names.join("; ")
+                            }
+                        ),
+                    })?
+            }
+            Err(_) => adapters
+                .into_iter()
+                .next()
+                .ok_or_else(|| GpuError::NoAdapter {
+                    detail: String::new(),
+                })?,
+        };
+        Self::from_adapter(instance, adapter)
+    }
+
+    /// Create the device on a chosen adapter.
+    pub fn from_adapter(instance: wgpu::Instance, adapter: wgpu::Adapter) -> Result<Gpu, GpuError> {
+        let info = adapter.get_info();
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&Self::device_descriptor(&adapter)))
+                .map_err(|e| GpuError::RequestDevice {
+                    adapter: info.name.clone(),
+                    message: e.to_string(),
+                })?;
+        let errors = ErrorSink::install(&device);
+        Ok(Gpu {
+            instance,
+            adapter,
+            device,
+            queue,
+            info,
+            errors,
+        })
+    }
+
+    /// What pinhole asks of a device: the adapter's own limits (big scenes need big storage
+    /// buffers, mixed scenes many of them) and timestamps where available.
+    pub fn device_descriptor(adapter: &wgpu::Adapter) -> wgpu::DeviceDescriptor<'static> {
+        let wanted = wgpu::Features::TIMESTAMP_QUERY;
+        wgpu::DeviceDescriptor {
+            label: Some("pinhole"),
+            required_features: adapter.features() & wanted,
+            required_limits: adapter.limits(),
+            ..Default::default()
+        }
+    }
+
+    /// A one-line description of the adapter.
+    pub fn adapter_name(&self) -> String {
+        describe(&self.info)
+    }
+}
+
+/// "name (backend, driver info)".
+pub fn describe(info: &wgpu::AdapterInfo) -> String {
+    let driver = [info.driver.as_str(), info.driver_info.as_str()]
+        .iter()
+        .filter(|s| !s.is_empty())
+        .copied()
+        .collect::<Vec<_>>()
+        .join(" ");
+    if driver.is_empty() {
+        format!("{} ({:?})", info.name, info.backend)
+    } else {
+        format!("{} ({:?}, {driver})", info.name, info.backend)
+    }
+}

@@ -1,0 +1,820 @@
+//! The one render path: scene buffers in, dispatches of the assembled kernel, image out.
+//!
+//! [`Renderer`] takes `&wgpu::Device` and `&wgpu::Queue` from its caller (the command line, the
+//! viewer, the tests) and keeps only per-device caches: compiled kernels and small uniform and
+//! query buffers. Large images are cast in tiles, one submission each, so that no single
+//! dispatch runs long enough to trip a driver watchdog.
+
+use super::kernel::{Binding, BindingType, Entry, KernelSpec, Resource, ShadeMode};
+use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile};
+use super::{GpuError, classify};
+use crate::Methods;
+use crate::prepare::Prepared;
+use crate::scene::CameraFrame;
+use bytemuck::Pod;
+use glam::DVec3;
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Default edge of a square tile, in pixels: about a million rays per dispatch.
+pub const DEFAULT_TILE: u32 = 1024;
+
+/// Stride between tile records in the tile uniform buffer (the dynamic-offset alignment).
+const TILE_STRIDE: u64 = 256;
+
+/// A scene's buffers on one device.
+pub struct GpuScene {
+    /// What was uploaded.
+    pub prepared: Prepared,
+    buffers: HashMap<Resource, wgpu::Buffer>,
+    /// Bytes of all buffers.
+    pub bytes: u64,
+}
+
+fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<(), GpuError> {
+    let limits = device.limits();
+    if bytes > limits.max_storage_buffer_binding_size as u64 {
+        return Err(GpuError::TooLarge {
+            what: what.into(),
+            need: bytes,
+            limit_name: "max_storage_buffer_binding_size",
+            limit: limits.max_storage_buffer_binding_size as u64,
+        });
+    }
+    if bytes > limits.max_buffer_size {
+        return Err(GpuError::TooLarge {
+            what: what.into(),
+            need: bytes,
+            limit_name: "max_buffer_size",
+            limit: limits.max_buffer_size,
+        });
+    }
+    Ok(())
+}
+
+/// Run `f` in an out-of-memory and a validation error scope; report either as a [`GpuError`].
+fn scoped<T>(device: &wgpu::Device, during: &str, f: impl FnOnce() -> T) -> Result<T, GpuError> {
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let value = f();
+    let v = pollster::block_on(validation.pop());
+    let o = pollster::block_on(oom.pop());
+    match o.or(v) {
+        Some(e) => Err(classify(e, during)),
+        None => Ok(value),
+    }
+}
+
+fn storage_buffer<T: Pod>(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    what: &str,
+    data: &[T],
+) -> Result<wgpu::Buffer, GpuError> {
+    let bytes = std::mem::size_of_val(data) as u64;
+    check_size(device, what, bytes)?;
+    let buffer = scoped(
+        device,
+        &format!("allocating the {what} ({bytes} bytes)"),
+        || {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(what),
+                size: bytes.max(16),
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        },
+    )?;
+    queue.write_buffer(&buffer, 0, bytemuck::cast_slice(data));
+    Ok(buffer)
+}
+
+impl GpuScene {
+    /// Upload a prepared scene. Refuses buffers beyond the adapter's limits up front.
+    pub fn upload(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        prepared: Prepared,
+    ) -> Result<GpuScene, GpuError> {
+        let mut buffers = HashMap::new();
+        let mut bytes = 0;
+        {
+            let p = &prepared;
+            let mut put = |r: Resource, what: &str, data: &[u8]| -> Result<(), GpuError> {
+                if data.is_empty() {
+                    return Ok(());
+                }
+                let b = storage_buffer(device, queue, what, data)?;
+                bytes += data.len() as u64;
+                buffers.insert(r, b);
+                Ok(())
+            };
+            put(
+                Resource::Nodes,
+                "BVH nodes",
+                bytemuck::cast_slice(&p.bvh.nodes),
+            )?;
+            put(
+                Resource::HitInfo,
+                "hit info",
+                bytemuck::cast_slice(&p.hit_info),
+            )?;
+            put(
+                Resource::PrimRefs,
+                "primitive references",
+                bytemuck::cast_slice(&p.prim_refs),
+            )?;
+            put(
+                Resource::Triangles,
+                "triangle array",
+                bytemuck::cast_slice(&p.triangles),
+            )?;
+            put(
+                Resource::TriangleNormals,
+                "triangle normals",
+                bytemuck::cast_slice(&p.triangle_normals),
+            )?;
+            put(
+                Resource::Spheres,
+                "sphere array",
+                bytemuck::cast_slice(&p.spheres),
+            )?;
+            put(
+                Resource::Ellipsoids,
+                "ellipsoid array",
+                bytemuck::cast_slice(&p.ellipsoids),
+            )?;
+            put(
+                Resource::Materials,
+                "materials",
+                bytemuck::cast_slice(&p.materials),
+            )?;
+            put(Resource::Lights, "lights", bytemuck::cast_slice(&p.lights))?;
+        }
+        Ok(GpuScene {
+            prepared,
+            buffers,
+            bytes,
+        })
+    }
+}
+
+/// Where a frame is cast to: the colour image and, optionally, the AOV buffers.
+pub struct Target {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// rgba8 colour; storage (written by the kernel), sampled (by the viewer), copy source.
+    pub color: wgpu::Texture,
+    /// View of `color`.
+    pub color_view: wgpu::TextureView,
+    aov: Option<(wgpu::Buffer, wgpu::Buffer)>,
+}
+
+impl Target {
+    /// A target of `width` × `height`, with AOV buffers if `aov`.
+    pub fn new(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+        aov: bool,
+    ) -> Result<Target, GpuError> {
+        let max = device.limits().max_texture_dimension_2d;
+        if width == 0 || height == 0 || width > max || height > max {
+            return Err(GpuError::TooLarge {
+                what: format!("{width}×{height} image"),
+                need: width.max(height) as u64,
+                limit_name: "max_texture_dimension_2d",
+                limit: max as u64,
+            });
+        }
+        let pixels = width as u64 * height as u64;
+        let color = scoped(device, "allocating the image", || {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("colour"),
+                size: wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba8Unorm,
+                usage: wgpu::TextureUsages::STORAGE_BINDING
+                    | wgpu::TextureUsages::TEXTURE_BINDING
+                    | wgpu::TextureUsages::COPY_SRC,
+                view_formats: &[],
+            })
+        })?;
+        let color_view = color.create_view(&Default::default());
+        let aov = if aov {
+            let a = pixels * std::mem::size_of::<GpuAov>() as u64;
+            check_size(device, "AOV image", a)?;
+            let mk = |label: &str, size: u64| {
+                scoped(device, "allocating the AOV images", || {
+                    device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(label),
+                        size,
+                        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                        mapped_at_creation: false,
+                    })
+                })
+            };
+            Some((mk("aov", a)?, mk("primitive ids", pixels * 4)?))
+        } else {
+            None
+        };
+        Ok(Target {
+            width,
+            height,
+            color,
+            color_view,
+            aov,
+        })
+    }
+
+    /// Whether this target has AOV buffers.
+    pub fn has_aov(&self) -> bool {
+        self.aov.is_some()
+    }
+}
+
+/// What a frame is cast with.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameParams {
+    /// The camera for this image size.
+    pub camera: CameraFrame,
+    /// Colouring.
+    pub shade: ShadeMode,
+    /// Intersection routines.
+    pub methods: Methods,
+    /// Colour for misses.
+    pub background: DVec3,
+    /// Traversal cost shown as full red in the cost view.
+    pub cost_scale: f32,
+    /// Tile edge in pixels.
+    pub tile: u32,
+}
+
+/// A compiled kernel.
+pub struct Kernel {
+    /// What it was built from.
+    pub spec: KernelSpec,
+    /// Its description.
+    pub name: String,
+    /// Its WGSL source.
+    pub source: String,
+    /// Wall time to create the shader module and pipeline (the driver's compile).
+    pub compile_ms: f64,
+    bindings: Vec<Binding>,
+    layout: wgpu::BindGroupLayout,
+    pipeline: wgpu::ComputePipeline,
+}
+
+/// How a frame's GPU time was measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimeSource {
+    /// Timestamp queries around each dispatch, summed over tiles.
+    Timestamps,
+    /// The adapter has no timestamp queries: wall time from the first submit to completion.
+    CpuWall,
+}
+
+/// What casting a frame reports.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameTiming {
+    /// GPU time of the ray-casting dispatches.
+    pub gpu_ms: f64,
+    /// How it was measured.
+    pub source: TimeSource,
+    /// Wall time from the first submit to completion.
+    pub wall_ms: f64,
+    /// Number of tiles (dispatches).
+    pub tiles: u32,
+}
+
+/// A frame brought back to the CPU.
+pub struct Readback {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// rgba8, row-major, top row first.
+    pub rgba: Vec<u8>,
+    /// Per pixel normal and t, if the frame had AOVs.
+    pub aov: Option<Vec<GpuAov>>,
+    /// Per pixel scene primitive index (u32::MAX for a miss), if the frame had AOVs.
+    pub prim_ids: Option<Vec<u32>>,
+}
+
+struct Timestamps {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    read: wgpu::Buffer,
+    capacity: u32,
+}
+
+/// Compiled kernels and per-frame buffers for one device.
+pub struct Renderer {
+    kernels: HashMap<KernelSpec, Arc<Kernel>>,
+    frame: wgpu::Buffer,
+    tiles: wgpu::Buffer,
+    tile_capacity: u32,
+    timestamps: Option<Timestamps>,
+    period_ns: f64,
+}
+
+fn wait(device: &wgpu::Device, what: &str) -> Result<(), GpuError> {
+    device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map(|_| ())
+        .map_err(|e| match e {
+            wgpu::PollError::Timeout => GpuError::Poll(format!("timed out while {what}")),
+            other => GpuError::DeviceLost(format!("while {what}: {other}")),
+        })
+}
+
+/// Map `buffer` for reading, wait, and copy its contents out.
+fn read_buffer(
+    device: &wgpu::Device,
+    buffer: &wgpu::Buffer,
+    what: &str,
+) -> Result<Vec<u8>, GpuError> {
+    let slice = buffer.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    wait(device, what)?;
+    rx.recv()
+        .map_err(|_| GpuError::DeviceLost(format!("mapping was abandoned while {what}")))?
+        .map_err(|e| GpuError::DeviceLost(format!("while {what}: {e}")))?;
+    let data = slice
+        .get_mapped_range()
+        .map_err(|e| GpuError::Validation(format!("while {what}: {e}")))?
+        .to_vec();
+    buffer.unmap();
+    Ok(data)
+}
+
+fn readback_buffer(device: &wgpu::Device, label: &str, size: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+impl Renderer {
+    /// A renderer for `device`.
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Renderer {
+        let frame = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame"),
+            size: std::mem::size_of::<GpuFrame>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut r = Renderer {
+            kernels: HashMap::new(),
+            frame,
+            tiles: Self::tile_buffer(device, 1),
+            tile_capacity: 1,
+            timestamps: None,
+            period_ns: queue.get_timestamp_period() as f64,
+        };
+        if device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+            r.timestamps = Some(Self::timestamp_buffers(device, 2));
+        }
+        r
+    }
+
+    fn tile_buffer(device: &wgpu::Device, n: u32) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("tiles"),
+            size: TILE_STRIDE * n as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    fn timestamp_buffers(device: &wgpu::Device, queries: u32) -> Timestamps {
+        Timestamps {
+            set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("dispatch timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count: queries,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamp resolve"),
+                size: 8 * queries as u64,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            read: readback_buffer(device, "timestamp readback", 8 * queries as u64),
+            capacity: queries,
+        }
+    }
+
+    /// Whether GPU times come from timestamp queries.
+    pub fn time_source(&self) -> TimeSource {
+        if self.timestamps.is_some() {
+            TimeSource::Timestamps
+        } else {
+            TimeSource::CpuWall
+        }
+    }
+
+    /// The kernel for `spec`, compiled on first use.
+    pub fn kernel(
+        &mut self,
+        device: &wgpu::Device,
+        spec: &KernelSpec,
+    ) -> Result<Arc<Kernel>, GpuError> {
+        if let Some(k) = self.kernels.get(spec) {
+            return Ok(k.clone());
+        }
+        let name = spec.name();
+        let source = spec.source().map_err(|message| GpuError::Shader {
+            kernel: name.clone(),
+            message,
+        })?;
+        let bindings = spec.bindings();
+        let start = Instant::now();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(&name),
+            source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+        });
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+            .iter()
+            .map(|b| wgpu::BindGroupLayoutEntry {
+                binding: b.binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: match b.ty {
+                    BindingType::Uniform { dynamic } => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: dynamic,
+                        min_binding_size: None,
+                    },
+                    BindingType::StorageRead | BindingType::StorageWrite => {
+                        wgpu::BindingType::Buffer {
+                            ty: wgpu::BufferBindingType::Storage {
+                                read_only: b.ty == BindingType::StorageRead,
+                            },
+                            has_dynamic_offset: false,
+                            min_binding_size: None,
+                        }
+                    }
+                    BindingType::ColorTexture => wgpu::BindingType::StorageTexture {
+                        access: wgpu::StorageTextureAccess::WriteOnly,
+                        format: wgpu::TextureFormat::Rgba8Unorm,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                    },
+                },
+                count: None,
+            })
+            .collect();
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(&name),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(&name),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(&name),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some(spec.entry.name()),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Shader {
+                kernel: name,
+                message: e.to_string(),
+            });
+        }
+        let kernel = Arc::new(Kernel {
+            spec: spec.clone(),
+            name,
+            source,
+            compile_ms: start.elapsed().as_secs_f64() * 1e3,
+            bindings,
+            layout,
+            pipeline,
+        });
+        self.kernels.insert(spec.clone(), kernel.clone());
+        Ok(kernel)
+    }
+
+    fn bind_group(
+        &self,
+        device: &wgpu::Device,
+        kernel: &Kernel,
+        scene: &GpuScene,
+        target: Option<&Target>,
+        rays: Option<(&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer)>,
+    ) -> Result<wgpu::BindGroup, GpuError> {
+        let mut entries = Vec::new();
+        for b in &kernel.bindings {
+            let missing = || {
+                GpuError::Validation(format!(
+                    "kernel `{}` binds {:?}, which this frame lacks",
+                    kernel.name, b.resource
+                ))
+            };
+            let resource = match b.resource {
+                Resource::Frame => self.frame.as_entire_binding(),
+                Resource::Tile => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &self.tiles,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(std::mem::size_of::<GpuTile>() as u64),
+                }),
+                Resource::Color => {
+                    wgpu::BindingResource::TextureView(&target.ok_or_else(missing)?.color_view)
+                }
+                Resource::Aov => match (rays, target.and_then(|t| t.aov.as_ref())) {
+                    (Some((_, aov, _)), _) | (None, Some((aov, _))) => aov.as_entire_binding(),
+                    _ => return Err(missing()),
+                },
+                Resource::PrimIds => match (rays, target.and_then(|t| t.aov.as_ref())) {
+                    (Some((_, _, ids)), _) | (None, Some((_, ids))) => ids.as_entire_binding(),
+                    _ => return Err(missing()),
+                },
+                Resource::Rays => rays.ok_or_else(missing)?.0.as_entire_binding(),
+                r => scene
+                    .buffers
+                    .get(&r)
+                    .ok_or_else(missing)?
+                    .as_entire_binding(),
+            };
+            entries.push(wgpu::BindGroupEntry {
+                binding: b.binding,
+                resource,
+            });
+        }
+        Ok(device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&kernel.name),
+            layout: &kernel.layout,
+            entries: &entries,
+        }))
+    }
+
+    /// Cast one frame into `target` and wait for it; returns its timing.
+    ///
+    /// The image is split into `params.tile`-sized tiles, each dispatched and submitted on its
+    /// own. Casts AOVs exactly when `target` has AOV buffers.
+    pub fn cast(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GpuScene,
+        target: &Target,
+        params: &FrameParams,
+    ) -> Result<FrameTiming, GpuError> {
+        let spec =
+            scene
+                .prepared
+                .kernel_spec(Entry::Cast, params.shade, target.has_aov(), params.methods);
+        let kernel = self.kernel(device, &spec)?;
+        let cam = &params.camera;
+        let (near, far) = depth_range(&scene.prepared, cam.eye);
+        let f = |v: DVec3| v.as_vec3().to_array();
+        let frame = GpuFrame {
+            eye: f(cam.eye),
+            width: target.width,
+            towards: f(cam.towards),
+            height: target.height,
+            up: f(cam.up),
+            depth_near: near as f32,
+            right: f(cam.right),
+            depth_far: far as f32,
+            background: f(params.background),
+            cost_scale: params.cost_scale.max(1.0),
+        };
+        queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
+
+        let edge = params.tile.max(8);
+        let mut tiles = Vec::new();
+        for y in (0..target.height).step_by(edge as usize) {
+            for x in (0..target.width).step_by(edge as usize) {
+                tiles.push(GpuTile {
+                    origin: [x, y],
+                    size: [edge.min(target.width - x), edge.min(target.height - y)],
+                });
+            }
+        }
+        let n = tiles.len() as u32;
+        if n > self.tile_capacity {
+            self.tiles = Self::tile_buffer(device, n);
+            self.tile_capacity = n;
+        }
+        if let Some(ts) = &self.timestamps
+            && ts.capacity < 2 * n
+        {
+            self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
+        }
+        let mut records = vec![0u8; (TILE_STRIDE * n as u64) as usize];
+        for (i, t) in tiles.iter().enumerate() {
+            let at = i * TILE_STRIDE as usize;
+            records[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
+        }
+        queue.write_buffer(&self.tiles, 0, &records);
+        let bind_group = self.bind_group(device, &kernel, scene, Some(target), None)?;
+
+        let (wx, wy) = Entry::Cast.workgroup();
+        let start = Instant::now();
+        for (i, t) in tiles.iter().enumerate() {
+            let mut enc = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("cast"),
+                    timestamp_writes: self.timestamps.as_ref().map(|ts| {
+                        wgpu::ComputePassTimestampWrites {
+                            query_set: &ts.set,
+                            beginning_of_pass_write_index: Some(2 * i as u32),
+                            end_of_pass_write_index: Some(2 * i as u32 + 1),
+                        }
+                    }),
+                });
+                pass.set_pipeline(&kernel.pipeline);
+                pass.set_bind_group(0, &bind_group, &[(i as u64 * TILE_STRIDE) as u32]);
+                pass.dispatch_workgroups(t.size[0].div_ceil(wx), t.size[1].div_ceil(wy), 1);
+            }
+            if i + 1 == tiles.len()
+                && let Some(ts) = &self.timestamps
+            {
+                enc.resolve_query_set(&ts.set, 0..2 * n, &ts.resolve, 0);
+                enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.read, 0, 8 * 2 * n as u64);
+            }
+            queue.submit([enc.finish()]);
+        }
+        wait(device, "casting rays")?;
+        let wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        let gpu_ms = match &self.timestamps {
+            Some(ts) => {
+                let raw = read_buffer(device, &ts.read, "reading timestamps")?;
+                let stamps: &[u64] = bytemuck::cast_slice(&raw[..16 * n as usize]);
+                let ticks: u64 = stamps.chunks(2).map(|p| p[1].saturating_sub(p[0])).sum();
+                ticks as f64 * self.period_ns * 1e-6
+            }
+            None => wall_ms,
+        };
+        Ok(FrameTiming {
+            gpu_ms,
+            source: self.time_source(),
+            wall_ms,
+            tiles: n,
+        })
+    }
+
+    /// Copy `target`'s colour (and AOVs, if it has them) back to the CPU.
+    pub fn read_back(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        target: &Target,
+    ) -> Result<Readback, GpuError> {
+        let row = target.width * 4;
+        let padded = row.div_ceil(256) * 256;
+        let color_buf = readback_buffer(
+            device,
+            "colour readback",
+            padded as u64 * target.height as u64,
+        );
+        let mut enc = device.create_command_encoder(&Default::default());
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &target.color,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &color_buf,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(padded),
+                    rows_per_image: Some(target.height),
+                },
+            },
+            wgpu::Extent3d {
+                width: target.width,
+                height: target.height,
+                depth_or_array_layers: 1,
+            },
+        );
+        let aov_bufs = target.aov.as_ref().map(|(aov, ids)| {
+            let a = readback_buffer(device, "aov readback", aov.size());
+            let i = readback_buffer(device, "id readback", ids.size());
+            enc.copy_buffer_to_buffer(aov, 0, &a, 0, aov.size());
+            enc.copy_buffer_to_buffer(ids, 0, &i, 0, ids.size());
+            (a, i)
+        });
+        queue.submit([enc.finish()]);
+        let raw = read_buffer(device, &color_buf, "reading the image back")?;
+        let mut rgba = Vec::with_capacity((row * target.height) as usize);
+        for y in 0..target.height as usize {
+            rgba.extend_from_slice(&raw[y * padded as usize..][..row as usize]);
+        }
+        let (aov, prim_ids) = match aov_bufs {
+            Some((a, i)) => (
+                Some(bytemuck::cast_slice(&read_buffer(device, &a, "reading AOVs back")?).to_vec()),
+                Some(bytemuck::cast_slice(&read_buffer(device, &i, "reading AOVs back")?).to_vec()),
+            ),
+            None => (None, None),
+        };
+        Ok(Readback {
+            width: target.width,
+            height: target.height,
+            rgba,
+            aov,
+            prim_ids,
+        })
+    }
+
+    /// Cast arbitrary rays with the probe kernel: per ray, the normal and t (+∞ for a miss) and
+    /// the scene primitive index (u32::MAX for a miss).
+    pub fn probe(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GpuScene,
+        rays: &[GpuRay],
+        methods: Methods,
+    ) -> Result<(Vec<GpuAov>, Vec<u32>), GpuError> {
+        let spec = scene
+            .prepared
+            .kernel_spec(Entry::Probe, ShadeMode::Shaded, true, methods);
+        let kernel = self.kernel(device, &spec)?;
+        let (wx, _) = Entry::Probe.workgroup();
+        let max_rays = device.limits().max_compute_workgroups_per_dimension as usize * wx as usize;
+        let mut aovs = Vec::with_capacity(rays.len());
+        let mut ids = Vec::with_capacity(rays.len());
+        for chunk in rays.chunks(max_rays.max(1)) {
+            let n = chunk.len() as u64;
+            let ray_buf = storage_buffer(device, queue, "probe rays", chunk)?;
+            let mk = |label: &str, size: u64| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size,
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                })
+            };
+            let aov = mk("probe aov", n * 16);
+            let id = mk("probe ids", n * 4);
+            let bind_group =
+                self.bind_group(device, &kernel, scene, None, Some((&ray_buf, &aov, &id)))?;
+            let aov_read = readback_buffer(device, "probe aov readback", n * 16);
+            let id_read = readback_buffer(device, "probe id readback", n * 4);
+            let mut enc = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&kernel.pipeline);
+                pass.set_bind_group(0, &bind_group, &[]);
+                pass.dispatch_workgroups((n as u32).div_ceil(wx), 1, 1);
+            }
+            enc.copy_buffer_to_buffer(&aov, 0, &aov_read, 0, n * 16);
+            enc.copy_buffer_to_buffer(&id, 0, &id_read, 0, n * 4);
+            queue.submit([enc.finish()]);
+            aovs.extend_from_slice(bytemuck::cast_slice(&read_buffer(
+                device,
+                &aov_read,
+                "reading probe hits",
+            )?));
+            ids.extend_from_slice(bytemuck::cast_slice(&read_buffer(
+                device,
+                &id_read,
+                "reading probe hits",
+            )?));
+        }
+        Ok((aovs, ids))
+    }
+}
+
+/// Distances from `eye` to the nearest and farthest points of the scene's bounds, for the depth
+/// view.
+pub fn depth_range(p: &Prepared, eye: DVec3) -> (f64, f64) {
+    let b = p.bounds;
+    let nearest = eye.clamp(b.min, b.max);
+    let near = (nearest - eye).length();
+    let mut far: f64 = 0.0;
+    for i in 0..8 {
+        let c = DVec3::new(
+            if i & 1 == 0 { b.min.x } else { b.max.x },
+            if i & 2 == 0 { b.min.y } else { b.max.y },
+            if i & 4 == 0 { b.min.z } else { b.max.z },
+        );
+        far = far.max((c - eye).length());
+    }
+    (near, far.max(near * 1.0001 + 1e-12))
+}

@@ -1,0 +1,38 @@
+//! pinhole: a GPU compute-shader ray caster.
+//!
+//! The CPU loads a scene ([`scene`]), builds a BVH and flattens it ([`bvh`]), packs what each
+//! primitive kind needs ([`prepare`]), and a WGSL compute shader assembled for that scene
+//! ([`gpu::kernel`]) casts one ray per invocation ([`gpu::renderer`]). [`reference`] does the same
+//! casting in f64 on the CPU, so that tests can diff the two.
+//!
+//! ```no_run
+//! use pinhole::{gpu::Gpu, render::render_scene, render::RenderOptions, scene::Scene};
+//! let scene = Scene::load("scenes/balls.nff".as_ref())?;
+//! let gpu = Gpu::new()?;
+//! let out = render_scene(&gpu.device, &gpu.queue, &scene, &RenderOptions::default())?;
+//! println!("{} × {} in {:.2} ms", out.readback.width, out.readback.height, out.timing.gpu_ms);
+//! # Ok::<(), pinhole::Error>(())
+//! ```
+
+pub mod bvh;
+pub mod error;
+pub mod geom;
+pub mod gpu;
+pub mod output;
+pub mod prepare;
+pub mod reference;
+pub mod render;
+pub mod scene;
+
+pub use error::{Error, FileLoc, SceneError, Warning};
+
+use geom::{SphereMethod, TriangleMethod};
+
+/// The intersection routines a frame uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct Methods {
+    /// Ray–triangle routine.
+    pub triangle: TriangleMethod,
+    /// Ray–sphere routine.
+    pub sphere: SphereMethod,
+}

@@ -1,0 +1,151 @@
+//! Rendering a loaded scene end to end: prepare, upload, cast, read back. The command line, the
+//! benchmarks and the tests all go through [`Caster`].
+
+use crate::Methods;
+use crate::error::Error;
+use crate::gpu::GpuError;
+use crate::gpu::kernel::{Entry, ShadeMode};
+use crate::gpu::renderer::{
+    DEFAULT_TILE, FrameParams, FrameTiming, GpuScene, Readback, Renderer, Target,
+};
+use crate::prepare::Prepared;
+use crate::scene::{Camera, Scene};
+
+/// How to render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// A camera to use instead of the scene's.
+    pub camera: Option<Camera>,
+    /// Colouring.
+    pub shade: ShadeMode,
+    /// Intersection routines.
+    pub methods: Methods,
+    /// Whether to produce t, normal and primitive index per pixel.
+    pub aov: bool,
+    /// Tile edge in pixels.
+    pub tile: u32,
+    /// Traversal cost shown as full red in the cost view.
+    pub cost_scale: f32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            width: 800,
+            height: 600,
+            camera: None,
+            shade: ShadeMode::Shaded,
+            methods: Methods::default(),
+            aov: false,
+            tile: DEFAULT_TILE,
+            cost_scale: 100.0,
+        }
+    }
+}
+
+/// A rendered frame and what it took.
+pub struct Rendered {
+    /// The pixels.
+    pub readback: Readback,
+    /// GPU time and how it was measured.
+    pub timing: FrameTiming,
+    /// Name of the kernel that cast it.
+    pub kernel: String,
+    /// Compile time of that kernel (0 when it was cached).
+    pub compile_ms: f64,
+}
+
+/// A scene uploaded to a device, ready to be cast as often as needed.
+pub struct Caster {
+    /// The scene's buffers (and the prepared CPU side).
+    pub scene: GpuScene,
+    /// Kernels and per-frame buffers.
+    pub renderer: Renderer,
+}
+
+impl Caster {
+    /// Build the BVH, pack and upload the scene.
+    pub fn new(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &Scene,
+    ) -> Result<Caster, GpuError> {
+        let prepared = Prepared::new(scene);
+        Self::from_prepared(device, queue, prepared)
+    }
+
+    /// Upload an already prepared scene.
+    pub fn from_prepared(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        prepared: Prepared,
+    ) -> Result<Caster, GpuError> {
+        Ok(Caster {
+            scene: GpuScene::upload(device, queue, prepared)?,
+            renderer: Renderer::new(device, queue),
+        })
+    }
+
+    /// The frame parameters for `opts`.
+    pub fn params(&self, scene: &Scene, opts: &RenderOptions) -> FrameParams {
+        let camera = opts.camera.unwrap_or(scene.camera);
+        FrameParams {
+            camera: camera.frame(opts.width, opts.height),
+            shade: opts.shade,
+            methods: opts.methods,
+            background: scene.background,
+            cost_scale: opts.cost_scale,
+            tile: opts.tile,
+        }
+    }
+
+    /// Name of the kernel `opts` would use.
+    pub fn kernel_name(&self, opts: &RenderOptions) -> String {
+        self.scene
+            .prepared
+            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods)
+            .name()
+    }
+
+    /// Cast into a new target of the options' size and read it back.
+    pub fn render(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &Scene,
+        opts: &RenderOptions,
+    ) -> Result<Rendered, GpuError> {
+        let target = Target::new(device, opts.width, opts.height, opts.aov)?;
+        let spec = self
+            .scene
+            .prepared
+            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+        let kernel = self.renderer.kernel(device, &spec)?;
+        let params = self.params(scene, opts);
+        let timing = self
+            .renderer
+            .cast(device, queue, &self.scene, &target, &params)?;
+        let readback = self.renderer.read_back(device, queue, &target)?;
+        Ok(Rendered {
+            readback,
+            timing,
+            kernel: kernel.name.clone(),
+            compile_ms: kernel.compile_ms,
+        })
+    }
+}
+
+/// Load-free convenience: prepare, upload and render `scene` once.
+pub fn render_scene(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    scene: &Scene,
+    opts: &RenderOptions,
+) -> Result<Rendered, Error> {
+    let mut caster = Caster::new(device, queue, scene)?;
+    Ok(caster.render(device, queue, scene, opts)?)
+}

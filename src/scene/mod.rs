@@ -1,0 +1,555 @@
+//! The scene model: camera, lights, materials and shapes, in f64 world coordinates.
+//!
+//! Every reader (`.ray`, NFF, OBJ, ...) produces a [`Scene`]. The shapes keep the order of the file,
+//! and that order is the *primitive index* that `--shade id`, the `primitive.exr` AOV and the
+//! tests report. Coordinates stay f64 here so that the CPU reference can cast against exactly what
+//! the file says; the GPU upload rounds to f32 (conservatively for bounds).
+
+pub mod obj;
+pub mod ray;
+pub mod tokens;
+
+use crate::error::{FileLoc, SceneError, Warning};
+use crate::geom::Aabb;
+use glam::{DAffine3, DVec3};
+use std::path::{Path, PathBuf};
+
+/// Which two lines of the film a vertical field of view spans.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FovSpan {
+    /// From the top edge of the image to the bottom edge (the lecture's 2θ, `.ray`, `--fov`).
+    Edges,
+    /// From the centre of the top pixel row to the centre of the bottom row (NFF's `angle`).
+    PixelCenters,
+}
+
+/// A pinhole camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// Eye position P0.
+    pub eye: DVec3,
+    /// Unit view direction.
+    pub towards: DVec3,
+    /// Unit up vector, perpendicular to `towards`.
+    pub up: DVec3,
+    /// Full vertical field of view in radians (2θ of the lecture when `span` is `Edges`).
+    pub fov_y: f64,
+    /// What `fov_y` spans.
+    pub span: FovSpan,
+}
+
+/// The camera resolved for one image size: everything a ray generator needs.
+///
+/// The ray through pixel (x, y), row 0 at the top, has direction
+/// `towards + right * (2(x+0.5)/W - 1) + up * (1 - 2(y+0.5)/H)`, normalised: the lecture's
+/// `P[i] = P1 + ((i+0.5)/height)(P2-P1)` with d = 1, in both image axes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraFrame {
+    /// Eye position.
+    pub eye: DVec3,
+    /// Unit view direction (the film centre at distance 1).
+    pub towards: DVec3,
+    /// Up, scaled by tan θ: the film's half height at distance 1.
+    pub up: DVec3,
+    /// Right, scaled by tan θ · aspect: the film's half width at distance 1.
+    pub right: DVec3,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+impl Camera {
+    /// A camera at `eye` looking along `towards` with `up` roughly up; `fov_y` in radians.
+    ///
+    /// `up` need not be perpendicular to `towards` (NFF and `.ray` files rarely make it so);
+    /// it is made so here. Degenerate input is an error, not a NaN image.
+    pub fn new(
+        eye: DVec3,
+        towards: DVec3,
+        up: DVec3,
+        fov_y: f64,
+        span: FovSpan,
+    ) -> Result<Camera, String> {
+        if !eye.is_finite() || !towards.is_finite() || !up.is_finite() || !fov_y.is_finite() {
+            return Err("camera has a non-finite value".into());
+        }
+        let t = towards
+            .try_normalize()
+            .ok_or("camera view direction is zero")?;
+        let cross = t.cross(up);
+        if !(cross.length() > 1e-9 * up.length()) {
+            return Err("camera up vector is zero or parallel to the view direction".into());
+        }
+        let right = cross.normalize();
+        let u = right.cross(t);
+        if !(fov_y > 0.0 && fov_y < std::f64::consts::PI * 0.999) {
+            return Err(format!(
+                "camera field of view {:.4}° is not inside (0°, 180°)",
+                fov_y.to_degrees()
+            ));
+        }
+        Ok(Camera {
+            eye,
+            towards: t,
+            up: u,
+            fov_y,
+            span,
+        })
+    }
+
+    /// A camera at `eye` looking at `at`.
+    pub fn look_at(eye: DVec3, at: DVec3, up: DVec3, fov_y: f64) -> Result<Camera, String> {
+        if (at - eye).length() == 0.0 {
+            return Err("camera eye and look-at point coincide".into());
+        }
+        Camera::new(eye, at - eye, up, fov_y, FovSpan::Edges)
+    }
+
+    /// Unit right vector (towards × up).
+    pub fn right(&self) -> DVec3 {
+        self.towards.cross(self.up)
+    }
+
+    /// tan θ, θ the half angle from the film centre to its top edge, for an image `height` rows high.
+    pub fn tan_half_fov(&self, height: u32) -> f64 {
+        let t = (self.fov_y * 0.5).tan();
+        match self.span {
+            FovSpan::Edges => t,
+            // The angle spans height-1 pixel pitches; the film spans height of them.
+            FovSpan::PixelCenters if height > 1 => t * height as f64 / (height as f64 - 1.0),
+            FovSpan::PixelCenters => t,
+        }
+    }
+
+    /// The full vertical angle between the film's top and bottom edges, for `height` rows.
+    pub fn edge_fov_y(&self, height: u32) -> f64 {
+        2.0 * self.tan_half_fov(height).atan()
+    }
+
+    /// Resolve for an image of `width` × `height` pixels.
+    pub fn frame(&self, width: u32, height: u32) -> CameraFrame {
+        let tan = self.tan_half_fov(height);
+        let aspect = width as f64 / height as f64;
+        CameraFrame {
+            eye: self.eye,
+            towards: self.towards,
+            up: self.up * tan,
+            right: self.right() * tan * aspect,
+            width,
+            height,
+        }
+    }
+}
+
+impl CameraFrame {
+    /// The unit direction of the ray through the centre of pixel (x, y), row 0 at the top.
+    pub fn direction(&self, x: u32, y: u32) -> DVec3 {
+        let u = 2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0;
+        let v = 1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64;
+        (self.towards + self.right * u + self.up * v).normalize()
+    }
+}
+
+/// Surface colours. The first cut of shading uses `emissive`, `ambient` and `diffuse`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    /// Name from the file, for messages and `info`.
+    pub name: String,
+    /// Light the surface gives off by itself.
+    pub emissive: DVec3,
+    /// Reflectance for the scene's ambient light.
+    pub ambient: DVec3,
+    /// Lambertian reflectance for the scene's lights.
+    pub diffuse: DVec3,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Material {
+            name: "default".into(),
+            emissive: DVec3::ZERO,
+            ambient: DVec3::splat(0.2),
+            diffuse: DVec3::splat(0.8),
+        }
+    }
+}
+
+/// A light source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Light {
+    /// Light from a point, fading as `color / (c + l d + q d²)`.
+    Point {
+        /// Where it is.
+        position: DVec3,
+        /// Its colour and intensity.
+        color: DVec3,
+        /// Constant, linear and quadratic attenuation.
+        attenuation: DVec3,
+    },
+    /// Light from infinitely far away.
+    Directional {
+        /// The unit direction the light travels in.
+        direction: DVec3,
+        /// Its colour and intensity.
+        color: DVec3,
+    },
+    /// A point light restricted to a cone.
+    Spot {
+        /// Where it is.
+        position: DVec3,
+        /// Unit axis of the cone, the direction the light travels in.
+        direction: DVec3,
+        /// Its colour and intensity.
+        color: DVec3,
+        /// Constant, linear and quadratic attenuation.
+        attenuation: DVec3,
+        /// Half angle of the cone, radians.
+        cutoff: f64,
+        /// Exponent of the cosine fall-off inside the cone.
+        dropoff: f64,
+    },
+}
+
+/// The shape of a primitive, in world coordinates.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Geometry {
+    /// A sphere.
+    Sphere {
+        /// Centre O.
+        center: DVec3,
+        /// Radius r > 0.
+        radius: f64,
+    },
+    /// A triangle, with per-vertex normals for smooth shading where the file has them.
+    Triangle {
+        /// The corners, counter-clockwise seen from the front.
+        p: [DVec3; 3],
+        /// Unit vertex normals, if any.
+        n: Option<[DVec3; 3]>,
+    },
+    /// An ellipsoid: the unit sphere mapped by `to_world` (a sphere under a non-uniform scale).
+    Ellipsoid {
+        /// Object (unit sphere) to world, invertible.
+        to_world: DAffine3,
+    },
+}
+
+/// The kinds of primitive, one per intersection routine on the GPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Kind {
+    /// [`Geometry::Triangle`].
+    Triangle,
+    /// [`Geometry::Sphere`].
+    Sphere,
+    /// [`Geometry::Ellipsoid`].
+    Ellipsoid,
+}
+
+impl Kind {
+    /// Every kind, in the order of their GPU kind codes.
+    pub const ALL: [Kind; 3] = [Kind::Triangle, Kind::Sphere, Kind::Ellipsoid];
+
+    /// The lower-case name used in messages, `info` and kernel names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Triangle => "triangle",
+            Kind::Sphere => "sphere",
+            Kind::Ellipsoid => "ellipsoid",
+        }
+    }
+}
+
+impl Geometry {
+    /// Which kind of primitive this is.
+    pub fn kind(&self) -> Kind {
+        match self {
+            Geometry::Sphere { .. } => Kind::Sphere,
+            Geometry::Triangle { .. } => Kind::Triangle,
+            Geometry::Ellipsoid { .. } => Kind::Ellipsoid,
+        }
+    }
+
+    /// A box that holds the whole shape.
+    pub fn bounds(&self) -> Aabb {
+        match self {
+            Geometry::Sphere { center, radius } => Aabb::new(
+                *center - DVec3::splat(*radius),
+                *center + DVec3::splat(*radius),
+            ),
+            Geometry::Triangle { p, .. } => Aabb::from_points(p.iter().copied()),
+            Geometry::Ellipsoid { to_world } => {
+                // The extent along axis i is the length of row i of the linear part.
+                let m = to_world.matrix3;
+                let half = DVec3::new(m.row(0).length(), m.row(1).length(), m.row(2).length());
+                Aabb::new(to_world.translation - half, to_world.translation + half)
+            }
+        }
+    }
+
+    /// Apply an affine map. Spheres under a non-uniform map become ellipsoids.
+    pub fn transformed(&self, m: &DAffine3) -> Geometry {
+        let normal_matrix = m.matrix3.inverse().transpose();
+        let map_normal = |n: DVec3| (normal_matrix * n).normalize_or_zero();
+        match self {
+            Geometry::Sphere { center, radius } => match uniform_scale(m) {
+                Some(s) => Geometry::Sphere {
+                    center: m.transform_point3(*center),
+                    radius: radius * s,
+                },
+                None => Geometry::Ellipsoid {
+                    to_world: *m
+                        * DAffine3::from_translation(*center)
+                        * DAffine3::from_scale(DVec3::splat(*radius)),
+                },
+            },
+            Geometry::Triangle { p, n } => Geometry::Triangle {
+                p: p.map(|q| m.transform_point3(q)),
+                n: n.map(|ns| ns.map(map_normal)),
+            },
+            Geometry::Ellipsoid { to_world } => Geometry::Ellipsoid {
+                to_world: *m * *to_world,
+            },
+        }
+    }
+}
+
+/// The scale factor of `m` if its linear part is a rotation (or reflection) times a uniform scale.
+fn uniform_scale(m: &DAffine3) -> Option<f64> {
+    let l = m.matrix3;
+    let (a, b, c) = (l.x_axis, l.y_axis, l.z_axis);
+    let s = a.length();
+    let tol = 1e-12 * s.max(1e-300);
+    let same_len = (b.length() - s).abs() <= tol * 4.0 && (c.length() - s).abs() <= tol * 4.0;
+    let orthogonal = a.dot(b).abs() <= tol * s * 4.0
+        && a.dot(c).abs() <= tol * s * 4.0
+        && b.dot(c).abs() <= tol * s * 4.0;
+    (s > 0.0 && same_len && orthogonal).then_some(s)
+}
+
+/// One primitive: its shape and its material.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shape {
+    /// The shape.
+    pub geometry: Geometry,
+    /// Index into [`Scene::materials`].
+    pub material: u32,
+}
+
+/// A whole scene, ready to be cast against.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// The file's camera, or one that frames the scene's bounds.
+    pub camera: Camera,
+    /// Whether the camera came from the file (false: framed automatically).
+    pub camera_from_file: bool,
+    /// Colour of rays that hit nothing.
+    pub background: DVec3,
+    /// Global ambient light.
+    pub ambient: DVec3,
+    /// Light sources.
+    pub lights: Vec<Light>,
+    /// Materials; shapes refer to them by index. Never empty.
+    pub materials: Vec<Material>,
+    /// The primitives, in file order (that order is the primitive index).
+    pub shapes: Vec<Shape>,
+    /// What the reader ignored or repaired, with where.
+    pub warnings: Vec<Warning>,
+}
+
+impl Scene {
+    /// Read a scene, choosing the reader by the file extension.
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .unwrap_or_default();
+        let mut scene = match ext.as_str() {
+            "ray" => ray::load(path)?,
+            "obj" => obj::load(path)?,
+            _ => {
+                return Err(SceneError::file(
+                    path,
+                    format!("unknown scene format `.{ext}` (pinhole reads .ray and .obj)"),
+                ));
+            }
+        };
+        scene.finish()?;
+        Ok(scene)
+    }
+
+    /// An empty scene with the format-neutral defaults, for readers to fill in.
+    pub fn empty(path: &Path) -> Scene {
+        Scene {
+            path: path.to_path_buf(),
+            camera: Camera::new(
+                DVec3::new(0.0, 0.0, 5.0),
+                DVec3::NEG_Z,
+                DVec3::Y,
+                40f64.to_radians(),
+                FovSpan::Edges,
+            )
+            .expect("constant camera is valid"),
+            camera_from_file: false,
+            background: DVec3::ZERO,
+            ambient: DVec3::ZERO,
+            lights: Vec::new(),
+            materials: Vec::new(),
+            shapes: Vec::new(),
+            warnings: Vec::new(),
+        }
+    }
+
+    /// Checks and defaults that every reader needs: a material, a camera, some light.
+    fn finish(&mut self) -> Result<(), SceneError> {
+        if self.shapes.is_empty() {
+            return Err(SceneError::file(
+                &self.path,
+                "the scene has no shapes to render",
+            ));
+        }
+        if self.materials.is_empty() {
+            self.materials.push(Material::default());
+        }
+        if let Some(bad) = self
+            .shapes
+            .iter()
+            .position(|s| s.material as usize >= self.materials.len())
+        {
+            return Err(SceneError::file(
+                &self.path,
+                format!(
+                    "shape {bad} refers to material {} of {}",
+                    self.shapes[bad].material,
+                    self.materials.len()
+                ),
+            ));
+        }
+        if !self.camera_from_file {
+            self.camera = self.framing_camera();
+        }
+        if self.lights.is_empty() {
+            // A key light over the default camera's left shoulder, so unlit formats (OBJ) show shape.
+            let c = self.framing_camera();
+            let direction = (c.towards - 0.6 * c.up + 0.5 * c.right()).normalize();
+            self.lights.push(Light::Directional {
+                direction,
+                color: DVec3::splat(0.9),
+            });
+            if self.ambient == DVec3::ZERO {
+                self.ambient = DVec3::splat(0.25);
+            }
+            log::info!(
+                "{}: no lights in the scene; added a directional key light and ambient {}",
+                self.path.display(),
+                self.ambient.x
+            );
+        }
+        Ok(())
+    }
+
+    /// The bounds of all shapes.
+    pub fn bounds(&self) -> Aabb {
+        self.shapes
+            .iter()
+            .fold(Aabb::EMPTY, |b, s| b.union(&s.geometry.bounds()))
+    }
+
+    /// A camera that looks at the whole scene from the front (+z), slightly above and to the right.
+    pub fn framing_camera(&self) -> Camera {
+        let b = self.bounds();
+        let center = b.center();
+        let radius = (b.diagonal().length() * 0.5).max(1e-6);
+        let fov = 40f64.to_radians();
+        let dist = radius / (fov * 0.5).sin() * 1.05;
+        let dir = DVec3::new(0.35, 0.3, 1.0).normalize();
+        Camera::look_at(center + dir * dist, center, DVec3::Y, fov)
+            .expect("framing camera is not degenerate")
+    }
+
+    /// How many primitives of each kind, in [`Kind::ALL`] order (kinds with none left out).
+    pub fn kind_counts(&self) -> Vec<(Kind, usize)> {
+        Kind::ALL
+            .iter()
+            .map(|&k| {
+                (
+                    k,
+                    self.shapes
+                        .iter()
+                        .filter(|s| s.geometry.kind() == k)
+                        .count(),
+                )
+            })
+            .filter(|&(_, n)| n > 0)
+            .collect()
+    }
+
+    /// Record a warning and log it.
+    pub fn warn(&mut self, loc: FileLoc, message: impl Into<String>) {
+        let w = Warning {
+            loc,
+            message: message.into(),
+        };
+        log::warn!("{w}");
+        self.warnings.push(w);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_rays_follow_the_lecture() {
+        let c = Camera::look_at(DVec3::ZERO, DVec3::NEG_Z, DVec3::Y, 90f64.to_radians()).unwrap();
+        let f = c.frame(2, 2);
+        // With 2 rows and θ = 45°, pixel centres sit at ±0.5 on a film of half height 1.
+        let d = f.direction(1, 0);
+        let e = DVec3::new(0.5, 0.5, -1.0).normalize();
+        assert!((d - e).length() < 1e-15, "{d} {e}");
+    }
+
+    #[test]
+    fn nff_angle_spans_pixel_centres() {
+        let c = Camera::new(
+            DVec3::ZERO,
+            DVec3::NEG_Z,
+            DVec3::Y,
+            90f64.to_radians(),
+            FovSpan::PixelCenters,
+        )
+        .unwrap();
+        let f = c.frame(3, 3);
+        // The top row's centre is exactly 45° up.
+        let d = f.direction(1, 0);
+        assert!((d.y / -d.z - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn degenerate_cameras_are_errors() {
+        assert!(Camera::look_at(DVec3::ZERO, DVec3::ZERO, DVec3::Y, 1.0).is_err());
+        assert!(Camera::look_at(DVec3::ZERO, DVec3::Y, DVec3::Y, 1.0).is_err());
+        assert!(Camera::look_at(DVec3::ZERO, DVec3::X, DVec3::Y, 0.0).is_err());
+        assert!(Camera::look_at(DVec3::ZERO, DVec3::X, DVec3::Y, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn spheres_under_non_uniform_scale_become_ellipsoids() {
+        let s = Geometry::Sphere {
+            center: DVec3::ZERO,
+            radius: 1.0,
+        };
+        let rot = DAffine3::from_rotation_y(0.7) * DAffine3::from_scale(DVec3::splat(2.0));
+        assert!(
+            matches!(s.transformed(&rot), Geometry::Sphere { radius, .. } if (radius - 2.0).abs() < 1e-12)
+        );
+        let squash = DAffine3::from_scale(DVec3::new(0.5, 1.0, 0.5));
+        let e = s.transformed(&squash);
+        assert_eq!(e.kind(), Kind::Ellipsoid);
+        let b = e.bounds();
+        assert!((b.max - DVec3::new(0.5, 1.0, 0.5)).length() < 1e-12);
+    }
+}

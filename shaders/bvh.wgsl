@@ -2,9 +2,9 @@
 //
 // Stack-based, nearer child first: at an interior node both children's boxes are tested, the
 // traversal descends into the nearer and pushes the farther with its entry distance; a popped
-// node whose entry lies beyond the closest hit so far is dropped. The builder bounds the tree's
-// depth by STACK_SIZE (src/bvh.rs MAX_DEPTH), and at most one node is pushed per level, so the
-// stack cannot overflow.
+// node whose entry lies beyond the closest hit so far is dropped. At most one node is pushed per
+// level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
+// tree within src/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
 // Needs, from the generated prelude: `nodes`, STACK_SIZE, MISS, and `intersect_slot`.
 

@@ -2,7 +2,7 @@
 //!
 //! The CPU loads a scene ([`scene`]), builds a BVH and flattens it ([`bvh`]), packs what each
 //! primitive kind needs ([`prepare`]), and a WGSL compute shader assembled for that scene
-//! ([`gpu::kernel`]) casts one ray per invocation ([`gpu::renderer`]). [`reference`] does the same
+//! ([`gpu::kernel`]) casts one ray per invocation ([`gpu::renderer`]). [`mod@reference`] does the same
 //! casting in f64 on the CPU, so that tests can diff the two.
 //!
 //! ```no_run
@@ -14,6 +14,7 @@
 //! # Ok::<(), pinhole::Error>(())
 //! ```
 
+pub mod bench;
 pub mod bvh;
 pub mod error;
 pub mod geom;

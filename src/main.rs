@@ -1,6 +1,6 @@
 //! The `pinhole` command line: render, info, bench and (with the `viewer` feature) view.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use glam::DVec3;
 use pinhole::Methods;
@@ -29,6 +29,8 @@ enum Command {
     Render(RenderArgs),
     /// Describe a scene: primitives, bounds, BVH, kernel.
     Info(InfoArgs),
+    /// Measure: GPU time per frame, BVH build, generic vs specialised kernel, methods, Embree.
+    Bench(BenchArgs),
 }
 
 /// A three-component vector written `X,Y,Z`.
@@ -122,6 +124,231 @@ struct InfoArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Scene file.
+    scene: PathBuf,
+    #[command(flatten)]
+    cast: CastArgs,
+    /// Timed frames per kernel (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    repeat: usize,
+    /// Untimed frames before the timed ones.
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    /// Also time the generic kernel (every primitive kind compiled in).
+    #[arg(long)]
+    generic: bool,
+    /// Time every intersection method the scene can use, with its error against the f64 reference.
+    #[arg(long)]
+    methods: bool,
+    /// Measure the error against the f64 reference (also for the default method).
+    #[arg(long)]
+    accuracy: bool,
+    /// Path to a built `embree_cast` (../shared/tools/embree_cast.cpp): cast the same rays with it.
+    #[arg(long)]
+    embree: Option<PathBuf>,
+    /// Threads for Embree.
+    #[arg(long, default_value_t = 2)]
+    embree_threads: usize,
+    /// Write all figures as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn bench(a: &BenchArgs) -> Result<()> {
+    use pinhole::bench::*;
+    let (scene, load_ms) = load(&a.scene)?;
+    let gpu = Gpu::new()?;
+    let opts = shaded(&options(&scene, &a.cast, false)?);
+    let (w, h) = (opts.width, opts.height);
+    println!("adapter   {}", gpu.adapter_name());
+    println!(
+        "scene     {} ({} primitives), {w}×{h}, load {load_ms:.1} ms",
+        a.scene.display(),
+        scene.shapes.len()
+    );
+    let (build_ms, builds) = bvh_build_ms(&scene, a.repeat.min(5));
+    println!(
+        "bvh build median {build_ms:.1} ms over {} builds",
+        builds.len()
+    );
+    let mut report = serde_json::json!({
+        "adapter": gpu.adapter_name(), "scene": a.scene, "width": w, "height": h,
+        "primitives": scene.shapes.len(), "bvh_build_ms": build_ms, "bvh_build_runs_ms": builds,
+        "repeat": a.repeat, "warmup": a.warmup,
+    });
+    let mut caster = Caster::new(&gpu.device, &gpu.queue, &scene)?;
+    let runs = Runs {
+        warmup: a.warmup,
+        repeat: a.repeat,
+    };
+    let reference = if a.methods || a.accuracy {
+        let start = Instant::now();
+        let camera = opts.camera.unwrap_or(scene.camera).frame(w, h);
+        let r = pinhole::reference::render(&scene, &caster.scene.prepared.bvh, &camera);
+        println!(
+            "reference f64 CPU cast {:.0} ms",
+            start.elapsed().as_secs_f64() * 1e3
+        );
+        Some(r)
+    } else {
+        None
+    };
+    let show = |t: &KernelTiming| {
+        let acc = t.accuracy.as_ref().map_or(String::new(), |a| {
+            format!(
+                "  agree {:.5}% (hit {} prim {}), rel t p50 {:.2e} max {:.2e}",
+                a.agree_fraction * 100.0,
+                a.hit_mismatches,
+                a.prim_mismatches,
+                a.rel_t_p50,
+                a.rel_t_max
+            )
+        });
+        println!(
+            "{:<22} {:>8.2} ms {:>8.2} Mrays/s  compile {:>7.1} ms  [{}]{acc}",
+            t.label, t.median_ms, t.mrays_per_s, t.compile_ms, t.kernel
+        );
+    };
+    let variants = if a.methods {
+        method_variants(&caster.scene.prepared)
+    } else {
+        vec![opts.methods]
+    };
+    let mut timings = Vec::new();
+    for m in variants {
+        let o = RenderOptions {
+            methods: m,
+            ..opts.clone()
+        };
+        let label = format!("{}/{}", m.triangle.name(), m.sphere.name());
+        let mut t = time_frames(
+            &gpu.device,
+            &gpu.queue,
+            &mut caster,
+            &scene,
+            &o,
+            runs,
+            &label,
+        )?;
+        if let Some(r) = &reference {
+            t.accuracy = Some(accuracy(
+                &gpu.device,
+                &gpu.queue,
+                &mut caster,
+                &scene,
+                &o,
+                r,
+            )?);
+        }
+        show(&t);
+        timings.push(t);
+    }
+    report["kernels"] = serde_json::to_value(&timings)?;
+    if a.generic {
+        let generic = pinhole::prepare::Prepared::generic(&scene);
+        let mut gcaster = Caster::from_prepared(&gpu.device, &gpu.queue, generic)?;
+        let g = time_frames(
+            &gpu.device,
+            &gpu.queue,
+            &mut gcaster,
+            &scene,
+            &opts,
+            runs,
+            "generic",
+        )?;
+        // The specialised kernel again, right after, so that both see the same machine state.
+        let s = time_frames(
+            &gpu.device,
+            &gpu.queue,
+            &mut caster,
+            &scene,
+            &opts,
+            runs,
+            "specialised",
+        )?;
+        show(&g);
+        show(&s);
+        println!(
+            "specialised/generic   speed ×{:.3}, compile ×{:.3}",
+            s.mrays_per_s / g.mrays_per_s,
+            s.compile_ms / g.compile_ms
+        );
+        report["generic"] = serde_json::to_value(&g)?;
+        report["specialised"] = serde_json::to_value(&s)?;
+    }
+    if let Some(bin) = &a.embree {
+        if a.scene.extension().and_then(|e| e.to_str()) != Some("obj") {
+            bail!("--embree needs an OBJ scene (embree_cast reads OBJ only)");
+        }
+        let depth =
+            std::env::temp_dir().join(format!("pinhole-embree-depth-{}.f32", std::process::id()));
+        let embree_runs = embree(
+            bin,
+            &a.scene,
+            &scene,
+            &opts,
+            a.repeat,
+            a.embree_threads,
+            Some(&depth),
+        )
+        .map_err(|e| anyhow::anyhow!(e))?;
+        // Our own figure again, after Embree, in the same run.
+        let ours = time_frames(
+            &gpu.device,
+            &gpu.queue,
+            &mut caster,
+            &scene,
+            &opts,
+            runs,
+            "pinhole (again)",
+        )?;
+        show(&ours);
+        for r in &embree_runs {
+            println!(
+                "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
+                r.mode,
+                r.median_mrays_per_s,
+                r.mrays_per_s.len(),
+                r.threads,
+                r.build_ms,
+                ours.mrays_per_s / r.median_mrays_per_s
+            );
+        }
+        let bytes =
+            std::fs::read(&depth).with_context(|| format!("reading {}", depth.display()))?;
+        let _ = std::fs::remove_file(&depth);
+        let edepth: Vec<f32> = bytemuck::cast_slice(&bytes).to_vec();
+        let mut o = opts.clone();
+        o.aov = true;
+        let out = caster.render(&gpu.device, &gpu.queue, &scene, &o)?;
+        let gdepth: Vec<f32> = out
+            .readback
+            .aov
+            .as_ref()
+            .expect("aov")
+            .iter()
+            .map(|a| a.t)
+            .collect();
+        let (mismatch, p50, max) = compare_depth(&edepth, &gdepth);
+        println!(
+            "embree as oracle: hit/miss differ on {mismatch} of {} pixels, rel t p50 {p50:.2e} max {max:.2e}",
+            gdepth.len()
+        );
+        report["embree"] = serde_json::to_value(&embree_runs)?;
+        report["pinhole_again"] = serde_json::to_value(&ours)?;
+        report["embree_oracle"] =
+            serde_json::json!({"hit_miss_differ": mismatch, "rel_t_p50": p50, "rel_t_max": max});
+    }
+    gpu.errors.check("benchmarking")?;
+    if let Some(path) = &a.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// The camera after command-line overrides.
@@ -313,6 +540,13 @@ fn info(a: &InfoArgs) -> Result<()> {
 
 fn main() {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Bench(_))
+        && std::env::var_os("MESA_SHADER_CACHE_DISABLE").is_none()
+    {
+        // Compile times are only honest without Mesa's on-disk shader cache. Set before any
+        // thread exists, as set_var requires.
+        unsafe { std::env::set_var("MESA_SHADER_CACHE_DISABLE", "true") };
+    }
     let level = match cli.verbose {
         0 => "warn",
         1 => "info",
@@ -326,6 +560,7 @@ fn main() {
     let result = match &cli.command {
         Command::Render(a) => render(a),
         Command::Info(a) => info(a),
+        Command::Bench(a) => bench(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -85,7 +85,7 @@ pub fn read_exr_channel(path: &Path, channel: &str) -> Result<(usize, usize, Vec
         .channel_data
         .list
         .iter()
-        .find(|c| c.name == Text::from(channel))
+        .find(|c| c.name == *channel)
         .ok_or_else(|| out_err(path, format!("no channel {channel}")))?;
     let values: Vec<f32> = ch.sample_data.values_as_f32().collect();
     Ok((size.0, size.1, values))

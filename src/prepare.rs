@@ -48,6 +48,9 @@ pub struct Prepared {
     pub light_set: LightSet,
     /// Bounds of the scene.
     pub bounds: Aabb,
+    /// Traversal stack entries the kernel needs: the BVH's depth, or the most any BVH may
+    /// need for the generic kernel.
+    pub stack_size: u32,
 }
 
 fn f3(v: DVec3) -> [f32; 3] {
@@ -62,8 +65,19 @@ fn pad(b: Aabb) -> Aabb {
 }
 
 impl Prepared {
-    /// Build the BVH and pack the arrays.
+    /// Build the BVH and pack the arrays, for a kernel specialised to the scene.
     pub fn new(scene: &Scene) -> Prepared {
+        Self::build(scene, false)
+    }
+
+    /// Pack for the generic kernel, which has every primitive kind compiled in: primitive
+    /// references and vertex-normal slots for every scene, and a placeholder element in the
+    /// array of each absent kind. Only for measuring what specialisation buys.
+    pub fn generic(scene: &Scene) -> Prepared {
+        Self::build(scene, true)
+    }
+
+    fn build(scene: &Scene, generic: bool) -> Prepared {
         let bounds: Vec<Aabb> = scene
             .shapes
             .iter()
@@ -76,11 +90,16 @@ impl Prepared {
         let bvh = Bvh::build(&bounds);
         let build_ms = start.elapsed().as_secs_f64() * 1e3;
 
-        let kinds: BTreeSet<Kind> = scene.shapes.iter().map(|s| s.geometry.kind()).collect();
-        let smooth = scene
-            .shapes
-            .iter()
-            .any(|s| matches!(s.geometry, Geometry::Triangle { n: Some(_), .. }));
+        let kinds: BTreeSet<Kind> = if generic {
+            Kind::ALL.into_iter().collect()
+        } else {
+            scene.shapes.iter().map(|s| s.geometry.kind()).collect()
+        };
+        let smooth = generic
+            || scene
+                .shapes
+                .iter()
+                .any(|s| matches!(s.geometry, Geometry::Triangle { n: Some(_), .. }));
         let multi = kinds.len() > 1;
         let mut p = Prepared {
             bvh,
@@ -97,6 +116,12 @@ impl Prepared {
             lights: Vec::new(),
             light_set: LightSet::default(),
             bounds: bounds.iter().fold(Aabb::EMPTY, |a, b| a.union(b)),
+            stack_size: 0,
+        };
+        p.stack_size = if generic {
+            crate::bvh::MAX_DEPTH as u32
+        } else {
+            p.bvh.stats.depth.max(1) as u32
         };
         for &prim in &p.bvh.order {
             let shape = &scene.shapes[prim as usize];
@@ -206,6 +231,20 @@ impl Prepared {
             p.lights.push(g);
         }
         p.light_set.count = p.lights.len() as u32;
+        if generic {
+            p.light_set.directional = true;
+            p.light_set.spot = true;
+            if p.triangles.is_empty() {
+                p.triangles.push(GpuTriangle::default());
+                p.triangle_normals.push(GpuTriangleNormals::default());
+            }
+            if p.spheres.is_empty() {
+                p.spheres.push(GpuSphere::default());
+            }
+            if p.ellipsoids.is_empty() {
+                p.ellipsoids.push(GpuEllipsoid::default());
+            }
+        }
         p
     }
 
@@ -226,6 +265,7 @@ impl Prepared {
             shade,
             lights: self.light_set,
             aov,
+            stack_size: self.stack_size,
         }
     }
 

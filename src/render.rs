@@ -55,7 +55,7 @@ pub struct Rendered {
     pub timing: FrameTiming,
     /// Name of the kernel that cast it.
     pub kernel: String,
-    /// Compile time of that kernel (0 when it was cached).
+    /// Compile time of that kernel, including its first (empty) dispatch.
     pub compile_ms: f64,
 }
 
@@ -134,7 +134,7 @@ impl Caster {
             readback,
             timing,
             kernel: kernel.name.clone(),
-            compile_ms: kernel.compile_ms,
+            compile_ms: *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
         })
     }
 }

@@ -173,6 +173,11 @@ pub struct KernelSpec {
     pub lights: LightSet,
     /// Whether to write t, normal and primitive index per pixel.
     pub aov: bool,
+    /// Entries of the traversal stack: the depth of the scene's BVH (the traversal pushes at
+    /// most one node per level below the root), at most [`crate::bvh::MAX_DEPTH`]. A stack no
+    /// bigger than the tree needs is cheaper on every GPU (and much cheaper on llvmpipe, where
+    /// each invocation zero-fills its stack).
+    pub stack_size: u32,
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
@@ -566,7 +571,11 @@ impl KernelSpec {
 
     fn prelude(&self) -> String {
         let mut s = String::from("\n// ---- generated prelude (src/gpu/kernel.rs) ----\n");
-        let _ = writeln!(s, "const STACK_SIZE: u32 = {}u;", crate::bvh::MAX_DEPTH);
+        let _ = writeln!(
+            s,
+            "const STACK_SIZE: u32 = {}u;",
+            self.stack_size.clamp(1, crate::bvh::MAX_DEPTH as u32)
+        );
         let _ = writeln!(
             s,
             "// No hit: larger than any distance; WGSL has no infinity literal."
@@ -720,6 +729,7 @@ mod tests {
                 spot: false,
             },
             aov: false,
+            stack_size: 20,
         }
     }
 
@@ -791,28 +801,42 @@ mod tests {
         validate(MODULES[0].1).unwrap();
     }
 
+    /// The source without comments, so that checks look at code only.
+    fn code(spec: &KernelSpec) -> String {
+        spec.source()
+            .unwrap()
+            .lines()
+            .map(|l| l.split("//").next().unwrap_or(""))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
     #[test]
     fn kernels_hold_only_what_the_scene_needs() {
-        let tri = spec(&[Kind::Triangle]).source().unwrap();
-        assert!(
-            !tri.contains("fn sphere_intersect")
-                && !tri.contains("prim_refs")
-                && !tri.contains("switch r")
-        );
-        assert!(!tri.contains("aov[") && !tri.contains("triangle_normals"));
-        assert!(
-            !tri.contains("cost"),
-            "no cost counters outside the cost view"
-        );
-        let mixed = spec(&[Kind::Triangle, Kind::Sphere]).source().unwrap();
+        let tri = code(&spec(&[Kind::Triangle]));
+        for absent in [
+            "sphere",
+            "ellipsoid",
+            "prim_refs",
+            "switch r >>",
+            "aov",
+            "triangle_normals",
+            "cost +=",
+        ] {
+            assert!(
+                !tri.contains(absent),
+                "a triangles-only kernel contains `{absent}`"
+            );
+        }
+        let mixed = code(&spec(&[Kind::Triangle, Kind::Sphere]));
         assert!(mixed.contains("fn sphere_intersect") && mixed.contains("prim_refs"));
         assert!(!mixed.contains("ellipsoid"));
         let mut no_lights = spec(&[Kind::Sphere]);
         no_lights.lights = LightSet::default();
-        assert!(!no_lights.source().unwrap().contains("lights["));
+        assert!(!code(&no_lights).contains("lights["));
         let mut cost = spec(&[Kind::Sphere]);
         cost.shade = ShadeMode::Cost;
-        let src = cost.source().unwrap();
+        let src = code(&cost);
         assert!(src.contains("cost += 1u") && !src.contains("materials"));
     }
 

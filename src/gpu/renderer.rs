@@ -34,12 +34,12 @@ pub struct GpuScene {
 
 fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<(), GpuError> {
     let limits = device.limits();
-    if bytes > limits.max_storage_buffer_binding_size as u64 {
+    if bytes > limits.max_storage_buffer_binding_size {
         return Err(GpuError::TooLarge {
             what: what.into(),
             need: bytes,
             limit_name: "max_storage_buffer_binding_size",
-            limit: limits.max_storage_buffer_binding_size as u64,
+            limit: limits.max_storage_buffer_binding_size,
         });
     }
     if bytes > limits.max_buffer_size {
@@ -267,8 +267,10 @@ pub struct Kernel {
     pub name: String,
     /// Its WGSL source.
     pub source: String,
-    /// Wall time to create the shader module and pipeline (the driver's compile).
-    pub compile_ms: f64,
+    /// Wall time to create the shader module and pipeline and run its first, empty dispatch
+    /// (drivers such as llvmpipe compile on first use).
+    pub compile_ms: std::sync::Mutex<f64>,
+    warmed: std::sync::atomic::AtomicBool,
     bindings: Vec<Binding>,
     layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
@@ -506,7 +508,8 @@ impl Renderer {
             spec: spec.clone(),
             name,
             source,
-            compile_ms: start.elapsed().as_secs_f64() * 1e3,
+            compile_ms: std::sync::Mutex::new(start.elapsed().as_secs_f64() * 1e3),
+            warmed: false.into(),
             bindings,
             layout,
             pipeline,
@@ -603,7 +606,9 @@ impl Renderer {
         queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
 
         let edge = params.tile.max(8);
-        let mut tiles = Vec::new();
+        // Record 0 is an empty tile: the first dispatch of a new kernel runs on it, untimed, so
+        // that a driver's compile-on-first-use does not count as casting time.
+        let mut tiles = vec![GpuTile::default()];
         for y in (0..target.height).step_by(edge as usize) {
             for x in (0..target.width).step_by(edge as usize) {
                 tiles.push(GpuTile {
@@ -612,17 +617,17 @@ impl Renderer {
                 });
             }
         }
-        let n = tiles.len() as u32;
-        if n > self.tile_capacity {
-            self.tiles = Self::tile_buffer(device, n);
-            self.tile_capacity = n;
+        let n = tiles.len() as u32 - 1;
+        if n + 1 > self.tile_capacity {
+            self.tiles = Self::tile_buffer(device, n + 1);
+            self.tile_capacity = n + 1;
         }
         if let Some(ts) = &self.timestamps
             && ts.capacity < 2 * n
         {
             self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
         }
-        let mut records = vec![0u8; (TILE_STRIDE * n as u64) as usize];
+        let mut records = vec![0u8; (TILE_STRIDE * (n as u64 + 1)) as usize];
         for (i, t) in tiles.iter().enumerate() {
             let at = i * TILE_STRIDE as usize;
             records[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
@@ -631,8 +636,25 @@ impl Renderer {
         let bind_group = self.bind_group(device, &kernel, scene, Some(target), None)?;
 
         let (wx, wy) = Entry::Cast.workgroup();
+        if !kernel
+            .warmed
+            .swap(true, std::sync::atomic::Ordering::Relaxed)
+        {
+            let start = Instant::now();
+            let mut enc = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&kernel.pipeline);
+                pass.set_bind_group(0, &bind_group, &[0]);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+            queue.submit([enc.finish()]);
+            wait(device, "compiling the kernel")?;
+            *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()) +=
+                start.elapsed().as_secs_f64() * 1e3;
+        }
         let start = Instant::now();
-        for (i, t) in tiles.iter().enumerate() {
+        for (i, t) in tiles.iter().enumerate().skip(1).map(|(i, t)| (i - 1, t)) {
             let mut enc = device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -646,10 +668,10 @@ impl Renderer {
                     }),
                 });
                 pass.set_pipeline(&kernel.pipeline);
-                pass.set_bind_group(0, &bind_group, &[(i as u64 * TILE_STRIDE) as u32]);
+                pass.set_bind_group(0, &bind_group, &[((i as u64 + 1) * TILE_STRIDE) as u32]);
                 pass.dispatch_workgroups(t.size[0].div_ceil(wx), t.size[1].div_ceil(wy), 1);
             }
-            if i + 1 == tiles.len()
+            if i as u32 + 1 == n
                 && let Some(ts) = &self.timestamps
             {
                 enc.resolve_query_set(&ts.set, 0..2 * n, &ts.resolve, 0);

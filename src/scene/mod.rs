@@ -78,7 +78,7 @@ impl Camera {
             .try_normalize()
             .ok_or("camera view direction is zero")?;
         let cross = t.cross(up);
-        if !(cross.length() > 1e-9 * up.length()) {
+        if cross.length().is_nan() || cross.length() <= 1e-9 * up.length() {
             return Err("camera up vector is zero or parallel to the view direction".into());
         }
         let right = cross.normalize();

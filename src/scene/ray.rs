@@ -4,7 +4,8 @@
 //! A command is `#keyword` followed by whitespace-separated arguments, like the course parser's
 //! `fscanf`. Group matrices are row-major and act on column vectors. `#ray_file` declares a
 //! sub-scene with its own materials and vertices; `#ray_file_instance` places its shapes into the
-//! current group. The camera's height angle is the full vertical angle in radians.
+//! current group. The camera's height angle is the full vertical angle in radians. `//` starts a
+//! comment that runs to the end of the line.
 
 use super::tokens::{Token, Tokens, shorten};
 use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape};
@@ -80,7 +81,8 @@ struct Parser<'a, 's> {
 impl<'a, 's> Parser<'a, 's> {
     fn new(path: &Path, text: &'a str, scene: &'s mut Scene, top: bool) -> Self {
         Parser {
-            t: Tokens::new(path, text, None),
+            // `//` comments: the 2016 UVA and 2025 JHU format pages allow them.
+            t: Tokens::new(path, text, Some("//")),
             scene,
             top,
             materials: Vec::new(),

@@ -23,13 +23,13 @@ pub struct Tokens<'a> {
     text: &'a str,
     pos: usize,
     line: usize,
-    /// Character that starts a comment running to the end of the line, if the format has one.
-    comment: Option<char>,
+    /// What starts a comment running to the end of the line, if the format has comments.
+    comment: Option<&'static str>,
 }
 
 impl<'a> Tokens<'a> {
     /// Tokenize `text`, which was read from `path`. `comment` starts a comment to the end of the line.
-    pub fn new(path: &Path, text: &'a str, comment: Option<char>) -> Self {
+    pub fn new(path: &Path, text: &'a str, comment: Option<&'static str>) -> Self {
         Tokens {
             path: path.to_path_buf(),
             text,
@@ -69,7 +69,10 @@ impl<'a> Tokens<'a> {
                 self.pos += 1;
             } else if c.is_ascii_whitespace() {
                 self.pos += 1;
-            } else if self.comment.is_some_and(|cc| c == cc as u8) {
+            } else if self
+                .comment
+                .is_some_and(|cc| bytes[self.pos..].starts_with(cc.as_bytes()))
+            {
                 while self.pos < bytes.len() && bytes[self.pos] != b'\n' {
                     self.pos += 1;
                 }
@@ -86,9 +89,15 @@ impl<'a> Tokens<'a> {
             return None;
         }
         let rest = &self.text[self.pos..];
-        let end = rest
+        let mut end = rest
             .find(|c: char| c.is_ascii_whitespace())
             .unwrap_or(rest.len());
+        if let Some(c) = self.comment
+            && let Some(at) = rest[..end].find(c)
+        {
+            // A comment may start inside a word (`1.0#x`): the word ends there.
+            end = at.max(1);
+        }
         Some(Token {
             text: &rest[..end],
             line: self.line,
@@ -202,7 +211,7 @@ mod tests {
     #[test]
     fn tokens_carry_their_lines() {
         let text = "a 1\n\n  b\t2.5 # comment 3\r\nc";
-        let mut t = Tokens::new(Path::new("x"), text, Some('#'));
+        let mut t = Tokens::new(Path::new("x"), text, Some("#"));
         let words: Vec<(String, usize)> = std::iter::from_fn(|| t.next())
             .map(|t| (t.text.to_string(), t.line))
             .collect();

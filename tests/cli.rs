@@ -1,0 +1,226 @@
+//! The `pinhole` binary end to end: outputs, statistics, errors and exit codes.
+
+mod common;
+
+use common::*;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn pinhole() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pinhole"));
+    let xdg = std::env::temp_dir().join(format!("pinhole-xdg-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&xdg).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    c.env("XDG_RUNTIME_DIR", xdg);
+    c
+}
+
+fn outdir(name: &str) -> PathBuf {
+    let d = root().join("target").join("cli-test").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn render_writes_png_aovs_and_stats() {
+    let dir = outdir("render");
+    let png = dir.join("snowman.png");
+    let out = pinhole()
+        .args([
+            "render",
+            scene_file("ray/snowman.ray").to_str().unwrap(),
+            "-o",
+        ])
+        .arg(&png)
+        .args(["--size", "160x120", "--aov-dir"])
+        .arg(dir.join("aov"))
+        .arg("--stats")
+        .arg(dir.join("stats.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (160, 120));
+
+    let stats: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("stats.json")).unwrap()).unwrap();
+    for key in [
+        "width",
+        "height",
+        "rays",
+        "hits",
+        "primitives",
+        "bvh_nodes",
+        "bvh_depth",
+        "bvh_build_ms",
+        "gpu_ms",
+        "gpu_time_source",
+        "mrays_per_s",
+        "adapter",
+        "kernel",
+    ] {
+        assert!(
+            stats.get(key).is_some_and(|v| !v.is_null()),
+            "stats lack {key}: {stats}"
+        );
+    }
+    assert_eq!(stats["rays"], 160 * 120);
+    assert_eq!(stats["primitives"], 8);
+    let hits = stats["hits"].as_u64().unwrap();
+    assert!(hits > 0 && hits < 160 * 120, "some pixels show sky: {hits}");
+    assert!(stats["gpu_ms"].as_f64().unwrap() > 0.0);
+
+    let (w, h, depth) = pinhole::output::read_exr_channel(&dir.join("aov/depth.exr"), "Z").unwrap();
+    assert_eq!((w, h), (160, 120));
+    let (_, _, prim) =
+        pinhole::output::read_exr_channel(&dir.join("aov/primitive.exr"), "Y").unwrap();
+    let (_, _, nx) = pinhole::output::read_exr_channel(&dir.join("aov/normal.exr"), "R").unwrap();
+    assert_eq!(nx.len(), depth.len());
+    let mut finite = 0;
+    for (d, p) in depth.iter().zip(&prim) {
+        if d.is_finite() {
+            finite += 1;
+            assert!(*p >= 0.0 && *p < 8.0, "a hit has a primitive index");
+        } else {
+            assert_eq!(*d, f32::INFINITY, "misses are +inf");
+            assert_eq!(*p, -1.0, "misses have primitive -1");
+        }
+    }
+    assert_eq!(finite as u64, hits);
+    // The top row looks over the snowman into the sky.
+    assert!(!depth[0].is_finite());
+}
+
+#[test]
+fn camera_flags_override_the_scene_camera() {
+    let dir = outdir("camera");
+    let run = |extra: &[&str]| {
+        let png = dir.join("c.png");
+        let out = pinhole()
+            .args([
+                "render",
+                scene_file("ray/snowman.ray").to_str().unwrap(),
+                "--size",
+                "64x48",
+                "-o",
+            ])
+            .arg(&png)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        image::open(&png).unwrap().to_rgba8().into_raw()
+    };
+    let a = run(&[]);
+    let b = run(&[
+        "--eye",
+        "0,2.6,10.5",
+        "--look-at",
+        "0,2.54,9.5",
+        "--up",
+        "0,1,0",
+        "--fov",
+        "35.524",
+    ]);
+    let c = run(&["--eye", "5,1,5", "--look-at", "0,1,0"]);
+    // The same camera spelled on the command line (0.62 rad = 35.5234°) gives nearly the same image.
+    let differ = a.chunks(4).zip(b.chunks(4)).filter(|(x, y)| x != y).count();
+    assert!(differ < 64 * 48 / 50, "{differ} pixels differ");
+    assert_ne!(a, c);
+}
+
+#[test]
+fn bad_scene_exits_non_zero_naming_file_and_line() {
+    let dir = outdir("bad");
+    let bad = dir.join("bad.ray");
+    std::fs::write(&bad, "#material_num 1\n#shape_sphere 0 0 0 0 1\n").unwrap();
+    let out = pinhole()
+        .args(["render"])
+        .arg(&bad)
+        .arg("-o")
+        .arg(dir.join("x.png"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.ray:2") && err.contains("material index 0 out of range"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!dir.join("x.png").exists());
+}
+
+#[test]
+fn bad_arguments_are_rejected_by_the_parser() {
+    for args in [
+        vec!["render", "x.ray", "--size", "0x10"],
+        vec!["render", "x.ray", "--eye", "1,2"],
+        vec!["render", "x.ray", "--shade", "sparkly"],
+    ] {
+        let out = pinhole().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+    }
+    let out = pinhole()
+        .args([
+            "render",
+            scene_file("ray/snowman.ray").to_str().unwrap(),
+            "--fov",
+            "200",
+            "-o",
+            "/dev/null",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("field of view"));
+}
+
+#[test]
+fn info_describes_the_scene() {
+    let out = pinhole()
+        .args([
+            "info",
+            scene_file("ray/snowman.ray").to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["primitives"], 8);
+    assert_eq!(v["kinds"]["sphere"], 5);
+    assert!(v["bvh"]["nodes"].as_u64().unwrap() >= 1);
+    assert!(
+        v["kernel"]
+            .as_str()
+            .unwrap()
+            .starts_with("triangles+spheres+ellipsoids")
+    );
+    let text = pinhole()
+        .args(["info", scene_file("ray/snowman.ray").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("SAH cost") && text.contains("gpu bytes"),
+        "{text}"
+    );
+}

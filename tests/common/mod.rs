@@ -1,0 +1,152 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)] // each test binary uses its own subset
+
+use pinhole::gpu::Gpu;
+use pinhole::reference::{self, Agreement};
+use pinhole::render::{Caster, RenderOptions};
+use pinhole::scene::Scene;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A file under `../shared/`, or `None` after saying plainly that the test is skipped.
+///
+/// A clone without `../shared` still passes its tests; CI has the folder, so there these run.
+pub fn shared(rel: &str) -> Option<PathBuf> {
+    let p = root().join("..").join("shared").join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!(
+            "SKIPPED: {} is absent (tests that read ../shared run where it exists, as in CI)",
+            p.display()
+        );
+        None
+    }
+}
+
+/// A file under `scenes/`.
+pub fn scene_file(rel: &str) -> PathBuf {
+    root().join("scenes").join(rel)
+}
+
+/// The one device every GPU test shares, as the command line and the viewer would create it.
+///
+/// No adapter is a failure, not a skip: the tests are meant to run on lavapipe at least.
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| {
+        quiet_lavapipe();
+        Gpu::new().unwrap_or_else(|e| panic!("{e}"))
+    })
+}
+
+/// Lavapipe complains about a missing XDG_RUNTIME_DIR on every start; give it a private one.
+fn quiet_lavapipe() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let dir = std::env::temp_dir().join(format!("pinhole-xdg-{}", std::process::id()));
+        let _ = std::fs::create_dir_all(&dir);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+        }
+        // SAFETY: called once, from the first test to need the GPU, before wgpu starts threads.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+    }
+}
+
+/// Render `scene` on the GPU with AOVs and in f64 on the CPU with the same camera; compare.
+pub fn gpu_vs_cpu(scene: &Scene, opts: &RenderOptions) -> Agreement {
+    let g = gpu();
+    let mut caster = Caster::new(&g.device, &g.queue, scene).unwrap_or_else(|e| panic!("{e}"));
+    let mut o = opts.clone();
+    o.aov = true;
+    let out = caster
+        .render(&g.device, &g.queue, scene, &o)
+        .unwrap_or_else(|e| panic!("{e}"));
+    g.errors
+        .check("test render")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let camera = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
+    let reference = reference::render(scene, &caster.scene.prepared.bvh, &camera);
+    let rb = out.readback;
+    reference::compare(
+        rb.aov.as_deref().unwrap(),
+        rb.prim_ids.as_deref().unwrap(),
+        &reference,
+    )
+}
+
+/// Assert the agreement the issue asks for: hit/miss and primitive equal on at least
+/// `min_agree` of the pixels, median relative t error at most `max_p50`.
+pub fn assert_agrees(name: &str, a: &Agreement, min_agree: f64, max_p50: f64) {
+    eprintln!("{name}: {a:?}");
+    assert!(
+        a.agree_fraction >= min_agree,
+        "{name}: only {:.5}% of pixels agree with the f64 reference (need {:.3}%): {a:?}",
+        a.agree_fraction * 100.0,
+        min_agree * 100.0
+    );
+    assert!(
+        a.rel_t_p50 <= max_p50,
+        "{name}: median relative t error {:.3e} > {max_p50:.0e}",
+        a.rel_t_p50
+    );
+}
+
+/// Compare two rgba8 images: the fraction of pixels whose largest channel difference exceeds
+/// `tolerance` (0..255). On failure of `max_bad_fraction`, writes `<name>-actual.png` and
+/// `<name>-diff.png` into the target directory and panics naming them.
+pub fn assert_images_close(
+    name: &str,
+    actual: &[u8],
+    expected: &[u8],
+    width: u32,
+    height: u32,
+    tolerance: u8,
+    max_bad_fraction: f64,
+) {
+    assert_eq!(actual.len(), expected.len(), "{name}: image sizes differ");
+    let mut bad = 0usize;
+    let mut diff = vec![0u8; actual.len()];
+    for (i, (a, e)) in actual.chunks(4).zip(expected.chunks(4)).enumerate() {
+        let d = a
+            .iter()
+            .zip(e)
+            .take(3)
+            .map(|(x, y)| x.abs_diff(*y))
+            .max()
+            .unwrap_or(0);
+        if d > tolerance {
+            bad += 1;
+        }
+        let v = d.saturating_mul(4);
+        diff[i * 4..i * 4 + 4].copy_from_slice(&[v, v, v, 255]);
+    }
+    let frac = bad as f64 / (width as f64 * height as f64);
+    if frac > max_bad_fraction {
+        let dir = root().join("target").join("test-images");
+        std::fs::create_dir_all(&dir).unwrap();
+        let a = dir.join(format!("{name}-actual.png"));
+        let d = dir.join(format!("{name}-diff.png"));
+        pinhole::output::write_png(&a, width, height, actual).unwrap();
+        pinhole::output::write_png(&d, width, height, &diff).unwrap();
+        panic!(
+            "{name}: {:.3}% of pixels differ by more than {tolerance}/255 (allowed {:.3}%); wrote {} and {}",
+            frac * 100.0,
+            max_bad_fraction * 100.0,
+            a.display(),
+            d.display()
+        );
+    }
+}
+
+/// Load a scene or fail the test with the loader's message.
+pub fn load(path: &Path) -> Scene {
+    Scene::load(path).unwrap_or_else(|e| panic!("{e}"))
+}

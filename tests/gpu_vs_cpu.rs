@@ -1,0 +1,152 @@
+//! The GPU kernel against the f64 CPU reference, pixel by pixel: the same hit or miss and the
+//! same primitive on at least 99.99 % of pixels, median relative t error at most 1e-6.
+
+mod common;
+
+use common::*;
+use pinhole::render::RenderOptions;
+
+const AGREE: f64 = 0.9999;
+const T_P50: f64 = 1e-6;
+
+fn opts(width: u32, height: u32) -> RenderOptions {
+    RenderOptions {
+        width,
+        height,
+        ..Default::default()
+    }
+}
+
+fn check(name: &str, path: &std::path::Path, width: u32, height: u32) {
+    let scene = load(path);
+    let a = gpu_vs_cpu(&scene, &opts(width, height));
+    assert_agrees(name, &a, AGREE, T_P50);
+}
+
+#[test]
+fn ray_test_scene_with_ellipsoid() {
+    let Some(p) = shared("scenes/ray/test.ray") else {
+        return;
+    };
+    check("test.ray", &p, 400, 300);
+}
+
+#[test]
+fn ray_sphere_and_square() {
+    for name in ["sphere.ray", "square.ray"] {
+        let Some(p) = shared(&format!("scenes/ray/{name}")) else {
+            return;
+        };
+        check(name, &p, 320, 240);
+    }
+}
+
+#[test]
+fn ray_dog_with_large_coordinates() {
+    let Some(p) = shared("scenes/ray/dog.ray") else {
+        return;
+    };
+    check("dog.ray", &p, 400, 300);
+}
+
+#[test]
+fn stanford_bunny() {
+    let Some(p) = shared("scenes/meshes/stanford-bunny.obj") else {
+        return;
+    };
+    check("bunny", &p, 640, 480);
+}
+
+#[test]
+fn own_ray_scene_with_groups_includes_and_ellipsoid() {
+    check("snowman.ray", &scene_file("ray/snowman.ray"), 400, 300);
+}
+
+#[test]
+fn cornell_box_obj_with_mtl() {
+    check(
+        "cornell",
+        &scene_file("meshes/CornellBox-Original.obj"),
+        320,
+        320,
+    );
+}
+
+#[test]
+fn spot_obj_from_an_oblique_camera() {
+    let scene = load(&scene_file("meshes/spot.obj"));
+    let mut o = opts(320, 240);
+    o.camera = Some(
+        pinhole::scene::Camera::look_at(
+            glam::DVec3::new(1.7, 1.1, -1.3),
+            glam::DVec3::new(0.0, 0.3, 0.2),
+            glam::DVec3::Y,
+            35f64.to_radians(),
+        )
+        .unwrap(),
+    );
+    assert_agrees("spot", &gpu_vs_cpu(&scene, &o), AGREE, T_P50);
+}
+
+/// Tiles change nothing: the same image in one dispatch and in many small ones.
+#[test]
+fn tiled_and_untiled_renders_are_identical() {
+    let scene = load(&scene_file("ray/snowman.ray"));
+    let g = gpu();
+    let mut caster = pinhole::render::Caster::new(&g.device, &g.queue, &scene).unwrap();
+    let mut o = opts(200, 150);
+    o.aov = true;
+    let one = caster.render(&g.device, &g.queue, &scene, &o).unwrap();
+    o.tile = 24;
+    let many = caster.render(&g.device, &g.queue, &scene, &o).unwrap();
+    assert_eq!(one.timing.tiles, 1);
+    assert_eq!(many.timing.tiles, 9 * 7);
+    assert_eq!(one.readback.rgba, many.readback.rgba);
+    assert_eq!(one.readback.prim_ids, many.readback.prim_ids);
+}
+
+/// The debug views run and show what they claim.
+#[test]
+fn shade_modes() {
+    use pinhole::gpu::kernel::ShadeMode;
+    let scene = load(&scene_file("ray/snowman.ray"));
+    let g = gpu();
+    let mut caster = pinhole::render::Caster::new(&g.device, &g.queue, &scene).unwrap();
+    let mut images = Vec::new();
+    for shade in ShadeMode::ALL {
+        let mut o = opts(64, 48);
+        o.shade = shade;
+        o.aov = true;
+        let out = caster.render(&g.device, &g.queue, &scene, &o).unwrap();
+        let rb = out.readback;
+        let ids = rb.prim_ids.unwrap();
+        let aov = rb.aov.unwrap();
+        // Every pixel of this scene hits the ground or a snowball, except the sky.
+        let px = |i: usize| &rb.rgba[i * 4..i * 4 + 3];
+        for (i, id) in ids.iter().enumerate() {
+            if *id == u32::MAX {
+                assert!(!aov[i].t.is_finite(), "a miss has depth +inf");
+                if shade == ShadeMode::Shaded {
+                    assert_eq!(px(i), [140, 173, 217], "misses show the background");
+                }
+            } else if shade == ShadeMode::Normal {
+                for (c, n) in aov[i].normal.iter().enumerate() {
+                    let want = ((n * 0.5 + 0.5) * 255.0).round();
+                    assert!((px(i)[c] as f32 - want).abs() <= 1.0, "normal view at {i}");
+                }
+            }
+        }
+        images.push(rb.rgba);
+    }
+    for i in 0..images.len() {
+        for j in i + 1..images.len() {
+            assert_ne!(
+                images[i],
+                images[j],
+                "views {:?} and {:?} look the same",
+                ShadeMode::ALL[i],
+                ShadeMode::ALL[j]
+            );
+        }
+    }
+}

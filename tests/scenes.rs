@@ -1,0 +1,373 @@
+//! Scene readers, without a GPU: what the real files hold, and errors that name file and line.
+
+mod common;
+
+use common::*;
+use pinhole::bvh::Bvh;
+use pinhole::scene::{Geometry, Kind, Light, Scene};
+use std::path::Path;
+
+fn kinds(s: &Scene) -> Vec<(Kind, usize)> {
+    s.kind_counts()
+}
+
+#[test]
+fn ray_test_scene_has_an_ellipsoid_and_a_rotated_square() {
+    let Some(p) = shared("scenes/ray/test.ray") else {
+        return;
+    };
+    let s = load(&p);
+    assert_eq!(kinds(&s), vec![(Kind::Triangle, 2), (Kind::Ellipsoid, 1)]);
+    assert!(s.camera_from_file);
+    assert!((s.camera.fov_y - 0.523).abs() < 1e-12);
+    assert_eq!(s.lights.len(), 1);
+    assert!(matches!(s.lights[0], Light::Directional { .. }));
+    let Geometry::Ellipsoid { to_world } = &s.shapes[0].geometry else {
+        panic!()
+    };
+    assert!((to_world.translation - glam::DVec3::new(0.0, 2.5, 0.0)).length() < 1e-12);
+    // The square, rotated 45° about y and scaled by √2: its corners lie at distance 4 on the axes.
+    let b = s.bounds();
+    assert!(
+        (b.max.x - 4.0).abs() < 1e-9 && (b.min.z + 4.0).abs() < 1e-9,
+        "{b:?}"
+    );
+    // Materials come from the included files: the sphere's and the square's.
+    assert_ne!(s.shapes[0].material, s.shapes[1].material);
+}
+
+#[test]
+fn ray_dog_has_its_groups_and_large_coordinates() {
+    let Some(p) = shared("scenes/ray/dog.ray") else {
+        return;
+    };
+    let s = load(&p);
+    assert_eq!(kinds(&s), vec![(Kind::Triangle, 3220)]);
+    let b = s.bounds();
+    assert!(b.diagonal().max_element() > 5e4, "{b:?}");
+    assert!(
+        s.shapes
+            .iter()
+            .all(|x| matches!(x.geometry, Geometry::Triangle { n: Some(_), .. }))
+    );
+}
+
+#[test]
+fn own_snowman_scene() {
+    let s = load(&scene_file("ray/snowman.ray"));
+    assert_eq!(
+        kinds(&s),
+        vec![(Kind::Triangle, 2), (Kind::Sphere, 5), (Kind::Ellipsoid, 1)]
+    );
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+}
+
+#[test]
+fn bunny_obj() {
+    let Some(p) = shared("scenes/meshes/stanford-bunny.obj") else {
+        return;
+    };
+    let s = load(&p);
+    assert_eq!(kinds(&s), vec![(Kind::Triangle, 69_451)]);
+    assert!(!s.camera_from_file);
+    check_bvh(&s);
+}
+
+#[test]
+fn cornell_box_finds_its_mtl_beside_the_obj() {
+    let s = load(&scene_file("meshes/CornellBox-Original.obj"));
+    assert_eq!(kinds(&s), vec![(Kind::Triangle, 36)]);
+    assert!(
+        s.materials
+            .iter()
+            .any(|m| m.name == "leftWall" && (m.diffuse.x - 0.63).abs() < 1e-9)
+    );
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.message.contains("beside the OBJ file")),
+        "{:?}",
+        s.warnings
+    );
+}
+
+/// BVH invariants on a real mesh: every primitive in exactly one leaf, children inside parents,
+/// the depth within the traversal stack.
+fn check_bvh(s: &Scene) {
+    let bounds: Vec<_> = s.shapes.iter().map(|x| x.geometry.bounds()).collect();
+    let bvh = Bvh::build(&bounds);
+    let mut seen = vec![false; bounds.len()];
+    for &p in &bvh.order {
+        assert!(!seen[p as usize], "primitive {p} in two leaves");
+        seen[p as usize] = true;
+    }
+    assert!(seen.iter().all(|&x| x));
+    fn walk(n: &pinhole::bvh::BuildNode, bvh: &Bvh, bounds: &[pinhole::geom::Aabb]) {
+        match &n.content {
+            pinhole::bvh::BuildContent::Leaf { first, count } => {
+                for slot in *first..first + count {
+                    assert!(
+                        n.bounds
+                            .contains(&bounds[bvh.order[slot as usize] as usize])
+                    );
+                }
+            }
+            pinhole::bvh::BuildContent::Interior { children, .. } => {
+                for c in children.iter() {
+                    assert!(n.bounds.contains(&c.bounds));
+                    walk(c, bvh, bounds);
+                }
+            }
+        }
+    }
+    walk(&bvh.root, &bvh, &bounds);
+    assert!(bvh.stats.depth <= pinhole::bvh::MAX_DEPTH);
+}
+
+#[test]
+fn bvh_invariants_on_the_meshes_in_scenes() {
+    for m in [
+        "spot.obj",
+        "odedstein-torus.obj",
+        "cube.obj",
+        "CornellBox-Original.obj",
+    ] {
+        check_bvh(&load(&scene_file(&format!("meshes/{m}"))));
+    }
+}
+
+/// Write `files` into a fresh temporary directory and load the first.
+fn load_text(files: &[(&str, &str)]) -> Result<Scene, String> {
+    let dir = tempdir();
+    for (name, text) in files {
+        let p = dir.join(name);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).unwrap();
+        }
+        std::fs::write(p, text).unwrap();
+    }
+    Scene::load(&dir.join(files[0].0)).map_err(|e| e.to_string())
+}
+
+fn tempdir() -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let d = std::env::temp_dir().join(format!(
+        "pinhole-scenes-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const MATERIAL: &str = "#material 0 0 0  0.1 0.1 0.1  0.5 0.5 0.5  0 0 0 1  0 0 0  1  -1 !!\n";
+
+/// Files to write (the first is loaded), and what the error must name.
+type ErrorCase<'a> = (&'a [(&'a str, &'a str)], &'a str, &'a str);
+
+#[test]
+fn ray_errors_name_file_and_line() {
+    let cases: &[ErrorCase] = &[
+        (
+            &[(
+                "a.ray",
+                &format!(
+                    "{MATERIAL}#group_begin 1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n#shape_sphere 0 0 0 0 1\n"
+                ),
+            )],
+            "a.ray:2",
+            "never closed",
+        ),
+        (
+            &[
+                ("a.ray", "#ray_file_num 1\n#ray_file b.ray\n"),
+                ("b.ray", "#ray_file_num 1\n#ray_file a.ray\n"),
+            ],
+            "b.ray:2",
+            "include cycle",
+        ),
+        (
+            &[("a.ray", "#ray_file_num 1\n#ray_file missing.ray\n")],
+            "a.ray:2",
+            "no such file",
+        ),
+        (
+            &[("a.ray", &format!("{MATERIAL}#shape_sphere 3 0 0 0 1\n"))],
+            "a.ray:2",
+            "material index 3",
+        ),
+        (
+            &[("a.ray", &format!("{MATERIAL}#shape_sphere 0 0 0 0 -1\n"))],
+            "a.ray:2",
+            "not positive",
+        ),
+        (
+            &[(
+                "a.ray",
+                &format!(
+                    "{MATERIAL}#vertex_num 1\n#vertex 0 0 0 0 1 0 0 0\n#shape_triangle 0 0 0 5\n"
+                ),
+            )],
+            "a.ray:4",
+            "vertex index 5",
+        ),
+        (
+            &[("a.ray", &format!("{MATERIAL}\n#shape_sphere 0 0 0 nan 1\n"))],
+            "a.ray:3",
+            "not finite",
+        ),
+        (
+            &[("a.ray", "#camera 0 0 0  0 0 0  0 1 0  0.5\n")],
+            "a.ray:1",
+            "view direction is zero",
+        ),
+        (
+            &[("a.ray", "#group_end\n")],
+            "a.ray:1",
+            "without a matching",
+        ),
+        (
+            &[("a.ray", "#vertex_num 99999999999\n")],
+            "a.ray:1",
+            "more than this file can hold",
+        ),
+        (
+            &[("a.ray", "sphere 1 2 3\n")],
+            "a.ray:1",
+            "expected a `#` command",
+        ),
+        (
+            &[("a.ray", "#shape_sphere 0 0 0\n")],
+            "a.ray:1",
+            "material index 0 out of range",
+        ),
+        (&[("a.ray", "")], "a.ray", "empty"),
+        (
+            &[(
+                "a.ray",
+                &format!(
+                    "{MATERIAL}#group_begin 1 0 0 0 0 1 0 0 0 0 0 0 0 0 0 1 #shape_sphere 0 0 0 0 1 #group_end\n"
+                ),
+            )],
+            "a.ray:2",
+            "singular",
+        ),
+    ];
+    for (files, loc, msg) in cases {
+        let e = load_text(files).expect_err(files[0].1);
+        assert!(
+            e.contains(loc) && e.contains(msg),
+            "expected `{loc}` and `{msg}` in: {e}"
+        );
+    }
+}
+
+#[test]
+fn ray_unknown_and_unsupported_directives_warn_with_their_line() {
+    let s = load_text(&[("a.ray", &format!("{MATERIAL}#shape_sphere 0 0 0 0 1\n#frobnicate 1 2 3\n#texture_num 1\n#texture wood.bmp\n"))]).unwrap();
+    let w: Vec<String> = s.warnings.iter().map(|w| w.to_string()).collect();
+    assert!(
+        w.iter()
+            .any(|w| w.contains("a.ray:3") && w.contains("#frobnicate")),
+        "{w:?}"
+    );
+    assert!(
+        w.iter()
+            .any(|w| w.contains("a.ray:5") && w.contains("textures are not supported")),
+        "{w:?}"
+    );
+    assert_eq!(s.shapes.len(), 1);
+}
+
+#[test]
+fn ray_comments_and_crlf() {
+    let s = load_text(&[(
+        "a.ray",
+        &format!("// a comment\r\n{MATERIAL}#shape_sphere 0 0 0 0 1 // trailing\r\n"),
+    )])
+    .unwrap();
+    assert_eq!(s.shapes.len(), 1);
+}
+
+#[test]
+fn obj_errors_name_file_and_line() {
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "v 0 0 0\nv 1 0 0\nf 1 2 3\n",
+            "a.obj:3",
+            "index 3 out of range",
+        ),
+        (
+            "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n",
+            "a.obj:2",
+            "not a finite number",
+        ),
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n",
+            "a.obj:4",
+            "needs at least 3",
+        ),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "a.obj:4", "index 0"),
+        ("v 0 0\n", "a.obj:1", "expected 3"),
+        ("# nothing\n", "a.obj", "no faces"),
+    ];
+    for (text, loc, msg) in cases {
+        let e = load_text(&[("a.obj", text)]).expect_err(text);
+        assert!(
+            e.contains(loc) && e.contains(msg),
+            "expected `{loc}` and `{msg}` in: {e}"
+        );
+    }
+}
+
+#[test]
+fn obj_unsupported_directives_warn_once_each() {
+    let s = load_text(&[(
+        "a.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\nl 2 3\ncurv 0 1 1 2\nf 1 2 3\nusemtl nothing\n",
+    )])
+    .unwrap();
+    let w: Vec<String> = s.warnings.iter().map(|w| w.to_string()).collect();
+    assert!(
+        w.iter()
+            .any(|w| w.contains("a.obj:4") && w.contains("2 line(s)")),
+        "{w:?}"
+    );
+    assert!(
+        w.iter()
+            .any(|w| w.contains("a.obj:6") && w.contains("free-form")),
+        "{w:?}"
+    );
+    assert!(
+        w.iter()
+            .any(|w| w.contains("a.obj:8") && w.contains("usemtl")),
+        "{w:?}"
+    );
+}
+
+#[test]
+fn obj_quads_fan_split_and_normals_interpolate() {
+    let s = load_text(&[(
+        "a.obj",
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 2\nf 1//1 2//1 3//1 4//1\n",
+    )])
+    .unwrap();
+    assert_eq!(s.shapes.len(), 2);
+    let Geometry::Triangle { n: Some(n), .. } = &s.shapes[0].geometry else {
+        panic!()
+    };
+    assert!(
+        (n[0].length() - 1.0).abs() < 1e-12,
+        "normals are normalised"
+    );
+}
+
+#[test]
+fn unknown_extension_is_an_error() {
+    let e = Scene::load(Path::new("model.xyz")).unwrap_err().to_string();
+    assert!(
+        e.contains("model.xyz") && e.contains("unknown scene format"),
+        "{e}"
+    );
+}

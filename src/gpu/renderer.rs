@@ -206,7 +206,9 @@ impl Target {
                 usage: wgpu::TextureUsages::STORAGE_BINDING
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
-                view_formats: &[],
+                // The kernel writes display values; a viewer that samples the image through an
+                // sRGB view gets them back unchanged after its own sRGB encoding.
+                view_formats: &[wgpu::TextureFormat::Rgba8UnormSrgb],
             })
         })?;
         let color_view = color.create_view(&Default::default());

@@ -314,6 +314,26 @@ impl Geometry {
     }
 }
 
+/// A reader: parses a file's bytes into a scene (before [`Scene::finish`]'s defaults).
+type Reader = fn(&Path, &[u8]) -> Result<Scene, SceneError>;
+
+/// The reader for `path`'s extension.
+fn reader_for(path: &Path) -> Result<Reader, SceneError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "ray" => Ok(ray::parse),
+        "obj" => Ok(obj::parse),
+        _ => Err(SceneError::file(
+            path,
+            format!("unknown scene format `.{ext}` (pinhole reads .ray and .obj)"),
+        )),
+    }
+}
+
 /// The scale factor of `m` if its linear part is a rotation (or reflection) times a uniform scale.
 fn uniform_scale(m: &DAffine3) -> Option<f64> {
     let l = m.matrix3;
@@ -362,21 +382,18 @@ pub struct Scene {
 impl Scene {
     /// Read a scene, choosing the reader by the file extension.
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
-        let ext = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(|e| e.to_ascii_lowercase())
-            .unwrap_or_default();
-        let mut scene = match ext.as_str() {
-            "ray" => ray::load(path)?,
-            "obj" => obj::load(path)?,
-            _ => {
-                return Err(SceneError::file(
-                    path,
-                    format!("unknown scene format `.{ext}` (pinhole reads .ray and .obj)"),
-                ));
-            }
-        };
+        let reader = reader_for(path)?;
+        let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
+        let mut scene = reader(path, &bytes)?;
+        scene.finish()?;
+        Ok(scene)
+    }
+
+    /// Parse a scene from bytes already in memory, as if read from `path` (whose extension picks
+    /// the reader and whose folder is where includes and MTL files are looked for). This is what
+    /// the fuzz targets call.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+        let mut scene = reader_for(path)?(path, bytes)?;
         scene.finish()?;
         Ok(scene)
     }

@@ -15,10 +15,9 @@ use std::collections::HashMap;
 use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 
-/// Read an OBJ file (and the MTL files it names).
-pub fn load(path: &Path) -> Result<Scene, SceneError> {
-    let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| {
+/// Parse an OBJ file's `bytes`, read from `path` (MTL files are looked for beside it).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| {
         SceneError::new(
             FileLoc::byte(path, e.valid_up_to() as u64),
             "not a text file (invalid UTF-8)",

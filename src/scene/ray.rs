@@ -18,11 +18,11 @@ const MAX_INCLUDE_DEPTH: usize = 32;
 /// A scene that expands (through instancing) to more primitives than this is refused.
 pub const MAX_PRIMITIVES: usize = 50_000_000;
 
-/// Read a `.ray` scene.
-pub fn load(path: &Path) -> Result<Scene, SceneError> {
+/// Parse a `.ray` scene from `bytes`, read from `path` (includes resolve beside it).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
     let mut scene = Scene::empty(path);
     let mut stack = Vec::new();
-    let file = parse_file(path, &mut scene, &mut stack, true)?;
+    let file = parse_text(path, bytes, &mut scene, &mut stack, true)?;
     scene.shapes = file.shapes;
     Ok(scene)
 }
@@ -33,15 +33,26 @@ struct RayFile {
     shapes: Vec<Shape>,
 }
 
-/// Header values are taken from the first file (the top level) only.
+/// Read and parse an included file.
 fn parse_file(
     path: &Path,
     scene: &mut Scene,
     stack: &mut Vec<PathBuf>,
-    top: bool,
 ) -> Result<RayFile, SceneError> {
     let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| {
+    parse_text(path, &bytes, scene, stack, false)
+}
+
+/// Parse one file. Header values (camera, background, ambient, lights) count only in the top
+/// file.
+fn parse_text(
+    path: &Path,
+    bytes: &[u8],
+    scene: &mut Scene,
+    stack: &mut Vec<PathBuf>,
+    top: bool,
+) -> Result<RayFile, SceneError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| {
         SceneError::new(
             FileLoc::byte(path, e.valid_up_to() as u64),
             "not a text file (invalid UTF-8)",
@@ -399,7 +410,7 @@ impl<'a, 's> Parser<'a, 's> {
                         ),
                     ));
                 }
-                let file = parse_file(&path, self.scene, stack, false)?;
+                let file = parse_file(&path, self.scene, stack)?;
                 self.files.push(file);
             }
             "ray_file_instance" => {

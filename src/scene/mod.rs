@@ -6,6 +6,7 @@
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
 pub mod obj;
+pub mod ply;
 pub mod ray;
 pub mod tokens;
 
@@ -327,11 +328,24 @@ fn reader_for(path: &Path) -> Result<Reader, SceneError> {
     match ext.as_str() {
         "ray" => Ok(ray::parse),
         "obj" => Ok(obj::parse),
+        "ply" => Ok(ply::parse),
+        // `.ply.gz`, or a bare `.gz`: the PLY reader inflates gzip itself.
+        "gz" if matches!(inner_extension(path).as_deref(), None | Some("ply")) => Ok(ply::parse),
         _ => Err(SceneError::file(
             path,
-            format!("unknown scene format `.{ext}` (pinhole reads .ray and .obj)"),
+            format!(
+                "unknown scene format `.{ext}` (pinhole reads .ray, .obj, .ply and .ply.gz)"
+            ),
         )),
     }
+}
+
+/// The extension under a compression suffix: `ply` for `dragon.ply.gz`.
+fn inner_extension(path: &Path) -> Option<String> {
+    Path::new(path.file_stem()?)
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
 }
 
 /// The scale factor of `m` if its linear part is a rotation (or reflection) times a uniform scale.

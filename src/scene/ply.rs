@@ -1,0 +1,1063 @@
+//! Stanford PLY meshes: ASCII, binary little-endian and binary big-endian, optionally gzipped.
+//!
+//! The reader is our own rather than `ply-rs-bw` (the maintained fork of `ply-rs`), because that
+//! crate could not meet what pinhole promises about hostile input:
+//!
+//! - its binary errors carry an element index, not a byte offset, and its ASCII errors are
+//!   multi-line `Debug` dumps; here every error names the file and the line (ASCII) or byte offset
+//!   (binary) and says what is wrong in one sentence;
+//! - a declared count it cannot satisfy is read until the file runs out (with capped
+//!   preallocation); here a count that the bytes after the header cannot possibly hold is refused
+//!   before anything is allocated, as [`super::tokens::Tokens::count`] does for `.ray`;
+//! - its default element is a string-keyed map per vertex and per face, several hundred bytes
+//!   each, which for the 871,414-triangle dragon costs more than the scene itself.
+//!
+//! The format is small enough that owning it is cheap: a text header, then per element a run of
+//! fixed-size scalars and length-prefixed lists.
+//!
+//! What is read: the `vertex` element's `x y z` (any numeric type) and, when all three are
+//! present, `nx ny nz` as vertex normals; the `face` element's `vertex_indices` (or
+//! `vertex_index`) list of any integer type. Faces of more than three vertices are
+//! fan-triangulated (v0 v1 v2, v0 v2 v3, ...), as the OBJ reader and most tools do, so triangle
+//! indices match theirs; the triangles keep the file's order. Other elements and properties are
+//! read past and named in a warning.
+//!
+//! ASCII data is read one element per line, as every writer we know and the format's own
+//! description lay it out, so that a short or long line is caught on that line rather than
+//! silently shifting every later value.
+//!
+//! Gzip (`.ply.gz`, or any PLY file that starts with the gzip magic) is inflated in memory first,
+//! up to [`MAX_INFLATED_BYTES`]; lines and offsets then refer to the decompressed data, and the
+//! messages say so.
+
+use super::{Geometry, Scene, Shape, ray::MAX_PRIMITIVES, tokens::shorten};
+use crate::error::{FileLoc, Pos, SceneError};
+use glam::DVec3;
+use std::io::Read;
+use std::path::Path;
+
+/// The largest decompressed size accepted from a gzipped PLY file (4 GiB). Larger is refused
+/// rather than allowed to exhaust memory: the full Stanford dragon inflates to about 30 MB.
+pub const MAX_INFLATED_BYTES: u64 = 4 << 30;
+
+/// The two bytes every gzip stream starts with.
+const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
+
+/// Parse a PLY file's `bytes` (gzipped or not), read from `path`.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+    if bytes.starts_with(&GZIP_MAGIC) {
+        let data = inflate(path, bytes)?;
+        parse_ply(Ctx { path, gz: true }, &data)
+    } else {
+        parse_ply(Ctx { path, gz: false }, bytes)
+    }
+}
+
+/// Inflate a whole gzip file (several members, as `cat a.gz b.gz` makes, are one stream).
+fn inflate(path: &Path, bytes: &[u8]) -> Result<Vec<u8>, SceneError> {
+    let mut decoder = flate2::bufread::MultiGzDecoder::new(bytes);
+    let mut out = Vec::new();
+    let result = (&mut decoder)
+        .take(MAX_INFLATED_BYTES + 1)
+        .read_to_end(&mut out);
+    // The decoder reads from the slice itself, so what is left of it says how far it got.
+    let consumed = (bytes.len() - decoder.get_ref().len()) as u64;
+    match result {
+        Ok(_) if out.len() as u64 > MAX_INFLATED_BYTES => Err(SceneError::new(
+            FileLoc::byte(path, consumed),
+            format!(
+                "the gzip data inflates to more than {} GiB, pinhole's limit for a PLY file",
+                MAX_INFLATED_BYTES >> 30
+            ),
+        )),
+        Ok(_) => Ok(out),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(SceneError::new(
+            FileLoc::byte(path, bytes.len() as u64),
+            "the gzip data ends early (the file is truncated)",
+        )),
+        Err(e) => Err(SceneError::new(
+            FileLoc::byte(path, consumed),
+            format!("the gzip data is corrupt: {e}"),
+        )),
+    }
+}
+
+/// Where errors go: the file, and whether positions are inside inflated data.
+#[derive(Clone, Copy)]
+struct Ctx<'a> {
+    path: &'a Path,
+    gz: bool,
+}
+
+impl Ctx<'_> {
+    fn err(&self, pos: Pos, message: impl Into<String>) -> SceneError {
+        let mut message = message.into();
+        if self.gz && pos != Pos::File {
+            message.push_str(" (position in the decompressed data)");
+        }
+        SceneError::new(
+            FileLoc {
+                path: self.path.to_path_buf(),
+                pos,
+            },
+            message,
+        )
+    }
+
+    fn line(&self, line: usize, message: impl Into<String>) -> SceneError {
+        self.err(Pos::Line(line), message)
+    }
+
+    fn loc(&self, pos: Pos) -> FileLoc {
+        FileLoc {
+            path: self.path.to_path_buf(),
+            pos,
+        }
+    }
+}
+
+/// A PLY scalar type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Scalar {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl Scalar {
+    fn parse(s: &str) -> Option<Scalar> {
+        Some(match s {
+            "char" | "int8" => Scalar::I8,
+            "uchar" | "uint8" => Scalar::U8,
+            "short" | "int16" => Scalar::I16,
+            "ushort" | "uint16" => Scalar::U16,
+            "int" | "int32" => Scalar::I32,
+            "uint" | "uint32" => Scalar::U32,
+            "float" | "float32" => Scalar::F32,
+            "double" | "float64" => Scalar::F64,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Scalar::I8 | Scalar::U8 => 1,
+            Scalar::I16 | Scalar::U16 => 2,
+            Scalar::I32 | Scalar::U32 | Scalar::F32 => 4,
+            Scalar::F64 => 8,
+        }
+    }
+
+    fn is_int(self) -> bool {
+        !matches!(self, Scalar::F32 | Scalar::F64)
+    }
+
+    /// The range of an integer type (every PLY integer fits an f64 exactly).
+    fn range(self) -> (f64, f64) {
+        match self {
+            Scalar::I8 => (i8::MIN as f64, i8::MAX as f64),
+            Scalar::U8 => (0.0, u8::MAX as f64),
+            Scalar::I16 => (i16::MIN as f64, i16::MAX as f64),
+            Scalar::U16 => (0.0, u16::MAX as f64),
+            Scalar::I32 => (i32::MIN as f64, i32::MAX as f64),
+            Scalar::U32 => (0.0, u32::MAX as f64),
+            Scalar::F32 | Scalar::F64 => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Scalar::I8 => "char",
+            Scalar::U8 => "uchar",
+            Scalar::I16 => "short",
+            Scalar::U16 => "ushort",
+            Scalar::I32 => "int",
+            Scalar::U32 => "uint",
+            Scalar::F32 => "float",
+            Scalar::F64 => "double",
+        }
+    }
+
+    /// Decode one value; `b` holds exactly `self.size()` bytes.
+    fn decode(self, b: &[u8], big: bool) -> f64 {
+        fn arr<const N: usize>(b: &[u8], big: bool) -> [u8; N] {
+            let mut a = [0u8; N];
+            a.copy_from_slice(&b[..N]);
+            if big {
+                a.reverse();
+            }
+            a
+        }
+        match self {
+            Scalar::I8 => b[0] as i8 as f64,
+            Scalar::U8 => b[0] as f64,
+            Scalar::I16 => i16::from_le_bytes(arr(b, big)) as f64,
+            Scalar::U16 => u16::from_le_bytes(arr(b, big)) as f64,
+            Scalar::I32 => i32::from_le_bytes(arr(b, big)) as f64,
+            Scalar::U32 => u32::from_le_bytes(arr(b, big)) as f64,
+            Scalar::F32 => f32::from_le_bytes(arr(b, big)) as f64,
+            Scalar::F64 => f64::from_le_bytes(arr(b, big)),
+        }
+    }
+}
+
+const TYPE_NAMES: &str =
+    "char, uchar, short, ushort, int, uint, float, double, or int8 ... float64";
+
+/// A property's type.
+#[derive(Clone, Copy, Debug)]
+enum Ty {
+    Scalar(Scalar),
+    List { len: Scalar, item: Scalar },
+}
+
+#[derive(Debug)]
+struct Prop {
+    name: String,
+    ty: Ty,
+}
+
+#[derive(Debug)]
+struct Element {
+    name: String,
+    count: u64,
+    props: Vec<Prop>,
+    /// The header line that declares it.
+    line: usize,
+}
+
+impl Element {
+    fn prop(&self, name: &str) -> Option<usize> {
+        self.props.iter().position(|p| p.name == name)
+    }
+
+    /// The fewest bytes one item can take: binary, its scalars and list lengths; ASCII, one
+    /// character and a separator per value.
+    fn min_bytes(&self, format: Format) -> u64 {
+        match format {
+            Format::Ascii => (2 * self.props.len() as u64).saturating_sub(1),
+            Format::Binary { .. } => self
+                .props
+                .iter()
+                .map(|p| match p.ty {
+                    Ty::Scalar(s) | Ty::List { len: s, .. } => s.size() as u64,
+                })
+                .sum(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Format {
+    Ascii,
+    Binary { big: bool },
+}
+
+struct Header {
+    format: Format,
+    elements: Vec<Element>,
+    /// Offset of the first data byte.
+    data_start: usize,
+    /// Lines in the header, `end_header` included.
+    lines: usize,
+}
+
+/// Read the header, up to and including its `end_header` line.
+fn header(ctx: Ctx, data: &[u8]) -> Result<Header, SceneError> {
+    if data.is_empty() {
+        return Err(ctx.err(Pos::File, "the file is empty"));
+    }
+    let mut pos = 0usize;
+    let mut line = 0usize;
+    let mut format: Option<Format> = None;
+    let mut elements: Vec<Element> = Vec::new();
+    loop {
+        if pos >= data.len() {
+            return Err(ctx.line(
+                line.max(1),
+                "the header ends without an `end_header` line (is the file truncated?)",
+            ));
+        }
+        let end = data[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(data.len(), |i| pos + i);
+        let raw = &data[pos..end];
+        pos = end + 1;
+        line += 1;
+        if line == 1 {
+            if raw.trim_ascii() != b"ply" {
+                let head = String::from_utf8_lossy(&raw[..raw.len().min(40)]).into_owned();
+                return Err(ctx.line(
+                    1,
+                    format!(
+                        "not a PLY file: it must start with a line `ply`, not `{}`",
+                        shorten(&head)
+                    ),
+                ));
+            }
+            continue;
+        }
+        let Ok(text) = std::str::from_utf8(raw) else {
+            return Err(ctx.line(line, "the header line is not ASCII text"));
+        };
+        let mut words = text.split_ascii_whitespace();
+        let Some(keyword) = words.next() else {
+            continue;
+        };
+        let rest: Vec<&str> = words.collect();
+        match keyword {
+            "comment" | "obj_info" => {}
+            "format" => {
+                if format.is_some() {
+                    return Err(ctx.line(line, "a second `format` line"));
+                }
+                let f = match rest.first().copied() {
+                    Some("ascii") => Format::Ascii,
+                    Some("binary_little_endian") => Format::Binary { big: false },
+                    Some("binary_big_endian") => Format::Binary { big: true },
+                    other => {
+                        return Err(ctx.line(
+                            line,
+                            format!(
+                                "unknown PLY format `{}` (expected ascii, binary_little_endian or binary_big_endian)",
+                                shorten(other.unwrap_or(""))
+                            ),
+                        ));
+                    }
+                };
+                match rest.get(1).copied() {
+                    Some("1.0" | "1") if rest.len() == 2 => {}
+                    v => {
+                        return Err(ctx.line(
+                            line,
+                            format!(
+                                "unsupported PLY version `{}` (pinhole reads 1.0)",
+                                shorten(v.unwrap_or(""))
+                            ),
+                        ));
+                    }
+                }
+                format = Some(f);
+            }
+            "element" => {
+                let [name, count] = rest[..] else {
+                    return Err(ctx.line(line, "expected `element <name> <count>`"));
+                };
+                let count: u64 = count.parse().map_err(|_| {
+                    ctx.line(
+                        line,
+                        format!(
+                            "element `{}` count `{}` is not a non-negative integer",
+                            shorten(name),
+                            shorten(count)
+                        ),
+                    )
+                })?;
+                if elements.iter().any(|e| e.name == name) {
+                    return Err(ctx.line(
+                        line,
+                        format!("element `{}` is declared twice", shorten(name)),
+                    ));
+                }
+                elements.push(Element {
+                    name: name.to_string(),
+                    count,
+                    props: Vec::new(),
+                    line,
+                });
+            }
+            "property" => {
+                let Some(element) = elements.last_mut() else {
+                    return Err(ctx.line(line, "a `property` before any `element`"));
+                };
+                let ty_name = |s: &str| {
+                    Scalar::parse(s).ok_or_else(|| {
+                        ctx.line(
+                            line,
+                            format!(
+                                "unknown property type `{}` (PLY types are {TYPE_NAMES})",
+                                shorten(s)
+                            ),
+                        )
+                    })
+                };
+                let (ty, name) = match rest[..] {
+                    ["list", len, item, name] => {
+                        let len = ty_name(len)?;
+                        if !len.is_int() {
+                            return Err(ctx.line(
+                                line,
+                                format!("list length type `{}` is not an integer type", len.name()),
+                            ));
+                        }
+                        (
+                            Ty::List {
+                                len,
+                                item: ty_name(item)?,
+                            },
+                            name,
+                        )
+                    }
+                    ["list", ..] => {
+                        return Err(ctx.line(
+                            line,
+                            "expected `property list <length type> <item type> <name>`",
+                        ));
+                    }
+                    [ty, name] => (Ty::Scalar(ty_name(ty)?), name),
+                    _ => return Err(ctx.line(line, "expected `property <type> <name>`")),
+                };
+                if element.prop(name).is_some() {
+                    return Err(ctx.line(
+                        line,
+                        format!(
+                            "property `{}` of element `{}` is declared twice",
+                            shorten(name),
+                            shorten(&element.name)
+                        ),
+                    ));
+                }
+                element.props.push(Prop {
+                    name: name.to_string(),
+                    ty,
+                });
+            }
+            "end_header" => {
+                let Some(format) = format else {
+                    return Err(ctx.line(line, "the header has no `format` line"));
+                };
+                return Ok(Header {
+                    format,
+                    elements,
+                    data_start: pos.min(data.len()),
+                    lines: line,
+                });
+            }
+            other => {
+                return Err(ctx.line(line, format!("unknown header keyword `{}`", shorten(other))));
+            }
+        }
+    }
+}
+
+/// What the reader does with one property of an item.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    Position(usize),
+    Normal(usize),
+    Indices,
+    Ignore,
+}
+
+/// A cursor over the data section, ASCII or binary.
+trait Data {
+    /// Move to the next item (ASCII: its line).
+    fn start_item(&mut self, e: &Element, i: u64) -> Result<(), SceneError>;
+    /// One value of type `ty`, for property `prop` of item `i` of `e`.
+    fn value(&mut self, ty: Scalar, e: &Element, i: u64, prop: &str) -> Result<f64, SceneError>;
+    /// A list's length; lists cannot be longer than the data left could hold.
+    fn list_len(
+        &mut self,
+        len: Scalar,
+        item: Scalar,
+        e: &Element,
+        i: u64,
+        prop: &str,
+    ) -> Result<u64, SceneError>;
+    /// The item is complete (ASCII: nothing may be left on its line).
+    fn end_item(&mut self, e: &Element, i: u64) -> Result<(), SceneError>;
+    /// Where the last value read starts.
+    fn pos(&self) -> Pos;
+    /// Something after the last element, for a warning.
+    fn trailing(&mut self) -> Option<(Pos, String)>;
+}
+
+fn item_name(e: &Element, i: u64) -> String {
+    format!("{} {i}", shorten(&e.name))
+}
+
+struct Ascii<'a> {
+    ctx: Ctx<'a>,
+    data: &'a [u8],
+    pos: usize,
+    /// The line `pos` is on.
+    next_line: usize,
+    /// The line of the current item.
+    line: usize,
+    words: std::str::SplitAsciiWhitespace<'a>,
+}
+
+impl<'a> Ascii<'a> {
+    /// The next line that holds anything, with its number.
+    fn next_nonblank(&mut self) -> Option<(&'a [u8], usize)> {
+        while self.pos < self.data.len() {
+            let end = self.data[self.pos..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .map_or(self.data.len(), |i| self.pos + i);
+            let raw = &self.data[self.pos..end];
+            let line = self.next_line;
+            self.pos = end + 1;
+            self.next_line += 1;
+            if !raw.trim_ascii().is_empty() {
+                return Some((raw, line));
+            }
+        }
+        None
+    }
+}
+
+impl Data for Ascii<'_> {
+    fn start_item(&mut self, e: &Element, i: u64) -> Result<(), SceneError> {
+        let Some((raw, line)) = self.next_nonblank() else {
+            return Err(self.ctx.line(
+                self.next_line.saturating_sub(1).max(1),
+                format!(
+                    "the file ends after {i} of the {} `{}` items the header declares (is it truncated?)",
+                    e.count,
+                    shorten(&e.name)
+                ),
+            ));
+        };
+        self.line = line;
+        let text = std::str::from_utf8(raw)
+            .map_err(|_| self.ctx.line(line, "the line is not ASCII text"))?;
+        self.words = text.split_ascii_whitespace();
+        Ok(())
+    }
+
+    fn value(&mut self, ty: Scalar, e: &Element, i: u64, prop: &str) -> Result<f64, SceneError> {
+        let Some(w) = self.words.next() else {
+            return Err(self.ctx.line(
+                self.line,
+                format!(
+                    "{}: the line ends before property `{}`",
+                    item_name(e, i),
+                    shorten(prop)
+                ),
+            ));
+        };
+        let bad = |what: &str| {
+            self.ctx.line(
+                self.line,
+                format!(
+                    "{}: property `{}` is `{}`, not {what}",
+                    item_name(e, i),
+                    shorten(prop),
+                    shorten(w)
+                ),
+            )
+        };
+        if ty.is_int() {
+            let v: i64 = w.parse().map_err(|_| bad("an integer"))?;
+            let (lo, hi) = ty.range();
+            if (v as f64) < lo || (v as f64) > hi {
+                return Err(bad(&format!("inside the range of its type {}", ty.name())));
+            }
+            Ok(v as f64)
+        } else {
+            let v: f64 = w.parse().map_err(|_| bad("a number"))?;
+            // A float property holds what an f32 can; the binary twin of the file reads the same.
+            Ok(if ty == Scalar::F32 {
+                v as f32 as f64
+            } else {
+                v
+            })
+        }
+    }
+
+    fn list_len(
+        &mut self,
+        len: Scalar,
+        _item: Scalar,
+        e: &Element,
+        i: u64,
+        prop: &str,
+    ) -> Result<u64, SceneError> {
+        let n = self.value(len, e, i, prop)?;
+        if n < 0.0 {
+            return Err(self.ctx.line(
+                self.line,
+                format!(
+                    "{}: list `{}` has negative length {n}",
+                    item_name(e, i),
+                    shorten(prop)
+                ),
+            ));
+        }
+        // The items are read from this line's words, which end the loop if the length lies.
+        Ok(n as u64)
+    }
+
+    fn end_item(&mut self, e: &Element, i: u64) -> Result<(), SceneError> {
+        match self.words.next() {
+            None => Ok(()),
+            Some(w) => Err(self.ctx.line(
+                self.line,
+                format!(
+                    "{}: unexpected `{}` after its last property (an ASCII PLY item is one line)",
+                    item_name(e, i),
+                    shorten(w)
+                ),
+            )),
+        }
+    }
+
+    fn pos(&self) -> Pos {
+        Pos::Line(self.line)
+    }
+
+    fn trailing(&mut self) -> Option<(Pos, String)> {
+        let (_, line) = self.next_nonblank()?;
+        Some((
+            Pos::Line(line),
+            "text after the last element is ignored".into(),
+        ))
+    }
+}
+
+struct Binary<'a> {
+    ctx: Ctx<'a>,
+    data: &'a [u8],
+    pos: usize,
+    big: bool,
+    /// Where the last value started.
+    last: usize,
+}
+
+impl Data for Binary<'_> {
+    fn start_item(&mut self, _: &Element, _: u64) -> Result<(), SceneError> {
+        Ok(())
+    }
+
+    fn value(&mut self, ty: Scalar, e: &Element, i: u64, prop: &str) -> Result<f64, SceneError> {
+        let n = ty.size();
+        let Some(bytes) = self.data.get(self.pos..self.pos + n) else {
+            return Err(self.ctx.err(
+                Pos::Byte(self.pos as u64),
+                format!(
+                    "the file ends inside {} of the {} declared, at property `{}` (is it truncated?)",
+                    item_name(e, i),
+                    e.count,
+                    shorten(prop)
+                ),
+            ));
+        };
+        self.last = self.pos;
+        self.pos += n;
+        Ok(ty.decode(bytes, self.big))
+    }
+
+    fn list_len(
+        &mut self,
+        len: Scalar,
+        item: Scalar,
+        e: &Element,
+        i: u64,
+        prop: &str,
+    ) -> Result<u64, SceneError> {
+        let n = self.value(len, e, i, prop)?;
+        if n < 0.0 {
+            return Err(self.ctx.err(
+                Pos::Byte(self.last as u64),
+                format!(
+                    "{}: list `{}` has negative length {n}",
+                    item_name(e, i),
+                    shorten(prop)
+                ),
+            ));
+        }
+        let n = n as u64;
+        let left = (self.data.len() - self.pos) as u64;
+        if n.saturating_mul(item.size() as u64) > left {
+            return Err(self.ctx.err(
+                Pos::Byte(self.last as u64),
+                format!(
+                    "{}: list `{}` declares {n} items, more than the {left} bytes left in the file can hold (is it truncated?)",
+                    item_name(e, i),
+                    shorten(prop)
+                ),
+            ));
+        }
+        Ok(n)
+    }
+
+    fn end_item(&mut self, _: &Element, _: u64) -> Result<(), SceneError> {
+        Ok(())
+    }
+
+    fn pos(&self) -> Pos {
+        Pos::Byte(self.last as u64)
+    }
+
+    fn trailing(&mut self) -> Option<(Pos, String)> {
+        let left = self.data.len() - self.pos;
+        (left > 0).then(|| {
+            (
+                Pos::Byte(self.pos as u64),
+                format!("{left} byte(s) after the last element are ignored"),
+            )
+        })
+    }
+}
+
+fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
+    let h = header(ctx, data)?;
+    let mut scene = Scene::empty(ctx.path);
+    let available = (data.len() - h.data_start) as u64;
+
+    // Refuse counts the data cannot hold before allocating anything for them.
+    let mut need = 0u64;
+    for e in &h.elements {
+        if e.count > 0 && e.props.is_empty() {
+            return Err(ctx.line(
+                e.line,
+                format!(
+                    "element `{}` declares {} items but no properties",
+                    shorten(&e.name),
+                    e.count
+                ),
+            ));
+        }
+        let min = if e.count == 0 {
+            0
+        } else {
+            e.min_bytes(h.format)
+        };
+        need = need.saturating_add(e.count.saturating_mul(min));
+        if need > available {
+            return Err(ctx.line(
+                e.line,
+                format!(
+                    "element `{}` declares {} items, more than the {available} bytes of data after the header can hold (each takes at least {min} bytes)",
+                    shorten(&e.name),
+                    e.count
+                ),
+            ));
+        }
+    }
+
+    let vertex = h
+        .elements
+        .iter()
+        .position(|e| e.name == "vertex")
+        .ok_or_else(|| ctx.line(h.lines, "the header declares no `vertex` element"))?;
+    let face = h
+        .elements
+        .iter()
+        .position(|e| e.name == "face")
+        .ok_or_else(|| {
+            ctx.line(
+                h.lines,
+                "the header declares no `face` element (point clouds are not supported)",
+            )
+        })?;
+    let roles = assign_roles(ctx, &h.elements, vertex, face, &mut scene)?;
+    let vertex_count = h.elements[vertex].count;
+    if vertex_count > u32::MAX as u64 {
+        return Err(ctx.line(
+            h.elements[vertex].line,
+            format!("{vertex_count} vertices are more than pinhole indexes (2^32)"),
+        ));
+    }
+    let has_normals = roles[vertex].iter().any(|r| matches!(r, Role::Normal(_)));
+
+    // Bounded by the check above: each item takes at least one byte of the file.
+    let mut positions: Vec<DVec3> = Vec::with_capacity(vertex_count as usize);
+    let mut normals: Vec<DVec3> = Vec::with_capacity(if has_normals {
+        vertex_count as usize
+    } else {
+        0
+    });
+    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(h.elements[face].count as usize);
+
+    let body = &data[h.data_start..];
+    let mut ascii;
+    let mut binary;
+    let cursor: &mut dyn Data = match h.format {
+        Format::Ascii => {
+            ascii = Ascii {
+                ctx,
+                data: body,
+                pos: 0,
+                next_line: h.lines + 1,
+                line: h.lines + 1,
+                words: "".split_ascii_whitespace(),
+            };
+            &mut ascii
+        }
+        Format::Binary { big } => {
+            binary = Binary {
+                ctx,
+                data,
+                pos: h.data_start,
+                big,
+                last: h.data_start,
+            };
+            &mut binary
+        }
+    };
+
+    let mut corners: Vec<u32> = Vec::new();
+    for (ei, e) in h.elements.iter().enumerate() {
+        let roles = &roles[ei];
+        for i in 0..e.count {
+            cursor.start_item(e, i)?;
+            let mut p = [0.0f64; 3];
+            let mut n = [0.0f64; 3];
+            for (prop, role) in e.props.iter().zip(roles) {
+                match (prop.ty, *role) {
+                    (Ty::Scalar(s), Role::Position(k) | Role::Normal(k)) => {
+                        let v = cursor.value(s, e, i, &prop.name)?;
+                        if !v.is_finite() {
+                            return Err(ctx.err(
+                                cursor.pos(),
+                                format!(
+                                    "{}: `{}` is not a finite number ({v})",
+                                    item_name(e, i),
+                                    shorten(&prop.name)
+                                ),
+                            ));
+                        }
+                        if matches!(role, Role::Position(_)) {
+                            p[k] = v;
+                        } else {
+                            n[k] = v;
+                        }
+                    }
+                    (Ty::Scalar(s), _) => {
+                        cursor.value(s, e, i, &prop.name)?;
+                    }
+                    (Ty::List { len, item }, role) => {
+                        let count = cursor.list_len(len, item, e, i, &prop.name)?;
+                        if role == Role::Indices {
+                            corners.clear();
+                            for _ in 0..count {
+                                let v = cursor.value(item, e, i, &prop.name)?;
+                                if v < 0.0 || v >= vertex_count as f64 {
+                                    return Err(ctx.err(
+                                        cursor.pos(),
+                                        format!(
+                                            "{}: vertex index {v} is out of range (the file declares {vertex_count} vertices)",
+                                            item_name(e, i)
+                                        ),
+                                    ));
+                                }
+                                corners.push(v as u32);
+                            }
+                            if corners.len() < 3 {
+                                return Err(ctx.err(
+                                    cursor.pos(),
+                                    format!(
+                                        "{} has {} vertices; a face needs at least 3",
+                                        item_name(e, i),
+                                        corners.len()
+                                    ),
+                                ));
+                            }
+                            if triangles.len() + corners.len() - 2 > MAX_PRIMITIVES {
+                                return Err(ctx.err(
+                                    cursor.pos(),
+                                    format!("more than {MAX_PRIMITIVES} triangles"),
+                                ));
+                            }
+                            for k in 1..corners.len() - 1 {
+                                triangles.push([corners[0], corners[k], corners[k + 1]]);
+                            }
+                        } else {
+                            for _ in 0..count {
+                                cursor.value(item, e, i, &prop.name)?;
+                            }
+                        }
+                    }
+                }
+            }
+            cursor.end_item(e, i)?;
+            if ei == vertex {
+                positions.push(DVec3::from_array(p));
+                if has_normals {
+                    normals.push(DVec3::from_array(n).normalize_or_zero());
+                }
+            }
+        }
+    }
+    if let Some((pos, msg)) = cursor.trailing() {
+        scene.warn(ctx.loc(pos), msg);
+    }
+    if triangles.is_empty() {
+        return Err(ctx.line(h.elements[face].line, "the file has no faces to render"));
+    }
+
+    scene.shapes.reserve_exact(triangles.len());
+    for t in &triangles {
+        let p = t.map(|i| positions[i as usize]);
+        let n = if has_normals {
+            let ns = t.map(|i| normals[i as usize]);
+            (!ns.contains(&DVec3::ZERO)).then_some(ns)
+        } else {
+            None
+        };
+        scene.shapes.push(Shape {
+            geometry: Geometry::Triangle { p, n },
+            material: 0,
+        });
+    }
+    Ok(scene)
+}
+
+/// Decide what each property of each element is for, and warn about what will be ignored.
+fn assign_roles(
+    ctx: Ctx,
+    elements: &[Element],
+    vertex: usize,
+    face: usize,
+    scene: &mut Scene,
+) -> Result<Vec<Vec<Role>>, SceneError> {
+    let mut roles: Vec<Vec<Role>> = elements
+        .iter()
+        .map(|e| vec![Role::Ignore; e.props.len()])
+        .collect();
+
+    let v = &elements[vertex];
+    let scalar = |e: &Element, name: &str| -> Result<Option<usize>, SceneError> {
+        match e.prop(name) {
+            Some(k) if matches!(e.props[k].ty, Ty::List { .. }) => Err(ctx.line(
+                e.line,
+                format!(
+                    "property `{name}` of element `{}` is a list; expected a number",
+                    shorten(&e.name)
+                ),
+            )),
+            other => Ok(other),
+        }
+    };
+    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+        let Some(at) = scalar(v, axis)? else {
+            return Err(ctx.line(v.line, format!("element `vertex` has no property `{axis}`")));
+        };
+        roles[vertex][at] = Role::Position(k);
+    }
+    let normal: Vec<Option<usize>> = ["nx", "ny", "nz"]
+        .iter()
+        .map(|a| scalar(v, a))
+        .collect::<Result<_, _>>()?;
+    match normal[..] {
+        [Some(a), Some(b), Some(c)] => {
+            roles[vertex][a] = Role::Normal(0);
+            roles[vertex][b] = Role::Normal(1);
+            roles[vertex][c] = Role::Normal(2);
+        }
+        [None, None, None] => {}
+        _ => scene.warn(
+            ctx.loc(Pos::Line(v.line)),
+            "element `vertex` has only some of `nx ny nz`; vertex normals are ignored",
+        ),
+    }
+
+    let f = &elements[face];
+    let Some(at) = f.prop("vertex_indices").or_else(|| f.prop("vertex_index")) else {
+        return Err(ctx.line(f.line, "element `face` has no `vertex_indices` list"));
+    };
+    match f.props[at].ty {
+        Ty::List { item, .. } if item.is_int() => roles[face][at] = Role::Indices,
+        Ty::List { item, .. } => {
+            return Err(ctx.line(
+                f.line,
+                format!(
+                    "face property `{}` holds {}, not integers",
+                    f.props[at].name,
+                    item.name()
+                ),
+            ));
+        }
+        Ty::Scalar(_) => {
+            return Err(ctx.line(
+                f.line,
+                format!("face property `{}` is not a list", f.props[at].name),
+            ));
+        }
+    }
+
+    for (ei, e) in elements.iter().enumerate() {
+        if ei != vertex && ei != face {
+            if e.count > 0 {
+                scene.warn(
+                    ctx.loc(Pos::Line(e.line)),
+                    format!(
+                        "element `{}` ({} items) is not used",
+                        shorten(&e.name),
+                        e.count
+                    ),
+                );
+            }
+            continue;
+        }
+        let ignored: Vec<String> = e
+            .props
+            .iter()
+            .zip(&roles[ei])
+            .filter(|(_, r)| **r == Role::Ignore)
+            .map(|(p, _)| format!("`{}`", shorten(&p.name)))
+            .collect();
+        if !ignored.is_empty() {
+            scene.warn(
+                ctx.loc(Pos::Line(e.line)),
+                format!(
+                    "{} propert{} of element `{}` ignored",
+                    ignored.join(", "),
+                    if ignored.len() == 1 {
+                        "y is"
+                    } else {
+                        "ies are"
+                    },
+                    e.name
+                ),
+            );
+        }
+    }
+    Ok(roles)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_str(text: &str) -> Result<Scene, String> {
+        parse(Path::new("t.ply"), text.as_bytes()).map_err(|e| e.to_string())
+    }
+
+    const QUAD: &str = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n";
+
+    #[test]
+    fn quads_are_fan_split() {
+        let s = parse_str(QUAD).unwrap();
+        assert_eq!(s.shapes.len(), 2);
+        let Geometry::Triangle { p, n } = &s.shapes[1].geometry else {
+            panic!()
+        };
+        assert_eq!(p[0], DVec3::ZERO);
+        assert_eq!(p[2], DVec3::new(0.0, 1.0, 0.0));
+        assert!(n.is_none());
+    }
+
+    #[test]
+    fn counts_are_bounded_by_the_data() {
+        let text = QUAD.replace("element vertex 4", "element vertex 4000000000");
+        let e = parse_str(&text).unwrap_err();
+        assert!(e.contains("t.ply:3") && e.contains("more than the"), "{e}");
+    }
+
+    #[test]
+    fn scalar_decoding_respects_byte_order() {
+        assert_eq!(Scalar::U16.decode(&[1, 2], false), 513.0);
+        assert_eq!(Scalar::U16.decode(&[1, 2], true), 258.0);
+        assert_eq!(Scalar::I8.decode(&[0xff], true), -1.0);
+        assert_eq!(Scalar::F32.decode(&1.5f32.to_be_bytes(), true), 1.5);
+    }
+}

@@ -5,6 +5,7 @@
 //! tests report. Coordinates stay f64 here so that the CPU reference can cast against exactly what
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
+pub mod gltf;
 pub mod obj;
 pub mod ply;
 pub mod ray;
@@ -331,10 +332,11 @@ fn reader_for(path: &Path) -> Result<Reader, SceneError> {
         "ply" => Ok(ply::parse),
         // `.ply.gz`, or a bare `.gz`: the PLY reader inflates gzip itself.
         "gz" if matches!(inner_extension(path).as_deref(), None | Some("ply")) => Ok(ply::parse),
+        "gltf" | "glb" => Ok(gltf::parse),
         _ => Err(SceneError::file(
             path,
             format!(
-                "unknown scene format `.{ext}` (pinhole reads .ray, .obj, .ply and .ply.gz)"
+                "unknown scene format `.{ext}` (pinhole reads .ray, .obj, .ply, .ply.gz, .gltf and .glb)"
             ),
         )),
     }

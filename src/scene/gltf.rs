@@ -228,20 +228,72 @@ fn document(
         );
     }
 
-    gltf::Document::from_json(root).map_err(|e| match e {
-        gltf::Error::Validation(errors) => {
-            let mut list: Vec<String> = errors
+    // gltf-json's POSITION check indexes `accessors` before its own bounds check has reported
+    // anything (a panic on a bad index), so every attribute index is checked here first.
+    for (mi, mesh) in root.meshes.iter().enumerate() {
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            let targets = prim
+                .targets
                 .iter()
-                .take(3)
-                .map(|(p, e)| format!("{}: {}", shorten(p.as_str()), e.to_string().to_lowercase()))
-                .collect();
-            if errors.len() > 3 {
-                list.push(format!("and {} more", errors.len() - 3));
+                .flatten()
+                .flat_map(|t| [t.positions, t.normals, t.tangents].into_iter().flatten());
+            for index in prim.attributes.values().copied().chain(targets) {
+                if index.value() >= root.accessors.len() {
+                    return Err(SceneError::file(
+                        path,
+                        format!(
+                            "invalid glTF: meshes[{mi}].primitives[{pi}]: attribute accessor {} is out of bounds (the file has {} accessors)",
+                            index.value(),
+                            root.accessors.len()
+                        ),
+                    ));
+                }
             }
-            SceneError::file(path, format!("invalid glTF: {}", list.join("; ")))
         }
-        other => SceneError::file(path, format!("invalid glTF: {other}")),
-    })
+    }
+
+    use gltf::json::validation::Validate;
+    let mut errors = Vec::new();
+    root.validate(&root, gltf::json::Path::new, &mut |p, e| {
+        errors.push((p(), e))
+    });
+    // glTF requires POSITION accessors to state their bounds; pinhole computes its own, and
+    // exporters that leave them out are common enough not to refuse their files.
+    let before = errors.len();
+    errors.retain(|(p, _)| {
+        let s = p.as_str();
+        !(s.contains(".attributes[\"POSITION\"].") && (s.ends_with(".min") || s.ends_with(".max")))
+    });
+    if errors.len() < before {
+        scene.warn(
+            FileLoc::file(path),
+            "a POSITION accessor lacks the min/max bounds glTF requires; pinhole does not need them",
+        );
+    }
+    if !errors.is_empty() {
+        let mut list: Vec<String> = errors
+            .iter()
+            .take(3)
+            .map(|(p, e)| format!("{}: {}", clip(p.as_str()), e.to_string().to_lowercase()))
+            .collect();
+        if errors.len() > 3 {
+            list.push(format!("and {} more", errors.len() - 3));
+        }
+        return Err(SceneError::file(
+            path,
+            format!("invalid glTF: {}", list.join("; ")),
+        ));
+    }
+    Ok(gltf::Document::from_json_without_validation(root))
+}
+
+/// A JSON path for a message: whole unless a file made it absurdly long (keys are the file's).
+fn clip(s: &str) -> String {
+    const MAX: usize = 200;
+    match s.char_indices().nth(MAX) {
+        Some((i, _)) => format!("{}...", &s[..i]),
+        None => s.to_string(),
+    }
 }
 
 /// A JSON syntax or shape error, placed on its line (`.gltf`) or byte (`.glb`).

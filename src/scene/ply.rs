@@ -735,9 +735,10 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
             return Err(ctx.line(
                 e.line,
                 format!(
-                    "element `{}` declares {} items, more than the {available} bytes of data after the header can hold (each takes at least {min} bytes)",
+                    "element `{}` declares {} items, more than the {available} bytes of data after the header can hold (each takes at least {min} byte{})",
                     shorten(&e.name),
-                    e.count
+                    e.count,
+                    if min == 1 { "" } else { "s" }
                 ),
             ));
         }
@@ -1009,14 +1010,11 @@ fn assign_roles(
             scene.warn(
                 ctx.loc(Pos::Line(e.line)),
                 format!(
-                    "{} propert{} of element `{}` ignored",
+                    "element `{}`: propert{} {} {} ignored",
+                    shorten(&e.name),
+                    if ignored.len() == 1 { "y" } else { "ies" },
                     ignored.join(", "),
-                    if ignored.len() == 1 {
-                        "y is"
-                    } else {
-                        "ies are"
-                    },
-                    e.name
+                    if ignored.len() == 1 { "is" } else { "are" },
                 ),
             );
         }

@@ -106,6 +106,8 @@ fn run(file: &Path) -> Run {
 /// for it and print `LAUNCHED <exit code> <microseconds> <peak RSS kB>`. Its stderr passes
 /// straight through.
 #[test]
+// The child is reaped by `wait4` (which std's `wait` cannot replace: it returns no rusage).
+#[allow(clippy::zombie_processes)]
 fn launcher() {
     let Some(file) = std::env::var_os(LAUNCH_ENV) else {
         return;

@@ -444,6 +444,20 @@ impl Scene {
                 "the scene has no shapes to render",
             ));
         }
+        // Transforms can overflow what each number in the file kept finite (a scale of 1e200
+        // on a vertex at 1e200), and the GPU computes in f32: refuse what cannot be framed or
+        // uploaded rather than render NaN.
+        let b = self.bounds();
+        let reach = b.min.abs().max(b.max.abs()).max_element();
+        if !(reach <= f32::MAX as f64) {
+            return Err(SceneError::file(
+                &self.path,
+                format!(
+                    "the scene reaches coordinate {reach:e} (after its transforms), beyond the f32 range (±{:e}) the GPU computes in",
+                    f32::MAX
+                ),
+            ));
+        }
         if self.materials.is_empty() {
             self.materials.push(Material::default());
         }
@@ -494,13 +508,26 @@ impl Scene {
     /// A camera that looks at the whole scene from the front (+z), slightly above and to the right.
     pub fn framing_camera(&self) -> Camera {
         let b = self.bounds();
-        let center = b.center();
-        let radius = (b.diagonal().length() * 0.5).max(1e-6);
+        let (center, half_diagonal) = if b.min.is_finite() && b.max.is_finite() {
+            (b.center(), b.diagonal().length() * 0.5)
+        } else {
+            // No shapes (or overflowing ones, which `finish` refuses): frame the unit cube.
+            (DVec3::ZERO, 1.0)
+        };
+        // The floor is relative to where the scene is, so that a speck far from the origin still
+        // leaves the eye a representable distance away from what it looks at (an absolute floor
+        // vanished into the rounding of a point at 1e37, and the view direction with it).
+        let radius = half_diagonal
+            .max(1e-6)
+            .max(center.abs().max_element() * 1e-6);
         let fov = 40f64.to_radians();
         let dist = radius / (fov * 0.5).sin() * 1.05;
         let dir = DVec3::new(0.35, 0.3, 1.0).normalize();
-        Camera::look_at(center + dir * dist, center, DVec3::Y, fov)
-            .expect("framing camera is not degenerate")
+        Camera::look_at(center + dir * dist, center, DVec3::Y, fov).unwrap_or_else(|_| {
+            // Only bounds beyond anything `finish` accepts get here.
+            Camera::look_at(dir * 4.0, DVec3::ZERO, DVec3::Y, fov)
+                .expect("constant camera is valid")
+        })
     }
 
     /// How many primitives of each kind, in [`Kind::ALL`] order (kinds with none left out).

@@ -87,6 +87,9 @@ put("ray-camera-fov.ray", "#camera 0 0 5  0 0 -1  0 1 0  3.5\n" + MAT,
 g = b"#camera 0 0 5 " + garbage(1, 300)
 put("ray-binary-garbage.ray", g, "ray-binary-garbage.ray: byte %d" % invalid_utf8_at(g),
     "not a text file")
+put("ray-transform-overflow.ray",
+    MAT + "#group_begin 1e100 0 0 0  0 1e100 0 0  0 0 1e100 0  0 0 0 1\n#shape_sphere 0 0 0 0 1e300\n#group_end\n",
+    "-", "the scene reaches coordinate inf (after its transforms), beyond the f32 range")
 put("ray-group-end.ray", MAT + "#group_end\n", "ray-group-end.ray:2", "without a matching")
 put("ray-group-unclosed.ray",
     MAT + "#group_begin 1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n#shape_sphere 0 0 0 0 1\n",

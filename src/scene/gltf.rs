@@ -35,9 +35,10 @@ use std::path::{Path, PathBuf};
 /// How many triangles a file may expand to per byte of input (JSON and buffers together).
 ///
 /// Node instancing multiplies a mesh without costing bytes; pinhole flattens instances, so a
-/// small file could otherwise ask for more triangles than memory holds. Real files instance far
-/// less than this; [`MAX_PRIMITIVES`] bounds large ones as for `.ray`.
-pub const TRIANGLES_PER_INPUT_BYTE: usize = 64;
+/// small file could otherwise ask for more triangles than memory holds (each costs about 160
+/// bytes in the scene). Real files instance far less: a 100,000-triangle tree placed 100 times
+/// is about 4 triangles per byte. [`MAX_PRIMITIVES`] bounds large files as for `.ray`.
+pub const TRIANGLES_PER_INPUT_BYTE: usize = 16;
 
 /// Required extensions that change geometry: a file that needs them cannot be read correctly.
 const GEOMETRY_EXTENSIONS: [&str; 4] = [
@@ -766,7 +767,8 @@ impl<'b> Reader<'_, 'b, '_> {
                 Some(m) => m as u32,
                 None => self.default_material(),
             };
-            if indices.len() / 3 > self.budget {
+            // Cumulative: every primitive of a mesh may reuse one large index accessor.
+            if shapes.len() + indices.len() / 3 > self.budget {
                 return Err(self.too_many());
             }
             shapes.reserve(indices.len() / 3);

@@ -321,6 +321,25 @@ put("gltf-only-lines.gltf", text(d), "-", "the scene has no shapes to render")
 d = gltf_doc(44, data_uri(POS + IDX))
 d["nodes"][0]["matrix"] = [1, 0, 0, 0.5, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
 put("gltf-projective.gltf", text(d), "-", "nodes[0] has a projective matrix")
+# Amplification: one index accessor of 2,000 triangles, reused by 200 primitives of one mesh, or
+# one mesh placed by 300 nodes; either expands past 16 triangles per byte of input.
+tris = 2000
+amp_idx = struct.pack("<%dB" % (3 * tris), *([0, 1, 2] * tris))
+amp = POS + amp_idx
+d = gltf_doc(len(amp), data_uri(amp), indices=False)
+d["accessors"].append({"bufferView": 1, "componentType": 5121, "count": 3 * tris, "type": "SCALAR"})
+d["bufferViews"].append({"buffer": 0, "byteOffset": 36, "byteLength": 3 * tris})
+d["meshes"][0]["primitives"] = [{"attributes": {"POSITION": 0}, "indices": 1}] * 200
+put("gltf-primitive-amplification.gltf", json.dumps(d), "-",
+    "the scene expands to more triangles than pinhole accepts from a file this size (16 per byte of input")
+d = gltf_doc(len(amp), data_uri(amp), indices=False)
+d["accessors"].append({"bufferView": 1, "componentType": 5121, "count": 3 * tris, "type": "SCALAR"})
+d["bufferViews"].append({"buffer": 0, "byteOffset": 36, "byteLength": 3 * tris})
+d["meshes"][0]["primitives"][0]["indices"] = 1
+d["nodes"] = [{"mesh": 0}] * 300
+d["scenes"] = [{"nodes": list(range(300))}]
+put("gltf-instance-amplification.gltf", json.dumps(d), "-",
+    "the scene expands to more triangles than pinhole accepts from a file this size")
 g = b"{" + garbage(5, 200)
 put("gltf-binary-garbage.gltf", g, "gltf-binary-garbage.gltf:1", "JSON: ")
 

@@ -48,8 +48,14 @@ fn speck_far_from_the_origin_in_every_format() {
 fn coordinates_that_overflow_under_a_transform_are_refused() {
     let ray = "#material 0 0 0  0.1 0.1 0.1  0.5 0.5 0.5  0 0 0 1  0 0 0  1  -1 !!\n#group_begin 1e100 0 0 0  0 1e100 0 0  0 0 1e100 0  0 0 0 1\n#shape_sphere 0 0 0 0 1e300\n#group_end\n";
     let e = parse("a.ray", ray.as_bytes()).unwrap_err();
-    assert!(e.contains("a.ray") && e.contains("beyond the f32 range"), "{e}");
+    assert!(
+        e.contains("a.ray") && e.contains("beyond the f32 range"),
+        "{e}"
+    );
     let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n-1e300 0 0\n1e300 0 0\n0 1 0\n3 0 1 2\n";
     let e = parse("a.ply", ply.as_bytes()).unwrap_err();
-    assert!(e.contains("a.ply") && e.contains("beyond the f32 range"), "{e}");
+    assert!(
+        e.contains("a.ply") && e.contains("beyond the f32 range"),
+        "{e}"
+    );
 }

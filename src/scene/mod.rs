@@ -449,7 +449,7 @@ impl Scene {
         // uploaded rather than render NaN.
         let b = self.bounds();
         let reach = b.min.abs().max(b.max.abs()).max_element();
-        if !(reach <= f32::MAX as f64) {
+        if reach.is_nan() || reach > f32::MAX as f64 {
             return Err(SceneError::file(
                 &self.path,
                 format!(

@@ -6,7 +6,8 @@
 // level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
 // tree within src/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
-// Needs, from the generated prelude: `nodes`, STACK_SIZE, MISS, and `intersect_slot`.
+// Needs, from the generated prelude: `nodes`, STACK_SIZE, MISS, `intersect_slot`, and for scenes
+// with planes PLANE_COUNT and PLANE_FIRST_SLOT (planes take the slots after the tree's).
 
 // 1 + 2γ(3): widens a box's exit distance so that rounding in the slab test never loses a box
 // the ray touches (Ize, "Robust BVH Ray Traversal", JCGT 2013).
@@ -38,8 +39,21 @@ var<private> cost: u32;
 
 fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
     var hit = Hit(t_max, NO_HIT);
-    let inv_d = safe_inverse(d);
     setup_ray(o, d);
+    // #if PLANE
+    // Unbounded primitives first: they are outside the tree.
+    for (var i = 0u; i < PLANE_COUNT; i++) {
+        let t = plane_intersect(i, o, d, hit.t);
+        // #if COST
+        cost += 1u;
+        // #endif
+        if t < hit.t {
+            hit = Hit(t, PLANE_FIRST_SLOT + i);
+        }
+    }
+    // #endif
+    // #if BVH
+    let inv_d = safe_inverse(d);
     if slab(nodes[0], o, inv_d, hit.t) == MISS {
         return hit;
     }
@@ -93,5 +107,6 @@ fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
         }
         index = stack_node[sp];
     }
+    // #endif
     return hit;
 }

@@ -114,7 +114,10 @@ pub fn accuracy(
     o.aov = true;
     let out = caster.render(device, queue, scene, &o)?;
     let rb = out.readback;
-    Ok(reference::compare(
+    let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
+    Ok(reference::compare_image(
+        scene,
+        &frame,
         rb.aov.as_deref().expect("aov requested"),
         rb.prim_ids.as_deref().expect("aov requested"),
         reference,

@@ -122,13 +122,28 @@ struct Bin {
 }
 
 impl Bvh {
-    /// Build over primitives with the given bounds, each costing `cost[i]` relative to a box test
-    /// pair (pass all ones for a plain SAH).
+    /// Build over primitives with the given bounds; `order` then holds indices into `bounds`.
     ///
-    /// Panics on no primitives (callers reject empty scenes first).
+    /// With no primitives (a scene of planes only) the tree is one empty leaf, which kernels
+    /// for such scenes never read.
     pub fn build(bounds: &[Aabb]) -> Bvh {
-        assert!(!bounds.is_empty(), "BVH over no primitives");
         assert!(bounds.len() < u32::MAX as usize);
+        if bounds.is_empty() {
+            let root = BuildNode {
+                bounds: Aabb::EMPTY,
+                content: BuildContent::Leaf { first: 0, count: 0 },
+            };
+            return Bvh {
+                root,
+                order: Vec::new(),
+                nodes: vec![FlatNode::zeroed()],
+                stats: BvhStats {
+                    nodes: 1,
+                    leaves: 1,
+                    ..Default::default()
+                },
+            };
+        }
         let mut items: Vec<Item> = bounds
             .iter()
             .enumerate()

@@ -71,9 +71,9 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 /// Options shared by everything that casts rays.
 #[derive(Args, Clone)]
 struct CastArgs {
-    /// Image size in pixels.
-    #[arg(long, value_parser = parse_size, default_value = "800x600")]
-    size: (u32, u32),
+    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
     /// Eye position (overrides the scene's camera).
     #[arg(long, value_parser = parse_v3, allow_hyphen_values = true)]
     eye: Option<V3>,
@@ -188,7 +188,8 @@ fn bench(a: &BenchArgs) -> Result<()> {
     let reference = if a.methods || a.accuracy {
         let start = Instant::now();
         let camera = opts.camera.unwrap_or(scene.camera).frame(w, h);
-        let r = pinhole::reference::render(&scene, &caster.scene.prepared.bvh, &camera);
+        let r =
+            pinhole::reference::Reference::new(&scene, &caster.scene.prepared.bvh).render(&camera);
         println!(
             "reference f64 CPU cast {:.0} ms",
             start.elapsed().as_secs_f64() * 1e3
@@ -378,9 +379,10 @@ fn load(path: &Path) -> Result<(Scene, f64)> {
 }
 
 fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
+    let (width, height) = a.size.or(scene.resolution).unwrap_or((800, 600));
     Ok(RenderOptions {
-        width: a.size.0,
-        height: a.size.1,
+        width,
+        height,
         camera: Some(camera_from(scene, a)?),
         shade: a.shade,
         methods: Methods {

@@ -1,26 +1,29 @@
 //! A scene packed for the GPU: the BVH and, per primitive kind, an array in leaf order holding
 //! only what that kind's intersection needs.
 //!
-//! Slots are positions in the BVH's leaf order. Every kind's array is ordered by slot, so the
-//! primitives of one leaf sit next to each other in memory. A scene of one kind indexes its array
-//! by slot directly; a scene of several kinds reads `prim_refs[slot] = kind << 28 | local index`.
-//! Materials and scene-order indices, needed only once per pixel, live in `hit_info`, apart
-//! from the arrays the traversal reads.
+//! Slots are positions in the BVH's leaf order; unbounded primitives (planes) take the slots
+//! after the tree's. Every kind's array is ordered by slot, so the primitives of one leaf sit
+//! next to each other in memory. A scene of one kind indexes its array by slot directly; a scene
+//! of several kinds reads `prim_refs[slot] = kind << 28 | local index`. Materials and
+//! scene-order indices, needed only once per pixel, live in `hit_info`, apart from the arrays
+//! the traversal reads.
 
 use crate::Methods;
 use crate::bvh::Bvh;
 use crate::geom::Aabb;
-use crate::gpu::kernel::{Entry, KIND_SHIFT, KernelSpec, LightSet, ShadeMode, kind_code};
+use crate::gpu::kernel::{Entry, KIND_SHIFT, KernelSpec, LightSet, Resource, ShadeMode, kind_code};
 use crate::gpu::layout::*;
-use crate::scene::{Geometry, Kind, Light, Scene};
+use crate::scene::{Geometry, Kind, Light, Scene, dominant_axis, project};
+use bytemuck::Pod;
 use glam::DVec3;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
 /// Everything the GPU needs of a scene, on the CPU side.
 #[derive(Debug)]
 pub struct Prepared {
-    /// The hierarchy (its build tree is what the CPU reference walks).
+    /// The hierarchy over the bounded primitives (its build tree is what the CPU reference
+    /// walks); `bvh.order` holds scene indices.
     pub bvh: Bvh,
     /// Wall time of the BVH build.
     pub build_ms: f64,
@@ -28,25 +31,18 @@ pub struct Prepared {
     pub kinds: BTreeSet<Kind>,
     /// Whether some triangle has vertex normals.
     pub smooth: bool,
-    /// Per slot, `kind << KIND_SHIFT | local`; empty for single-kind scenes.
-    pub prim_refs: Vec<u32>,
-    /// Per slot, scene index and material.
-    pub hit_info: Vec<GpuHitInfo>,
-    /// Triangles in slot order.
-    pub triangles: Vec<GpuTriangle>,
-    /// Their vertex normals (empty unless `smooth`).
-    pub triangle_normals: Vec<GpuTriangleNormals>,
-    /// Spheres in slot order.
-    pub spheres: Vec<GpuSphere>,
-    /// Ellipsoids in slot order.
-    pub ellipsoids: Vec<GpuEllipsoid>,
-    /// Materials, with the scene's ambient light folded in.
-    pub materials: Vec<GpuMaterial>,
-    /// Lights.
-    pub lights: Vec<GpuLight>,
+    /// The buffers, by what they hold: per-kind arrays, `PrimRefs`, `HitInfo`, `Materials`,
+    /// `Lights`, `TriangleNormals`, `PolygonPoints`, `Nodes`.
+    pub buffers: BTreeMap<Resource, Vec<u8>>,
+    /// Elements in each per-kind array.
+    pub counts: BTreeMap<Kind, usize>,
+    /// Primitives in the BVH (the planes' slots start here).
+    pub bounded: u32,
+    /// Planes (slots `bounded..bounded + planes`).
+    pub planes: u32,
     /// Which light kinds there are.
     pub light_set: LightSet,
-    /// Bounds of the scene.
+    /// Bounds of the bounded primitives.
     pub bounds: Aabb,
     /// Traversal stack entries the kernel needs: the BVH's depth, or the most any BVH may
     /// need for the generic kernel.
@@ -64,6 +60,27 @@ fn pad(b: Aabb) -> Aabb {
     Aabb::new(b.min - DVec3::splat(e), b.max + DVec3::splat(e))
 }
 
+fn push<T: Pod>(buffers: &mut BTreeMap<Resource, Vec<u8>>, r: Resource, v: &T) {
+    buffers
+        .entry(r)
+        .or_default()
+        .extend_from_slice(bytemuck::bytes_of(v));
+}
+
+/// Bytes of one element of a kind's array.
+pub fn element_size(kind: Kind) -> usize {
+    use std::mem::size_of;
+    match kind {
+        Kind::Triangle => size_of::<GpuTriangle>(),
+        Kind::Sphere => size_of::<GpuSphere>(),
+        Kind::Ellipsoid | Kind::Box => size_of::<GpuAffine>(),
+        Kind::Cylinder => size_of::<GpuCylinder>(),
+        Kind::Cone => size_of::<GpuCone>(),
+        Kind::ConvexPolygon | Kind::Polygon => size_of::<GpuPolygon>(),
+        Kind::Plane => size_of::<GpuPlane>(),
+    }
+}
+
 impl Prepared {
     /// Build the BVH and pack the arrays, for a kernel specialised to the scene.
     pub fn new(scene: &Scene) -> Prepared {
@@ -78,17 +95,28 @@ impl Prepared {
     }
 
     fn build(scene: &Scene, generic: bool) -> Prepared {
-        let bounds: Vec<Aabb> = scene
-            .shapes
-            .iter()
-            .map(|s| match s.geometry {
-                Geometry::Triangle { .. } => s.geometry.bounds(),
-                _ => pad(s.geometry.bounds()),
-            })
-            .collect();
+        let mut bounded_ids = Vec::new();
+        let mut bounds = Vec::new();
+        let mut planes = Vec::new();
+        for (i, s) in scene.shapes.iter().enumerate() {
+            match s.geometry.kind() {
+                Kind::Plane => planes.push(i as u32),
+                Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon => {
+                    bounded_ids.push(i as u32);
+                    bounds.push(s.geometry.bounds());
+                }
+                _ => {
+                    bounded_ids.push(i as u32);
+                    bounds.push(pad(s.geometry.bounds()));
+                }
+            }
+        }
         let start = Instant::now();
-        let bvh = Bvh::build(&bounds);
+        let mut bvh = Bvh::build(&bounds);
         let build_ms = start.elapsed().as_secs_f64() * 1e3;
+        for o in bvh.order.iter_mut() {
+            *o = bounded_ids[*o as usize];
+        }
 
         let kinds: BTreeSet<Kind> = if generic {
             Kind::ALL.into_iter().collect()
@@ -101,90 +129,138 @@ impl Prepared {
                 .iter()
                 .any(|s| matches!(s.geometry, Geometry::Triangle { n: Some(_), .. }));
         let multi = kinds.len() > 1;
-        let mut p = Prepared {
-            bvh,
-            build_ms,
-            kinds,
-            smooth,
-            prim_refs: Vec::new(),
-            hit_info: Vec::with_capacity(scene.shapes.len()),
-            triangles: Vec::new(),
-            triangle_normals: Vec::new(),
-            spheres: Vec::new(),
-            ellipsoids: Vec::new(),
-            materials: Vec::new(),
-            lights: Vec::new(),
-            light_set: LightSet::default(),
-            bounds: bounds.iter().fold(Aabb::EMPTY, |a, b| a.union(b)),
-            stack_size: 0,
-        };
-        p.stack_size = if generic {
-            crate::bvh::MAX_DEPTH as u32
-        } else {
-            p.bvh.stats.depth.max(1) as u32
-        };
-        for &prim in &p.bvh.order {
+        let mut buffers: BTreeMap<Resource, Vec<u8>> = BTreeMap::new();
+        let mut counts: BTreeMap<Kind, usize> = BTreeMap::new();
+        let mut points = 0u32;
+        let slots: Vec<u32> = bvh.order.iter().chain(&planes).copied().collect();
+        for &prim in &slots {
             let shape = &scene.shapes[prim as usize];
             let kind = shape.geometry.kind();
-            let local = match &shape.geometry {
+            let b = &mut buffers;
+            let r = Resource::Kind(kind);
+            match &shape.geometry {
                 Geometry::Triangle { p: v, n } => {
-                    p.triangles.push(GpuTriangle {
-                        p0: f3(v[0]),
-                        p1: f3(v[1]),
-                        p2: f3(v[2]),
-                        ..Default::default()
-                    });
+                    push(
+                        b,
+                        r,
+                        &GpuTriangle {
+                            p0: f3(v[0]),
+                            p1: f3(v[1]),
+                            p2: f3(v[2]),
+                            ..Default::default()
+                        },
+                    );
                     if smooth {
                         let w = if n.is_some() { 1.0 } else { 0.0 };
                         let n = n.unwrap_or([DVec3::ZERO; 3]);
                         let q = |v: DVec3| [v.x as f32, v.y as f32, v.z as f32, w];
-                        p.triangle_normals.push(GpuTriangleNormals {
-                            n0: q(n[0]),
-                            n1: q(n[1]),
-                            n2: q(n[2]),
-                        });
+                        push(
+                            b,
+                            Resource::TriangleNormals,
+                            &GpuTriangleNormals {
+                                n0: q(n[0]),
+                                n1: q(n[1]),
+                                n2: q(n[2]),
+                            },
+                        );
                     }
-                    p.triangles.len() - 1
                 }
-                Geometry::Sphere { center, radius } => {
-                    p.spheres.push(GpuSphere {
+                Geometry::Sphere { center, radius } => push(
+                    b,
+                    r,
+                    &GpuSphere {
                         center: f3(*center),
                         radius: *radius as f32,
-                    });
-                    p.spheres.len() - 1
+                    },
+                ),
+                Geometry::Ellipsoid { to_world } | Geometry::Box { to_world } => {
+                    push(b, r, &GpuAffine::to_object(to_world))
                 }
-                Geometry::Ellipsoid { to_world } => {
-                    let inv = to_world.inverse();
-                    let m = inv.matrix3;
-                    let t = inv.translation;
-                    let row = |i: usize| {
-                        let r = m.row(i);
-                        [r.x as f32, r.y as f32, r.z as f32, t[i] as f32]
-                    };
-                    p.ellipsoids.push(GpuEllipsoid {
-                        rows: [row(0), row(1), row(2)],
-                    });
-                    p.ellipsoids.len() - 1
+                Geometry::Cylinder { to_world, caps } => push(
+                    b,
+                    r,
+                    &GpuCylinder {
+                        m: GpuAffine::to_object(to_world),
+                        caps: *caps as u32,
+                        _pad: [0; 3],
+                    },
+                ),
+                Geometry::Cone {
+                    to_world,
+                    ratio,
+                    caps,
+                } => push(
+                    b,
+                    r,
+                    &GpuCone {
+                        m: GpuAffine::to_object(to_world),
+                        ratio: *ratio as f32,
+                        caps: *caps as u32,
+                        _pad: [0; 2],
+                    },
+                ),
+                Geometry::Polygon {
+                    points: pts,
+                    normal,
+                    ..
+                } => {
+                    let axis = dominant_axis(*normal) as u32;
+                    // Corners relative to the first, projected: small numbers keep f32 digits.
+                    let rel: Vec<DVec3> = pts.iter().map(|p| *p - pts[0]).collect();
+                    for q in project(&rel, *normal) {
+                        push(b, Resource::PolygonPoints, &[q.x as f32, q.y as f32]);
+                    }
+                    push(
+                        b,
+                        r,
+                        &GpuPolygon {
+                            p0: f3(pts[0]),
+                            first: points,
+                            normal: f3(*normal),
+                            count_axis: pts.len() as u32 | axis << 30,
+                        },
+                    );
+                    points += pts.len() as u32;
                 }
-            };
-            if multi {
-                p.prim_refs
-                    .push(kind_code(kind) << KIND_SHIFT | local as u32);
+                Geometry::Plane { normal, offset } => push(
+                    b,
+                    r,
+                    &GpuPlane {
+                        normal: f3(*normal),
+                        offset: *offset as f32,
+                    },
+                ),
             }
-            p.hit_info.push(GpuHitInfo {
-                prim,
-                material: shape.material,
-            });
+            let local = counts.entry(kind).or_insert(0);
+            if multi {
+                push(
+                    b,
+                    Resource::PrimRefs,
+                    &(kind_code(kind) << KIND_SHIFT | *local as u32),
+                );
+            }
+            *local += 1;
+            push(
+                b,
+                Resource::HitInfo,
+                &GpuHitInfo {
+                    prim,
+                    material: shape.material,
+                },
+            );
         }
-        p.materials = scene
-            .materials
-            .iter()
-            .map(|m| GpuMaterial {
-                diffuse: f3(m.diffuse),
-                base: f3(m.emissive + m.ambient * scene.ambient),
-                ..Default::default()
-            })
-            .collect();
+        for m in &scene.materials {
+            push(
+                &mut buffers,
+                Resource::Materials,
+                &GpuMaterial {
+                    diffuse: f3(m.diffuse),
+                    base: f3(m.emissive + m.ambient * scene.ambient),
+                    ..Default::default()
+                },
+            );
+        }
+        let mut light_set = LightSet::default();
         for l in &scene.lights {
             let g = match *l {
                 Light::Point {
@@ -199,7 +275,7 @@ impl Prepared {
                     ..Default::default()
                 },
                 Light::Directional { direction, color } => {
-                    p.light_set.directional = true;
+                    light_set.directional = true;
                     GpuLight {
                         vector: f3(direction),
                         kind: 1,
@@ -215,7 +291,7 @@ impl Prepared {
                     cutoff,
                     dropoff,
                 } => {
-                    p.light_set.spot = true;
+                    light_set.spot = true;
                     GpuLight {
                         vector: f3(position),
                         kind: 2,
@@ -228,24 +304,49 @@ impl Prepared {
                     }
                 }
             };
-            p.lights.push(g);
+            push(&mut buffers, Resource::Lights, &g);
+            light_set.count += 1;
         }
-        p.light_set.count = p.lights.len() as u32;
         if generic {
-            p.light_set.directional = true;
-            p.light_set.spot = true;
-            if p.triangles.is_empty() {
-                p.triangles.push(GpuTriangle::default());
-                p.triangle_normals.push(GpuTriangleNormals::default());
+            light_set.directional = true;
+            light_set.spot = true;
+            for k in Kind::ALL {
+                if !counts.contains_key(&k) {
+                    buffers
+                        .entry(Resource::Kind(k))
+                        .or_default()
+                        .resize(element_size(k), 0);
+                }
             }
-            if p.spheres.is_empty() {
-                p.spheres.push(GpuSphere::default());
-            }
-            if p.ellipsoids.is_empty() {
-                p.ellipsoids.push(GpuEllipsoid::default());
-            }
+            let need = (slots.len() * std::mem::size_of::<GpuTriangleNormals>()).max(48);
+            buffers
+                .entry(Resource::TriangleNormals)
+                .or_default()
+                .resize(need, 0);
+            buffers
+                .entry(Resource::PolygonPoints)
+                .or_default()
+                .resize(8, 0);
         }
-        p
+        buffers.insert(Resource::Nodes, bytemuck::cast_slice(&bvh.nodes).to_vec());
+        let stack_size = if generic {
+            crate::bvh::MAX_DEPTH as u32
+        } else {
+            bvh.stats.depth.max(1) as u32
+        };
+        Prepared {
+            build_ms,
+            kinds,
+            smooth,
+            buffers,
+            counts,
+            bounded: bvh.order.len() as u32,
+            planes: planes.len() as u32,
+            light_set,
+            bounds: bounds.iter().fold(Aabb::EMPTY, |a, b| a.union(b)),
+            stack_size,
+            bvh,
+        }
     }
 
     /// The kernel for this scene with the given entry, shading, outputs and methods.
@@ -265,21 +366,14 @@ impl Prepared {
             shade,
             lights: self.light_set,
             aov,
+            planes: self.planes,
+            bounded: self.bounded,
             stack_size: self.stack_size,
         }
     }
 
     /// Bytes of scene data on the GPU (nodes and primitive arrays; not the image).
     pub fn gpu_bytes(&self) -> usize {
-        use std::mem::size_of_val;
-        self.bvh.gpu_bytes()
-            + size_of_val(self.prim_refs.as_slice())
-            + size_of_val(self.hit_info.as_slice())
-            + size_of_val(self.triangles.as_slice())
-            + size_of_val(self.triangle_normals.as_slice())
-            + size_of_val(self.spheres.as_slice())
-            + size_of_val(self.ellipsoids.as_slice())
-            + size_of_val(self.materials.as_slice())
-            + size_of_val(self.lights.as_slice())
+        self.buffers.values().map(Vec::len).sum()
     }
 }

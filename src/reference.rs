@@ -8,10 +8,10 @@
 
 use crate::Methods;
 use crate::bvh::{BuildContent, BuildNode, Bvh};
-use crate::geom::{Ray, sphere, triangle};
+use crate::geom::{Ray, polygon, quadric, sphere, triangle};
 use crate::gpu::layout::GpuAov;
 use crate::scene::{CameraFrame, Geometry, Scene};
-use glam::DVec3;
+use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
 
 /// The methods the reference uses: the most accurate ones, in f64.
@@ -34,6 +34,13 @@ pub struct RefHit {
 impl Geometry {
     /// The nearest t > 0 where `ray` meets the shape, with the given methods.
     pub fn intersect(&self, ray: &Ray, methods: Methods) -> Option<f64> {
+        let local = |to_world: &DAffine3| {
+            let inv = to_world.inverse();
+            (
+                inv.transform_point3(ray.origin),
+                inv.transform_vector3(ray.dir),
+            )
+        };
         match self {
             Geometry::Sphere { center, radius } => {
                 sphere::intersect(ray, *center, *radius, methods.sphere)
@@ -42,19 +49,42 @@ impl Geometry {
                 triangle::intersect(ray, p, methods.triangle).map(|h| h.t)
             }
             Geometry::Ellipsoid { to_world } => {
-                let inv = to_world.inverse();
-                let local = Ray::new(
-                    inv.transform_point3(ray.origin),
-                    inv.transform_vector3(ray.dir),
-                );
-                sphere::intersect(&local, DVec3::ZERO, 1.0, methods.sphere)
+                let (o, d) = local(to_world);
+                quadric::unit_sphere(o, d)
             }
+            Geometry::Cylinder { to_world, caps } => {
+                let (o, d) = local(to_world);
+                quadric::unit_cylinder(o, d, *caps)
+            }
+            Geometry::Cone {
+                to_world,
+                ratio,
+                caps,
+            } => {
+                let (o, d) = local(to_world);
+                quadric::unit_cone(o, d, *ratio, *caps)
+            }
+            Geometry::Box { to_world } => {
+                let (o, d) = local(to_world);
+                quadric::unit_box(o, d)
+            }
+            Geometry::Polygon {
+                points,
+                normal,
+                convex,
+            } => polygon::polygon(ray, points, *normal, *convex),
+            Geometry::Plane { normal, offset } => polygon::plane(ray, *normal, *offset),
         }
     }
 
     /// The unit shading normal at the point `p` of the surface (vertex normals interpolated for
     /// smooth triangles), not turned to face any ray.
     pub fn normal_at(&self, p: DVec3) -> DVec3 {
+        // Object-space normal back to world space through the inverse transpose.
+        let via = |to_world: &DAffine3, f: &dyn Fn(DVec3) -> DVec3| {
+            let inv = to_world.inverse();
+            (inv.matrix3.transpose() * f(inv.transform_point3(p))).normalize_or_zero()
+        };
         match self {
             Geometry::Sphere { center, .. } => (p - *center).normalize_or_zero(),
             Geometry::Triangle { p: v, n } => {
@@ -70,79 +100,116 @@ impl Geometry {
                     None => ng.normalize_or_zero(),
                 }
             }
-            Geometry::Ellipsoid { to_world } => {
-                let inv = to_world.inverse();
-                let local = inv.transform_point3(p);
-                (inv.matrix3.transpose() * local).normalize_or_zero()
+            Geometry::Ellipsoid { to_world } => via(to_world, &|q| q),
+            Geometry::Cylinder { to_world, caps } => {
+                via(to_world, &|q| quadric::cylinder_normal(q, *caps))
             }
+            Geometry::Cone {
+                to_world,
+                ratio,
+                caps,
+            } => via(to_world, &|q| quadric::cone_normal(q, *ratio, *caps)),
+            Geometry::Box { to_world } => via(to_world, &quadric::box_normal),
+            Geometry::Polygon { normal, .. } | Geometry::Plane { normal, .. } => *normal,
         }
     }
 }
 
-/// The closest hit of `ray` in the scene, walking the build tree nearer child first.
-pub fn cast(scene: &Scene, bvh: &Bvh, ray: &Ray, t_max: f64) -> Option<RefHit> {
-    let mut best: Option<(f64, u32)> = None;
-    let mut t_limit = t_max;
-    visit(&bvh.root, scene, bvh, ray, &mut t_limit, &mut best);
-    best.map(|(t, prim)| RefHit {
-        t,
-        prim,
-        normal: scene.shapes[prim as usize].geometry.normal_at(ray.at(t)),
-    })
+/// The reference caster for one scene and its BVH.
+pub struct Reference<'a> {
+    scene: &'a Scene,
+    bvh: &'a Bvh,
+    /// Primitives outside the BVH (planes), tested for every ray.
+    unbounded: Vec<u32>,
 }
 
-fn visit(
-    node: &BuildNode,
-    scene: &Scene,
-    bvh: &Bvh,
-    ray: &Ray,
-    t_limit: &mut f64,
-    best: &mut Option<(f64, u32)>,
-) {
-    if node.bounds.hit(ray, *t_limit).is_none() {
-        return;
+impl<'a> Reference<'a> {
+    /// A caster over `scene`, whose bounded primitives `bvh` holds.
+    pub fn new(scene: &'a Scene, bvh: &'a Bvh) -> Self {
+        let unbounded = scene
+            .shapes
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.geometry.kind().bounded())
+            .map(|(i, _)| i as u32)
+            .collect();
+        Reference {
+            scene,
+            bvh,
+            unbounded,
+        }
     }
-    match &node.content {
-        BuildContent::Leaf { first, count } => {
-            for slot in *first..first + count {
-                let prim = bvh.order[slot as usize];
-                if let Some(t) = scene.shapes[prim as usize]
-                    .geometry
-                    .intersect(ray, REFERENCE_METHODS)
-                    && t < *t_limit
-                {
-                    *t_limit = t;
-                    *best = Some((t, prim));
+
+    /// The closest hit of `ray` with t < `t_max`, walking the build tree nearer child first.
+    pub fn cast(&self, ray: &Ray, t_max: f64) -> Option<RefHit> {
+        let mut best: Option<(f64, u32)> = None;
+        let mut t_limit = t_max;
+        for &prim in &self.unbounded {
+            if let Some(t) = self.scene.shapes[prim as usize]
+                .geometry
+                .intersect(ray, REFERENCE_METHODS)
+                && t < t_limit
+            {
+                t_limit = t;
+                best = Some((t, prim));
+            }
+        }
+        self.visit(&self.bvh.root, ray, &mut t_limit, &mut best);
+        best.map(|(t, prim)| RefHit {
+            t,
+            prim,
+            normal: self.scene.shapes[prim as usize]
+                .geometry
+                .normal_at(ray.at(t)),
+        })
+    }
+
+    fn visit(&self, node: &BuildNode, ray: &Ray, t_limit: &mut f64, best: &mut Option<(f64, u32)>) {
+        if node.bounds.hit(ray, *t_limit).is_none() {
+            return;
+        }
+        match &node.content {
+            BuildContent::Leaf { first, count } => {
+                for slot in *first..first + count {
+                    let prim = self.bvh.order[slot as usize];
+                    if let Some(t) = self.scene.shapes[prim as usize]
+                        .geometry
+                        .intersect(ray, REFERENCE_METHODS)
+                        && t < *t_limit
+                    {
+                        *t_limit = t;
+                        *best = Some((t, prim));
+                    }
                 }
             }
-        }
-        BuildContent::Interior { children, .. } => {
-            let ta = children[0]
-                .bounds
-                .hit(ray, *t_limit)
-                .unwrap_or(f64::INFINITY);
-            let tb = children[1]
-                .bounds
-                .hit(ray, *t_limit)
-                .unwrap_or(f64::INFINITY);
-            let (first, second) = if ta <= tb { (0, 1) } else { (1, 0) };
-            visit(&children[first], scene, bvh, ray, t_limit, best);
-            visit(&children[second], scene, bvh, ray, t_limit, best);
+            BuildContent::Interior { children, .. } => {
+                let ta = children[0]
+                    .bounds
+                    .hit(ray, *t_limit)
+                    .unwrap_or(f64::INFINITY);
+                let tb = children[1]
+                    .bounds
+                    .hit(ray, *t_limit)
+                    .unwrap_or(f64::INFINITY);
+                let (first, second) = if ta <= tb { (0, 1) } else { (1, 0) };
+                self.visit(&children[first], ray, t_limit, best);
+                self.visit(&children[second], ray, t_limit, best);
+            }
         }
     }
-}
 
-/// Cast every pixel of `frame` (rows in parallel); row-major, top row first.
-pub fn render(scene: &Scene, bvh: &Bvh, frame: &CameraFrame) -> Vec<Option<RefHit>> {
-    (0..frame.height)
-        .into_par_iter()
-        .flat_map_iter(|y| {
-            (0..frame.width).map(move |x| {
-                let ray = Ray::new(frame.eye, frame.direction(x, y));
-                cast(scene, bvh, &ray, f64::INFINITY)
+    /// Cast every pixel of `frame` (rows in parallel); row-major, top row first.
+    pub fn render(&self, frame: &CameraFrame) -> Vec<Option<RefHit>> {
+        (0..frame.height)
+            .into_par_iter()
+            .flat_map_iter(|y| {
+                (0..frame.width).map(move |x| {
+                    let ray = Ray::new(frame.eye, frame.direction(x, y));
+                    self.cast(&ray, f64::INFINITY)
+                })
             })
-        })
-        .collect()
+            .collect()
+    }
 }
 
 /// How a GPU image agrees with the reference.
@@ -152,9 +219,13 @@ pub struct Agreement {
     pub pixels: usize,
     /// Where one hit and the other missed.
     pub hit_mismatches: usize,
-    /// Where both hit but different primitives.
+    /// Where both hit but different primitives, and the GPU's is not a tie.
     pub prim_mismatches: usize,
-    /// Fraction of pixels with the same hit/miss and primitive.
+    /// Where both hit different primitives that the ray meets, in f64, at the same distance
+    /// (relative difference ≤ [`TIE_TOLERANCE`]): coincident surfaces, such as a cylinder ending
+    /// in a sphere of its radius. Either answer is right; these do not count as disagreement.
+    pub ties: usize,
+    /// Fraction of pixels with the same hit/miss and primitive (ties counted as agreeing).
     pub agree_fraction: f64,
     /// Median relative t error |t_gpu − t_ref| / t_ref over pixels where both hit the same primitive.
     pub rel_t_p50: f64,
@@ -166,8 +237,20 @@ pub struct Agreement {
     pub normal_max_deg: f64,
 }
 
+/// Relative difference of two f64 hit distances below which two primitives are a tie: ten times
+/// the f32 kernel's typical t error, far below any visible gap.
+pub const TIE_TOLERANCE: f64 = 1e-5;
+
 /// Compare GPU AOVs and primitive indices with reference hits, pixel by pixel.
-pub fn compare(gpu_aov: &[GpuAov], gpu_ids: &[u32], reference: &[Option<RefHit>]) -> Agreement {
+///
+/// `t_of(i, prim)` gives the f64 distance at which ray `i` meets primitive `prim` (if it does),
+/// to tell ties from real mismatches.
+pub fn compare(
+    gpu_aov: &[GpuAov],
+    gpu_ids: &[u32],
+    reference: &[Option<RefHit>],
+    t_of: impl Fn(usize, u32) -> Option<f64>,
+) -> Agreement {
     assert_eq!(gpu_aov.len(), reference.len());
     assert_eq!(gpu_ids.len(), reference.len());
     let mut a = Agreement {
@@ -175,13 +258,16 @@ pub fn compare(gpu_aov: &[GpuAov], gpu_ids: &[u32], reference: &[Option<RefHit>]
         ..Default::default()
     };
     let mut errs = Vec::new();
-    for ((aov, &id), r) in gpu_aov.iter().zip(gpu_ids).zip(reference) {
+    for (i, ((aov, &id), r)) in gpu_aov.iter().zip(gpu_ids).zip(reference).enumerate() {
         let gpu_hit = id != u32::MAX;
         match r {
             None if !gpu_hit => {}
             Some(r) if gpu_hit => {
                 if r.prim != id {
-                    a.prim_mismatches += 1;
+                    match t_of(i, id) {
+                        Some(t) if (t - r.t).abs() <= TIE_TOLERANCE * r.t => a.ties += 1,
+                        _ => a.prim_mismatches += 1,
+                    }
                     continue;
                 }
                 errs.push(((aov.t as f64 - r.t) / r.t).abs());
@@ -210,4 +296,27 @@ pub fn compare(gpu_aov: &[GpuAov], gpu_ids: &[u32], reference: &[Option<RefHit>]
         1.0 - bad as f64 / a.pixels as f64
     };
     a
+}
+
+/// [`compare`] for a camera image: the tie test re-casts pixel `i` of `frame` against the one
+/// primitive in f64.
+pub fn compare_image(
+    scene: &Scene,
+    frame: &CameraFrame,
+    gpu_aov: &[GpuAov],
+    gpu_ids: &[u32],
+    reference: &[Option<RefHit>],
+) -> Agreement {
+    compare(gpu_aov, gpu_ids, reference, |i, prim| {
+        let (x, y) = (
+            (i % frame.width as usize) as u32,
+            (i / frame.width as usize) as u32,
+        );
+        let ray = Ray::new(frame.eye, frame.direction(x, y));
+        scene
+            .shapes
+            .get(prim as usize)?
+            .geometry
+            .intersect(&ray, REFERENCE_METHODS)
+    })
 }

@@ -18,6 +18,9 @@ use std::fmt::Write as _;
 pub const MODULES: &[(&str, &str)] = &[
     ("types.wgsl", include_str!("../../shaders/types.wgsl")),
     ("bvh.wgsl", include_str!("../../shaders/bvh.wgsl")),
+    ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
+    ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
+    ("disk.wgsl", include_str!("../../shaders/disk.wgsl")),
     ("triangle.wgsl", include_str!("../../shaders/triangle.wgsl")),
     (
         "triangle_lecture.wgsl",
@@ -31,7 +34,6 @@ pub const MODULES: &[(&str, &str)] = &[
         "triangle_watertight.wgsl",
         include_str!("../../shaders/triangle_watertight.wgsl"),
     ),
-    ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
     ("sphere.wgsl", include_str!("../../shaders/sphere.wgsl")),
     (
         "sphere_algebraic.wgsl",
@@ -49,6 +51,19 @@ pub const MODULES: &[(&str, &str)] = &[
         "ellipsoid.wgsl",
         include_str!("../../shaders/ellipsoid.wgsl"),
     ),
+    ("cylinder.wgsl", include_str!("../../shaders/cylinder.wgsl")),
+    ("cone.wgsl", include_str!("../../shaders/cone.wgsl")),
+    ("box.wgsl", include_str!("../../shaders/box.wgsl")),
+    ("polygon.wgsl", include_str!("../../shaders/polygon.wgsl")),
+    (
+        "polygon_convex.wgsl",
+        include_str!("../../shaders/polygon_convex.wgsl"),
+    ),
+    (
+        "polygon_evenodd.wgsl",
+        include_str!("../../shaders/polygon_evenodd.wgsl"),
+    ),
+    ("plane.wgsl", include_str!("../../shaders/plane.wgsl")),
     ("shade.wgsl", include_str!("../../shaders/shade.wgsl")),
     ("cast.wgsl", include_str!("../../shaders/cast.wgsl")),
     ("probe.wgsl", include_str!("../../shaders/probe.wgsl")),
@@ -59,6 +74,13 @@ pub const FLAGS: &[&str] = &[
     "TRIANGLE",
     "SPHERE",
     "ELLIPSOID",
+    "CYLINDER",
+    "CONE",
+    "BOX",
+    "CONVEX_POLYGON",
+    "POLYGON",
+    "PLANE",
+    "BVH",
     "MULTI_KIND",
     "SMOOTH",
     "AOV",
@@ -173,6 +195,10 @@ pub struct KernelSpec {
     pub lights: LightSet,
     /// Whether to write t, normal and primitive index per pixel.
     pub aov: bool,
+    /// Number of planes (unbounded primitives, tested outside the BVH).
+    pub planes: u32,
+    /// Number of primitives in the BVH: the planes' slots follow theirs.
+    pub bounded: u32,
     /// Entries of the traversal stack: the depth of the scene's BVH (the traversal pushes at
     /// most one node per level below the root), at most [`crate::bvh::MAX_DEPTH`]. A stack no
     /// bigger than the tree needs is cheaper on every GPU (and much cheaper on llvmpipe, where
@@ -181,7 +207,7 @@ pub struct KernelSpec {
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Resource {
     /// [`super::layout::GpuFrame`] uniform.
     Frame,
@@ -203,16 +229,14 @@ pub enum Resource {
     HitInfo,
     /// `kind << KIND_SHIFT | local index` per slot (scenes of several kinds only).
     PrimRefs,
-    /// [`super::layout::GpuTriangle`] array.
-    Triangles,
-    /// [`super::layout::GpuTriangleNormals`] array.
-    TriangleNormals,
-    /// [`super::layout::GpuSphere`] array.
-    Spheres,
-    /// [`super::layout::GpuEllipsoid`] array.
-    Ellipsoids,
     /// [`super::layout::GpuRay`] array (probe kernels).
     Rays,
+    /// The array of one primitive kind.
+    Kind(Kind),
+    /// [`super::layout::GpuTriangleNormals`] array.
+    TriangleNormals,
+    /// 2D corner points of all polygons, `vec2<f32>` each.
+    PolygonPoints,
 }
 
 /// How a binding is accessed.
@@ -262,6 +286,9 @@ const fn b(
     }
 }
 
+const READ: BindingType = BindingType::StorageRead;
+const WRITE: BindingType = BindingType::StorageWrite;
+
 /// Every binding any kernel may have; a kernel declares the subset it uses.
 pub const BINDINGS: &[Binding] = &[
     b(
@@ -278,13 +305,7 @@ pub const BINDINGS: &[Binding] = &[
         "Tile",
         BindingType::Uniform { dynamic: true },
     ),
-    b(
-        2,
-        Resource::Nodes,
-        "nodes",
-        "array<BvhNode>",
-        BindingType::StorageRead,
-    ),
+    b(2, Resource::Nodes, "nodes", "array<BvhNode>", READ),
     b(
         3,
         Resource::Color,
@@ -292,86 +313,82 @@ pub const BINDINGS: &[Binding] = &[
         "texture_storage_2d<rgba8unorm, write>",
         BindingType::ColorTexture,
     ),
-    b(
-        4,
-        Resource::Aov,
-        "aov",
-        "array<vec4<f32>>",
-        BindingType::StorageWrite,
-    ),
-    b(
-        5,
-        Resource::PrimIds,
-        "prim_ids",
-        "array<u32>",
-        BindingType::StorageWrite,
-    ),
-    b(
-        6,
-        Resource::Materials,
-        "materials",
-        "array<Material>",
-        BindingType::StorageRead,
-    ),
-    b(
-        7,
-        Resource::Lights,
-        "lights",
-        "array<Light>",
-        BindingType::StorageRead,
-    ),
-    b(
-        8,
-        Resource::HitInfo,
-        "hit_info",
-        "array<vec2<u32>>",
-        BindingType::StorageRead,
-    ),
-    b(
-        9,
-        Resource::PrimRefs,
-        "prim_refs",
-        "array<u32>",
-        BindingType::StorageRead,
-    ),
-    b(
-        10,
-        Resource::Triangles,
-        "triangles",
-        "array<Triangle>",
-        BindingType::StorageRead,
-    ),
+    b(4, Resource::Aov, "aov", "array<vec4<f32>>", WRITE),
+    b(5, Resource::PrimIds, "prim_ids", "array<u32>", WRITE),
+    b(6, Resource::Materials, "materials", "array<Material>", READ),
+    b(7, Resource::Lights, "lights", "array<Light>", READ),
+    b(8, Resource::HitInfo, "hit_info", "array<vec2<u32>>", READ),
+    b(9, Resource::PrimRefs, "prim_refs", "array<u32>", READ),
+    b(10, Resource::Rays, "rays", "array<ProbeRay>", READ),
     b(
         11,
         Resource::TriangleNormals,
         "triangle_normals",
         "array<TriangleNormals>",
-        BindingType::StorageRead,
+        READ,
     ),
     b(
         12,
-        Resource::Spheres,
+        Resource::PolygonPoints,
+        "polygon_points",
+        "array<vec2<f32>>",
+        READ,
+    ),
+    b(
+        16,
+        Resource::Kind(Kind::Triangle),
+        "triangles",
+        "array<Triangle>",
+        READ,
+    ),
+    b(
+        17,
+        Resource::Kind(Kind::Sphere),
         "spheres",
         "array<Sphere>",
-        BindingType::StorageRead,
+        READ,
     ),
     b(
-        13,
-        Resource::Ellipsoids,
+        18,
+        Resource::Kind(Kind::Ellipsoid),
         "ellipsoids",
         "array<Ellipsoid>",
-        BindingType::StorageRead,
+        READ,
     ),
     b(
-        14,
-        Resource::Rays,
-        "rays",
-        "array<ProbeRay>",
-        BindingType::StorageRead,
+        19,
+        Resource::Kind(Kind::Cylinder),
+        "cylinders",
+        "array<Cylinder>",
+        READ,
+    ),
+    b(20, Resource::Kind(Kind::Cone), "cones", "array<Cone>", READ),
+    b(21, Resource::Kind(Kind::Box), "boxes", "array<Box>", READ),
+    b(
+        22,
+        Resource::Kind(Kind::ConvexPolygon),
+        "convex_polygons",
+        "array<Polygon>",
+        READ,
+    ),
+    b(
+        23,
+        Resource::Kind(Kind::Polygon),
+        "polygons",
+        "array<Polygon>",
+        READ,
+    ),
+    b(
+        24,
+        Resource::Kind(Kind::Plane),
+        "planes",
+        "array<Plane>",
+        READ,
     ),
 ];
 
-/// Per kind: its flag, its modules (after the method choice) and its function prefix.
+/// Per kind: its flag, its modules (after the method choice; shared ones are included once)
+/// and the prefix of its WGSL functions (`<prefix>_setup`, `_intersect`, `_normal`).
 fn kind_parts(kind: Kind, spec: &KernelSpec) -> (&'static str, Vec<&'static str>, &'static str) {
     match kind {
         Kind::Triangle => (
@@ -401,9 +418,31 @@ fn kind_parts(kind: Kind, spec: &KernelSpec) -> (&'static str, Vec<&'static str>
         ),
         Kind::Ellipsoid => (
             "ELLIPSOID",
-            vec!["quadric.wgsl", "ellipsoid.wgsl"],
+            vec!["affine.wgsl", "quadric.wgsl", "ellipsoid.wgsl"],
             "ellipsoid",
         ),
+        Kind::Cylinder => (
+            "CYLINDER",
+            vec!["affine.wgsl", "quadric.wgsl", "disk.wgsl", "cylinder.wgsl"],
+            "cylinder",
+        ),
+        Kind::Cone => (
+            "CONE",
+            vec!["affine.wgsl", "quadric.wgsl", "disk.wgsl", "cone.wgsl"],
+            "cone",
+        ),
+        Kind::Box => ("BOX", vec!["affine.wgsl", "box.wgsl"], "box"),
+        Kind::ConvexPolygon => (
+            "CONVEX_POLYGON",
+            vec!["polygon.wgsl", "polygon_convex.wgsl"],
+            "convex_polygon",
+        ),
+        Kind::Polygon => (
+            "POLYGON",
+            vec!["polygon.wgsl", "polygon_evenodd.wgsl"],
+            "polygon",
+        ),
+        Kind::Plane => ("PLANE", vec!["plane.wgsl"], "plane"),
     }
 }
 
@@ -416,6 +455,9 @@ impl KernelSpec {
         }
         if self.kinds.len() > 1 {
             f.insert("MULTI_KIND");
+        }
+        if self.kinds.iter().any(|k| k.bounded()) {
+            f.insert("BVH");
         }
         if self.smooth && self.kinds.contains(&Kind::Triangle) {
             f.insert("SMOOTH");
@@ -465,19 +507,17 @@ impl KernelSpec {
             .iter()
             .copied()
             .filter(|b| match b.resource {
-                Resource::Frame => self.entry == Entry::Cast,
-                Resource::Tile | Resource::Color => self.entry == Entry::Cast,
-                Resource::Nodes => true,
+                Resource::Frame | Resource::Tile | Resource::Color => self.entry == Entry::Cast,
+                Resource::Rays => self.entry == Entry::Probe,
+                Resource::Nodes => has("BVH"),
                 Resource::Aov | Resource::PrimIds => has("AOV"),
                 Resource::Materials => has("SHADED"),
                 Resource::Lights => has("LIGHTS"),
                 Resource::HitInfo => has("HIT_INFO"),
                 Resource::PrimRefs => has("MULTI_KIND"),
-                Resource::Triangles => has("TRIANGLE"),
                 Resource::TriangleNormals => has("SMOOTH"),
-                Resource::Spheres => has("SPHERE"),
-                Resource::Ellipsoids => has("ELLIPSOID"),
-                Resource::Rays => self.entry == Entry::Probe,
+                Resource::PolygonPoints => has("POLYGON") || has("CONVEX_POLYGON"),
+                Resource::Kind(k) => self.kinds.contains(&k),
             })
             .collect()
     }
@@ -582,6 +622,10 @@ impl KernelSpec {
         );
         let _ = writeln!(s, "const MISS: f32 = 3.0e38;");
         let _ = writeln!(s, "const LIGHT_COUNT: u32 = {}u;", self.lights.count);
+        if self.kinds.contains(&Kind::Plane) {
+            let _ = writeln!(s, "const PLANE_COUNT: u32 = {}u;", self.planes);
+            let _ = writeln!(s, "const PLANE_FIRST_SLOT: u32 = {}u;", self.bounded);
+        }
         for b in self.bindings() {
             let var = match b.ty {
                 BindingType::Uniform { .. } => "var<uniform>",
@@ -729,29 +773,33 @@ mod tests {
                 spot: false,
             },
             aov: false,
+            planes: 2,
+            bounded: 10,
             stack_size: 20,
         }
     }
 
-    fn all_kind_sets() -> Vec<Vec<Kind>> {
-        (1u32..(1 << Kind::ALL.len()))
-            .map(|mask| {
-                Kind::ALL
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| mask & (1 << i) != 0)
-                    .map(|(_, &k)| k)
-                    .collect()
-            })
-            .collect()
+    /// Each kind alone, each pair, all but one, and all: every module in every neighbourhood
+    /// (all 511 subsets would take too long for a unit test and add no module pairing).
+    fn kind_sets() -> Vec<Vec<Kind>> {
+        let all = Kind::ALL.to_vec();
+        let mut sets: Vec<Vec<Kind>> = all.iter().map(|&k| vec![k]).collect();
+        for (i, &a) in all.iter().enumerate() {
+            for &b in &all[i + 1..] {
+                sets.push(vec![a, b]);
+            }
+            sets.push(all.iter().copied().filter(|&k| k != a).collect());
+        }
+        sets.push(all);
+        sets
     }
 
-    /// Every kernel any scene can get is valid WGSL: each set of kinds with each shading mode,
+    /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,
     /// output and entry point, and each intersection method, checked by naga without a GPU.
     #[test]
     fn every_kernel_variant_validates() {
         let mut checked = 0;
-        for kinds in all_kind_sets() {
+        for kinds in kind_sets() {
             for entry in [Entry::Cast, Entry::Probe] {
                 for shade in ShadeMode::ALL {
                     for aov in [false, true] {

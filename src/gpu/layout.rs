@@ -128,15 +128,92 @@ pub struct GpuSphere {
 }
 const _: () = assert!(std::mem::size_of::<GpuSphere>() == 16);
 
-/// World-to-object rows of an ellipsoid's affine map (the object is the unit sphere).
-/// Kept in sync with `Ellipsoid` in `shaders/ellipsoid.wgsl`.
+/// World-to-object rows of a 3×4 affine map: an ellipsoid (the unit sphere) or a box (the
+/// unit cube) is just this. Kept in sync with `Affine` in `shaders/affine.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuEllipsoid {
+pub struct GpuAffine {
     /// Rows of the 3×4 matrix: linear part in xyz, translation in w.
     pub rows: [[f32; 4]; 3],
 }
-const _: () = assert!(std::mem::size_of::<GpuEllipsoid>() == 48);
+const _: () = assert!(std::mem::size_of::<GpuAffine>() == 48);
+
+impl GpuAffine {
+    /// The world-to-object map of a shape whose object-to-world map is `to_world`, inverted in
+    /// f64 before rounding.
+    pub fn to_object(to_world: &glam::DAffine3) -> GpuAffine {
+        let inv = to_world.inverse();
+        let row = |i: usize| {
+            let r = inv.matrix3.row(i);
+            [
+                r.x as f32,
+                r.y as f32,
+                r.z as f32,
+                inv.translation[i] as f32,
+            ]
+        };
+        GpuAffine {
+            rows: [row(0), row(1), row(2)],
+        }
+    }
+}
+
+/// A cylinder (the unit cylinder under a map). Kept in sync with `Cylinder` in
+/// `shaders/cylinder.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCylinder {
+    /// World to object.
+    pub m: GpuAffine,
+    /// 1 if both ends are closed.
+    pub caps: u32,
+    /// Unused.
+    pub _pad: [u32; 3],
+}
+const _: () = assert!(std::mem::size_of::<GpuCylinder>() == 64);
+
+/// A cone frustum (the canonical cone under a map). Kept in sync with `Cone` in
+/// `shaders/cone.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCone {
+    /// World to object.
+    pub m: GpuAffine,
+    /// Top radius over base radius.
+    pub ratio: f32,
+    /// 1 if the ends are closed.
+    pub caps: u32,
+    /// Unused.
+    pub _pad: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<GpuCone>() == 64);
+
+/// A polygon's header; its corners are 2D points in the shared point array. Kept in sync with
+/// `Polygon` in `shaders/polygon.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuPolygon {
+    /// First corner.
+    pub p0: [f32; 3],
+    /// Index of its first 2D point.
+    pub first: u32,
+    /// Unit normal.
+    pub normal: [f32; 3],
+    /// Corner count in the low 30 bits, the projection's dropped axis in the top 2.
+    pub count_axis: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuPolygon>() == 32);
+
+/// An infinite plane n·p = offset. Kept in sync with `Plane` in `shaders/plane.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuPlane {
+    /// Unit normal.
+    pub normal: [f32; 3],
+    /// n·p on the plane.
+    pub offset: f32,
+}
+const _: () = assert!(std::mem::size_of::<GpuPlane>() == 16);
 
 /// Per slot: the primitive's index in the scene and its material.
 /// Kept in sync with `hit_info: array<vec2<u32>>` in the generated prelude (src/gpu/kernel.rs).

@@ -99,58 +99,16 @@ impl GpuScene {
     ) -> Result<GpuScene, GpuError> {
         let mut buffers = HashMap::new();
         let mut bytes = 0;
-        {
-            let p = &prepared;
-            let mut put = |r: Resource, what: &str, data: &[u8]| -> Result<(), GpuError> {
-                if data.is_empty() {
-                    return Ok(());
-                }
-                let b = storage_buffer(device, queue, what, data)?;
-                bytes += data.len() as u64;
-                buffers.insert(r, b);
-                Ok(())
+        for (&r, data) in &prepared.buffers {
+            if data.is_empty() {
+                continue;
+            }
+            let what = match r {
+                Resource::Kind(k) => format!("{} array", k.name()),
+                other => format!("{other:?} buffer"),
             };
-            put(
-                Resource::Nodes,
-                "BVH nodes",
-                bytemuck::cast_slice(&p.bvh.nodes),
-            )?;
-            put(
-                Resource::HitInfo,
-                "hit info",
-                bytemuck::cast_slice(&p.hit_info),
-            )?;
-            put(
-                Resource::PrimRefs,
-                "primitive references",
-                bytemuck::cast_slice(&p.prim_refs),
-            )?;
-            put(
-                Resource::Triangles,
-                "triangle array",
-                bytemuck::cast_slice(&p.triangles),
-            )?;
-            put(
-                Resource::TriangleNormals,
-                "triangle normals",
-                bytemuck::cast_slice(&p.triangle_normals),
-            )?;
-            put(
-                Resource::Spheres,
-                "sphere array",
-                bytemuck::cast_slice(&p.spheres),
-            )?;
-            put(
-                Resource::Ellipsoids,
-                "ellipsoid array",
-                bytemuck::cast_slice(&p.ellipsoids),
-            )?;
-            put(
-                Resource::Materials,
-                "materials",
-                bytemuck::cast_slice(&p.materials),
-            )?;
-            put(Resource::Lights, "lights", bytemuck::cast_slice(&p.lights))?;
+            buffers.insert(r, storage_buffer(device, queue, &what, data)?);
+            bytes += data.len() as u64;
         }
         Ok(GpuScene {
             prepared,
@@ -829,6 +787,10 @@ impl Renderer {
 /// view.
 pub fn depth_range(p: &Prepared, eye: DVec3) -> (f64, f64) {
     let b = p.bounds;
+    if b.is_empty() {
+        // Planes only: no scale to go by.
+        return (0.0, 100.0);
+    }
     let nearest = eye.clamp(b.min, b.max);
     let near = (nearest - eye).length();
     let mut far: f64 = 0.0;

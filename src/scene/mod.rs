@@ -5,13 +5,17 @@
 //! tests report. Coordinates stay f64 here so that the CPU reference can cast against exactly what
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
+mod geometry;
+pub mod nff;
 pub mod obj;
 pub mod ray;
 pub mod tokens;
 
+pub use geometry::{Geometry, Kind, dominant_axis, is_convex, project, uniform_scale};
+
 use crate::error::{FileLoc, SceneError, Warning};
 use crate::geom::Aabb;
-use glam::{DAffine3, DVec3};
+use glam::DVec3;
 use std::path::{Path, PathBuf};
 
 /// Which two lines of the film a vertical field of view spans.
@@ -211,109 +215,6 @@ pub enum Light {
     },
 }
 
-/// The shape of a primitive, in world coordinates.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Geometry {
-    /// A sphere.
-    Sphere {
-        /// Centre O.
-        center: DVec3,
-        /// Radius r > 0.
-        radius: f64,
-    },
-    /// A triangle, with per-vertex normals for smooth shading where the file has them.
-    Triangle {
-        /// The corners, counter-clockwise seen from the front.
-        p: [DVec3; 3],
-        /// Unit vertex normals, if any.
-        n: Option<[DVec3; 3]>,
-    },
-    /// An ellipsoid: the unit sphere mapped by `to_world` (a sphere under a non-uniform scale).
-    Ellipsoid {
-        /// Object (unit sphere) to world, invertible.
-        to_world: DAffine3,
-    },
-}
-
-/// The kinds of primitive, one per intersection routine on the GPU.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Kind {
-    /// [`Geometry::Triangle`].
-    Triangle,
-    /// [`Geometry::Sphere`].
-    Sphere,
-    /// [`Geometry::Ellipsoid`].
-    Ellipsoid,
-}
-
-impl Kind {
-    /// Every kind, in the order of their GPU kind codes.
-    pub const ALL: [Kind; 3] = [Kind::Triangle, Kind::Sphere, Kind::Ellipsoid];
-
-    /// The lower-case name used in messages, `info` and kernel names.
-    pub fn name(self) -> &'static str {
-        match self {
-            Kind::Triangle => "triangle",
-            Kind::Sphere => "sphere",
-            Kind::Ellipsoid => "ellipsoid",
-        }
-    }
-}
-
-impl Geometry {
-    /// Which kind of primitive this is.
-    pub fn kind(&self) -> Kind {
-        match self {
-            Geometry::Sphere { .. } => Kind::Sphere,
-            Geometry::Triangle { .. } => Kind::Triangle,
-            Geometry::Ellipsoid { .. } => Kind::Ellipsoid,
-        }
-    }
-
-    /// A box that holds the whole shape.
-    pub fn bounds(&self) -> Aabb {
-        match self {
-            Geometry::Sphere { center, radius } => Aabb::new(
-                *center - DVec3::splat(*radius),
-                *center + DVec3::splat(*radius),
-            ),
-            Geometry::Triangle { p, .. } => Aabb::from_points(p.iter().copied()),
-            Geometry::Ellipsoid { to_world } => {
-                // The extent along axis i is the length of row i of the linear part.
-                let m = to_world.matrix3;
-                let half = DVec3::new(m.row(0).length(), m.row(1).length(), m.row(2).length());
-                Aabb::new(to_world.translation - half, to_world.translation + half)
-            }
-        }
-    }
-
-    /// Apply an affine map. Spheres under a non-uniform map become ellipsoids.
-    pub fn transformed(&self, m: &DAffine3) -> Geometry {
-        let normal_matrix = m.matrix3.inverse().transpose();
-        let map_normal = |n: DVec3| (normal_matrix * n).normalize_or_zero();
-        match self {
-            Geometry::Sphere { center, radius } => match uniform_scale(m) {
-                Some(s) => Geometry::Sphere {
-                    center: m.transform_point3(*center),
-                    radius: radius * s,
-                },
-                None => Geometry::Ellipsoid {
-                    to_world: *m
-                        * DAffine3::from_translation(*center)
-                        * DAffine3::from_scale(DVec3::splat(*radius)),
-                },
-            },
-            Geometry::Triangle { p, n } => Geometry::Triangle {
-                p: p.map(|q| m.transform_point3(q)),
-                n: n.map(|ns| ns.map(map_normal)),
-            },
-            Geometry::Ellipsoid { to_world } => Geometry::Ellipsoid {
-                to_world: *m * *to_world,
-            },
-        }
-    }
-}
-
 /// A reader: parses a file's bytes into a scene (before [`Scene::finish`]'s defaults).
 type Reader = fn(&Path, &[u8]) -> Result<Scene, SceneError>;
 
@@ -327,24 +228,12 @@ fn reader_for(path: &Path) -> Result<Reader, SceneError> {
     match ext.as_str() {
         "ray" => Ok(ray::parse),
         "obj" => Ok(obj::parse),
+        "nff" => Ok(nff::parse),
         _ => Err(SceneError::file(
             path,
-            format!("unknown scene format `.{ext}` (pinhole reads .ray and .obj)"),
+            format!("unknown scene format `.{ext}` (pinhole reads .ray, .nff and .obj)"),
         )),
     }
-}
-
-/// The scale factor of `m` if its linear part is a rotation (or reflection) times a uniform scale.
-fn uniform_scale(m: &DAffine3) -> Option<f64> {
-    let l = m.matrix3;
-    let (a, b, c) = (l.x_axis, l.y_axis, l.z_axis);
-    let s = a.length();
-    let tol = 1e-12 * s.max(1e-300);
-    let same_len = (b.length() - s).abs() <= tol * 4.0 && (c.length() - s).abs() <= tol * 4.0;
-    let orthogonal = a.dot(b).abs() <= tol * s * 4.0
-        && a.dot(c).abs() <= tol * s * 4.0
-        && b.dot(c).abs() <= tol * s * 4.0;
-    (s > 0.0 && same_len && orthogonal).then_some(s)
 }
 
 /// One primitive: its shape and its material.
@@ -377,6 +266,8 @@ pub struct Scene {
     pub shapes: Vec<Shape>,
     /// What the reader ignored or repaired, with where.
     pub warnings: Vec<Warning>,
+    /// The image size the file asks for (NFF's `resolution`), if it does.
+    pub resolution: Option<(u32, u32)>,
 }
 
 impl Scene {
@@ -417,6 +308,7 @@ impl Scene {
             materials: Vec::new(),
             shapes: Vec::new(),
             warnings: Vec::new(),
+            resolution: None,
         }
     }
 
@@ -468,16 +360,20 @@ impl Scene {
         Ok(())
     }
 
-    /// The bounds of all shapes.
+    /// The bounds of all bounded shapes (planes are infinite and left out).
     pub fn bounds(&self) -> Aabb {
         self.shapes
             .iter()
+            .filter(|s| s.geometry.kind().bounded())
             .fold(Aabb::EMPTY, |b, s| b.union(&s.geometry.bounds()))
     }
 
     /// A camera that looks at the whole scene from the front (+z), slightly above and to the right.
     pub fn framing_camera(&self) -> Camera {
-        let b = self.bounds();
+        let mut b = self.bounds();
+        if b.is_empty() {
+            b = Aabb::new(DVec3::NEG_ONE, DVec3::ONE);
+        }
         let center = b.center();
         let radius = (b.diagonal().length() * 0.5).max(1e-6);
         let fov = 40f64.to_radians();
@@ -551,22 +447,5 @@ mod tests {
         assert!(Camera::look_at(DVec3::ZERO, DVec3::Y, DVec3::Y, 1.0).is_err());
         assert!(Camera::look_at(DVec3::ZERO, DVec3::X, DVec3::Y, 0.0).is_err());
         assert!(Camera::look_at(DVec3::ZERO, DVec3::X, DVec3::Y, f64::NAN).is_err());
-    }
-
-    #[test]
-    fn spheres_under_non_uniform_scale_become_ellipsoids() {
-        let s = Geometry::Sphere {
-            center: DVec3::ZERO,
-            radius: 1.0,
-        };
-        let rot = DAffine3::from_rotation_y(0.7) * DAffine3::from_scale(DVec3::splat(2.0));
-        assert!(
-            matches!(s.transformed(&rot), Geometry::Sphere { radius, .. } if (radius - 2.0).abs() < 1e-12)
-        );
-        let squash = DAffine3::from_scale(DVec3::new(0.5, 1.0, 0.5));
-        let e = s.transformed(&squash);
-        assert_eq!(e.kind(), Kind::Ellipsoid);
-        let b = e.bounds();
-        assert!((b.max - DVec3::new(0.5, 1.0, 0.5)).length() < 1e-12);
     }
 }

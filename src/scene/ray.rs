@@ -519,8 +519,50 @@ impl<'a, 's> Parser<'a, 's> {
                 let n = (!ns.contains(&DVec3::ZERO)).then_some(ns);
                 self.push(Geometry::Triangle { p, n }, m)?;
             }
-            "shape_box" | "shape_cylinder" | "shape_cone" | "shape_torus" => {
-                self.warn(line, format!("#{word} is not supported yet; skipped"));
+            "shape_box" => {
+                let m = self.material()?;
+                let c = self.t.vec3("box centre")?;
+                let l = self.t.vec3("box side lengths")?;
+                let g =
+                    Geometry::aabb(c - l * 0.5, c + l * 0.5).map_err(|e| self.t.error(line, e))?;
+                self.push(g, m)?;
+            }
+            "shape_cylinder" | "shape_cone" => {
+                let m = self.material()?;
+                let c = self.t.vec3("centre")?;
+                let r = self.t.f64("radius")?;
+                let h = self.t.f64("height")?;
+                if r <= 0.0 || h <= 0.0 {
+                    return Err(self.t.error(
+                        line,
+                        format!("#{word} radius {r} and height {h} must be positive"),
+                    ));
+                }
+                // Axis along y, centred at c; the cone's apex is at the top. Both are closed.
+                let half = DVec3::new(0.0, h * 0.5, 0.0);
+                let top = if word == "shape_cone" { 0.0 } else { r };
+                let g = Geometry::cone_between(c - half, r, c + half, top, true)
+                    .map_err(|e| self.t.error(line, e))?;
+                self.push(g, m)?;
+            }
+            "shape_plane" => {
+                // A pinhole extension: a point on the plane and its normal.
+                let m = self.material()?;
+                let p = self.t.vec3("plane point")?;
+                let n = self.t.vec3("plane normal")?;
+                let normal = n
+                    .try_normalize()
+                    .ok_or_else(|| self.t.error(line, "plane normal is zero"))?;
+                self.push(
+                    Geometry::Plane {
+                        normal,
+                        offset: normal.dot(p),
+                    },
+                    m,
+                )?;
+            }
+            "shape_torus" => {
+                self.warn(line, "#shape_torus is not supported; skipped");
                 self.skip_arguments();
             }
             "joint_begin" | "joint_end" | "key_file_num" | "key_file" => {

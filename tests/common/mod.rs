@@ -73,9 +73,11 @@ pub fn gpu_vs_cpu(scene: &Scene, opts: &RenderOptions) -> Agreement {
         .check("test render")
         .unwrap_or_else(|e| panic!("{e}"));
     let camera = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
-    let reference = reference::render(scene, &caster.scene.prepared.bvh, &camera);
+    let reference = reference::Reference::new(scene, &caster.scene.prepared.bvh).render(&camera);
     let rb = out.readback;
-    reference::compare(
+    reference::compare_image(
+        scene,
+        &camera,
         rb.aov.as_deref().unwrap(),
         rb.prim_ids.as_deref().unwrap(),
         &reference,

@@ -12,11 +12,19 @@ fn box_setup(o: vec3<f32>, d: vec3<f32>) {}
 fn box_intersect(i: u32, o_world: vec3<f32>, d_world: vec3<f32>, t_max: f32) -> f32 {
     let m = boxes[i].m;
     let o = affine_point(m, o_world);
-    let inv = safe_inverse(affine_vector(m, d_world));
+    let d = affine_vector(m, d_world);
+    // A component exactly parallel to a slab constrains nothing if the origin lies in the slab
+    // (boundary included, as in the f64 twin) and misses otherwise.
+    let parallel = d == vec3<f32>(0.0);
+    let in_slab = (o >= vec3<f32>(0.0)) & (o <= vec3<f32>(1.0));
+    if any(parallel & !in_slab) {
+        return MISS;
+    }
+    let inv = safe_inverse(d);
     let t0 = -o * inv;
     let t1 = (vec3<f32>(1.0) - o) * inv;
-    let near = min(t0, t1);
-    let far = max(t0, t1);
+    let near = select(min(t0, t1), vec3<f32>(-MISS), parallel);
+    let far = select(max(t0, t1), vec3<f32>(MISS), parallel);
     let enter = max(max(near.x, near.y), near.z);
     let exit = min(min(far.x, far.y), far.z);
     // From outside the entry, from inside the exit.

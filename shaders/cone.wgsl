@@ -15,15 +15,21 @@ fn cone_setup(o: vec3<f32>, d: vec3<f32>) {}
 
 fn cone_intersect(i: u32, o_world: vec3<f32>, d_world: vec3<f32>, t_max: f32) -> f32 {
     let c = cones[i];
-    let o = affine_point(c.m, o_world);
+    let o_far = affine_point(c.m, o_world);
     let d = affine_vector(c.m, d_world);
+    // Solve from the ray's closest approach to the cone's centre, then add that distance back:
+    // from far away the quadratic's terms are huge and its discriminant cancels in f32.
+    let shift = -dot(o_far - vec3<f32>(0.0, 0.0, 0.5), d) / dot(d, d);
+    let o = o_far + d * shift;
     let k = c.ratio - 1.0;
     let r0 = 1.0 + k * o.z;
     let a = dot(d.xy, d.xy) - k * k * d.z * d.z;
     let h = dot(o.xy, d.xy) - k * d.z * r0;
     let cc = dot(o.xy, o.xy) - r0 * r0;
     let disc = h * h - a * cc;
-    var best = t_max;
+    // Compare absolute distances: (t_max − shift) + shift need not round back to t_max, and
+    // a relative comparison would turn that rounding into a phantom hit at t_max.
+    var t = t_max;
     if disc >= 0.0 {
         var r: vec2<f32>;
         if a == 0.0 {
@@ -34,20 +40,23 @@ fn cone_intersect(i: u32, o_world: vec3<f32>, d_world: vec3<f32>, t_max: f32) ->
         }
         let z0 = o.z + r.x * d.z;
         let z1 = o.z + r.y * d.z;
-        if r.y > 0.0 && r.y < best && z1 >= 0.0 && z1 <= 1.0 {
-            best = r.y;
+        let t0 = r.x + shift;
+        let t1 = r.y + shift;
+        if t1 > 0.0 && t1 < t && z1 >= 0.0 && z1 <= 1.0 {
+            t = t1;
         }
-        if r.x > 0.0 && r.x < best && z0 >= 0.0 && z0 <= 1.0 {
-            best = r.x;
+        if t0 > 0.0 && t0 < t && z0 >= 0.0 && z0 <= 1.0 {
+            t = t0;
         }
     }
     if c.caps != 0u {
-        best = min(best, unit_disk(o, d, 0.0, 1.0, best));
+        // The caps from the true origin: their plane test needs no shift.
+        t = min(t, unit_disk(o_far, d, 0.0, 1.0, t));
         if c.ratio > 0.0 {
-            best = min(best, unit_disk(o, d, 1.0, c.ratio, best));
+            t = min(t, unit_disk(o_far, d, 1.0, c.ratio, t));
         }
     }
-    return select(MISS, best, best < t_max);
+    return select(MISS, t, t < t_max);
 }
 
 fn cone_normal(i: u32, p_world: vec3<f32>) -> vec3<f32> {

@@ -150,3 +150,22 @@ fn shade_modes() {
         }
     }
 }
+
+/// The one-kind benchmark scenes of `scenes/primitives/` (cylinders, cones, boxes and ellipsoids
+/// under rotated groups, planes, convex and concave polygons).
+#[test]
+fn one_kind_scenes() {
+    for name in [
+        "spheres.ray",
+        "ellipsoids.ray",
+        "cylinders.ray",
+        "cones.ray",
+        "boxes.ray",
+        "rotated-boxes.ray",
+        "planes.ray",
+        "hexagons.nff",
+        "stars.nff",
+    ] {
+        check(name, &scene_file(&format!("primitives/{name}")), 240, 180);
+    }
+}

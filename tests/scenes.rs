@@ -371,3 +371,104 @@ fn unknown_extension_is_an_error() {
         "{e}"
     );
 }
+
+#[test]
+fn ray_boxes_cylinders_cones_and_planes() {
+    let s = load_text(&[(
+        "a.ray",
+        &format!(
+            "{MATERIAL}#shape_box 0  1 2 3  2 4 6\n#shape_cylinder 0  0 0 0  0.5 2\n#shape_cone 0  0 0 0  1 3\n#shape_plane 0  0 -1 0  0 2 0\n\
+             #group_begin 0 -1 0 0  1 0 0 0  0 0 1 0  0 0 0 1  #shape_box 0 0 0 0 1 1 1 #shape_cylinder 0 0 0 0 1 2 #group_end\n"
+        ),
+    )])
+    .unwrap();
+    let k: Vec<Kind> = s.shapes.iter().map(|x| x.geometry.kind()).collect();
+    assert_eq!(
+        k,
+        [
+            Kind::Box,
+            Kind::Cylinder,
+            Kind::Cone,
+            Kind::Plane,
+            Kind::Box,
+            Kind::Cylinder
+        ]
+    );
+    let b = s.shapes[0].geometry.bounds();
+    assert!(
+        (b.min - glam::DVec3::new(0.0, 0.0, 0.0)).length() < 1e-12
+            && (b.max - glam::DVec3::new(2.0, 4.0, 6.0)).length() < 1e-12
+    );
+    // The cylinder's axis is y, from -1 to 1; rotated 90° about z it lies along x.
+    let c = s.shapes[5].geometry.bounds();
+    assert!(
+        (c.max.x - 1.0).abs() < 1e-12 && (c.max.y - 1.0).abs() < 1e-12,
+        "{c:?}"
+    );
+    let Geometry::Plane { normal, offset } = &s.shapes[3].geometry else {
+        panic!()
+    };
+    assert_eq!((*normal, *offset), (glam::DVec3::Y, -1.0));
+    let e = load_text(&[(
+        "a.ray",
+        &format!("{MATERIAL}#shape_cylinder 0 0 0 0 -1 2\n"),
+    )])
+    .unwrap_err();
+    assert!(
+        e.contains("a.ray:2") && e.contains("must be positive"),
+        "{e}"
+    );
+    let e = load_text(&[("a.ray", &format!("{MATERIAL}#shape_box 0 0 0 0 1 0 1\n"))]).unwrap_err();
+    assert!(e.contains("a.ray:2") && e.contains("side of length"), "{e}");
+}
+
+#[test]
+fn nff_errors_name_file_and_line() {
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "v\nfrom 0 0 0\nat 0 0 0\nup 0 1 0\nangle 40\ns 0 0 0 1\n",
+            "a.nff:1",
+            "coincide",
+        ),
+        (
+            "v\nfrom 0 0 5\nat 0 0 0\nangle 40\ns 0 0 0 1\n",
+            "a.nff:1",
+            "lacks `up`",
+        ),
+        ("s 0 0 0\n", "a.nff", "end of file"),
+        ("p 4\n0 0 0\n1 0 0\n1 1 1\n0 1 0\n", "a.nff:1", "not planar"),
+        (
+            "p 99999999\n0 0 0\n",
+            "a.nff:1",
+            "more than this file can hold",
+        ),
+        ("c 0 0 0 1 0 0 0 1\n", "a.nff:1", "coincide"),
+        ("s 0 0 0 0\n", "a.nff:1", "radius is zero"),
+        ("s 0 0 x 1\n", "a.nff:1", "expected sphere centre"),
+    ];
+    for (text, loc, msg) in cases {
+        let e = load_text(&[("a.nff", text)]).expect_err(text);
+        assert!(
+            e.contains(loc) && e.contains(msg),
+            "expected `{loc}` and `{msg}` in: {e}"
+        );
+    }
+    let s = load_text(&[(
+        "a.nff",
+        "zz 1 2 3\ns 0 0 0 1 # a comment\nl 1 1 1 0.5 0.5 0.5\n",
+    )])
+    .unwrap();
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.to_string().contains("a.nff:1") && w.message.contains("unknown entity"))
+    );
+    assert_eq!(s.shapes.len(), 1);
+    let pinhole::scene::Light::Point { color, .. } = s.lights[0] else {
+        panic!()
+    };
+    assert!(
+        (color.x - 0.5).abs() < 1e-12,
+        "one light keeps its colour: {color}"
+    );
+}

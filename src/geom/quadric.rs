@@ -84,7 +84,12 @@ pub fn unit_cylinder(o: DVec3, d: DVec3, caps: bool) -> Option<f64> {
 }
 
 /// The canonical cone frustum x² + y² = (1 + (ratio − 1)z)², 0 ≤ z ≤ 1, closed if `caps`.
-pub fn unit_cone(o: DVec3, d: DVec3, ratio: f64, caps: bool) -> Option<f64> {
+///
+/// Solved from the ray's closest approach to the cone's centre (then that distance is added
+/// back), as the f32 twin must do to keep its discriminant from cancelling.
+pub fn unit_cone(o_far: DVec3, d: DVec3, ratio: f64, caps: bool) -> Option<f64> {
+    let shift = -(o_far - DVec3::new(0.0, 0.0, 0.5)).dot(d) / d.dot(d);
+    let o = o_far + d * shift;
     let k = ratio - 1.0;
     let r0 = 1.0 + k * o.z;
     let a = d.x * d.x + d.y * d.y - k * k * d.z * d.z;
@@ -95,14 +100,14 @@ pub fn unit_cone(o: DVec3, d: DVec3, ratio: f64, caps: bool) -> Option<f64> {
         for t in [t0, t1] {
             let z = o.z + t * d.z;
             if (0.0..=1.0).contains(&z) {
-                best = nearer(best, t);
+                best = nearer(best, t + shift);
             }
         }
     }
     if caps {
-        best = disk(o, d, 0.0, 1.0, best);
+        best = disk(o_far, d, 0.0, 1.0, best);
         if ratio > 0.0 {
-            best = disk(o, d, 1.0, ratio, best);
+            best = disk(o_far, d, 1.0, ratio, best);
         }
     }
     best

@@ -524,11 +524,7 @@ impl KernelSpec {
 
     /// A short description: kinds and methods, shading, lights, outputs.
     pub fn name(&self) -> String {
-        let kinds: Vec<String> = self
-            .kinds
-            .iter()
-            .map(|k| format!("{}s", k.name()))
-            .collect();
+        let kinds: Vec<String> = self.kinds.iter().map(|k| k.plural()).collect();
         let mut methods = Vec::new();
         if self.kinds.contains(&Kind::Triangle) {
             methods.push(self.triangle.name());

@@ -124,6 +124,14 @@ impl Kind {
         }
     }
 
+    /// The plural, for kernel names ("triangles+boxes").
+    pub fn plural(self) -> String {
+        match self {
+            Kind::Box => "boxes".into(),
+            k => format!("{}s", k.name()),
+        }
+    }
+
     /// Whether the kind has finite bounds (and so lives in the BVH).
     pub fn bounded(self) -> bool {
         self != Kind::Plane

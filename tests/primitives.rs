@@ -664,7 +664,7 @@ fn no_phantom_hits_at_t_max() {
     .unwrap();
     let scene = scene_of(vec![plane, cone.clone()]);
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let rays: Vec<Ray> = (0..5000)
+    let rays: Vec<Ray> = (0..20_000)
         .map(|_| {
             let o = DVec3::new(
                 rng.random_range(-3.0..3.0),
@@ -680,7 +680,7 @@ fn no_phantom_hits_at_t_max() {
         })
         .filter(|r| cone.intersect(r, REFERENCE_METHODS).is_none())
         .collect();
-    assert!(rays.len() > 4000);
+    assert!(rays.len() > 16_000);
     let pairs = cast_both(&scene, &rays, Methods::default());
     let phantom = pairs
         .iter()

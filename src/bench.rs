@@ -259,7 +259,7 @@ pub fn shaded(opts: &RenderOptions) -> RenderOptions {
 }
 
 /// All method pairs that matter for `scene`: every triangle method if it has triangles, every
-/// sphere method if it has spheres.
+/// sphere method if it has spheres, else just the defaults.
 pub fn method_variants(prepared: &Prepared) -> Vec<Methods> {
     use crate::geom::{SphereMethod as S, TriangleMethod as T};
     use crate::scene::Kind;
@@ -285,6 +285,10 @@ pub fn method_variants(prepared: &Prepared) -> Vec<Methods> {
                 v.push(m);
             }
         }
+    }
+    if v.is_empty() {
+        // Kinds with one routine only.
+        v.push(Methods::default());
     }
     v
 }

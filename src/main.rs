@@ -201,10 +201,11 @@ fn bench(a: &BenchArgs) -> Result<()> {
     let show = |t: &KernelTiming| {
         let acc = t.accuracy.as_ref().map_or(String::new(), |a| {
             format!(
-                "  agree {:.5}% (hit {} prim {}), rel t p50 {:.2e} max {:.2e}",
+                "  agree {:.5}% (hit {} prim {} ties {}), rel t p50 {:.2e} max {:.2e}",
                 a.agree_fraction * 100.0,
                 a.hit_mismatches,
                 a.prim_mismatches,
+                a.ties,
                 a.rel_t_p50,
                 a.rel_t_max
             )
@@ -225,7 +226,19 @@ fn bench(a: &BenchArgs) -> Result<()> {
             methods: m,
             ..opts.clone()
         };
-        let label = format!("{}/{}", m.triangle.name(), m.sphere.name());
+        let p = &caster.scene.prepared;
+        let mut names = Vec::new();
+        if p.kinds.contains(&pinhole::scene::Kind::Triangle) {
+            names.push(m.triangle.name());
+        }
+        if p.kinds.contains(&pinhole::scene::Kind::Sphere) {
+            names.push(m.sphere.name());
+        }
+        let label = if names.is_empty() {
+            "specialised".to_string()
+        } else {
+            names.join("/")
+        };
         let mut t = time_frames(
             &gpu.device,
             &gpu.queue,

@@ -406,6 +406,19 @@ impl Renderer {
             message,
         })?;
         let bindings = spec.bindings();
+        let storage = bindings
+            .iter()
+            .filter(|b| matches!(b.ty, BindingType::StorageRead | BindingType::StorageWrite))
+            .count() as u32;
+        let allowed = device.limits().max_storage_buffers_per_shader_stage;
+        if storage > allowed {
+            return Err(GpuError::Shader {
+                kernel: name,
+                message: format!(
+                    "needs {storage} storage buffers, more than this adapter's max_storage_buffers_per_shader_stage ({allowed})"
+                ),
+            });
+        }
         let start = Instant::now();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {

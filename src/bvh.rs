@@ -199,9 +199,10 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
     if n == 1 || depth >= MAX_DEPTH {
         return leaf(items, offset);
     }
-    let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(&it.bounds));
-    let cbounds = items.iter().fold(Aabb::EMPTY, |b, it| b.grow(it.centroid));
+    let (bounds, cbounds) = node_bounds(items);
     let extent = cbounds.diagonal();
+    let scale = DVec3::splat(BINS as f64) / extent;
+    let bins = bin_all(items, &cbounds, scale);
 
     // Best split over all three axes: (cost, axis, bin index of the first right bin).
     let mut best: Option<(f64, usize, usize)> = None;
@@ -209,16 +210,7 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
         if extent[axis] <= 0.0 {
             continue;
         }
-        let mut bins = [Bin {
-            bounds: Aabb::EMPTY,
-            count: 0,
-        }; BINS];
-        let scale = BINS as f64 / extent[axis];
-        for it in items.iter() {
-            let b = bin_of(it.centroid[axis], cbounds.min[axis], scale);
-            bins[b].count += 1;
-            bins[b].bounds = bins[b].bounds.union(&it.bounds);
-        }
+        let bins = &bins[axis];
         // Sweep from the right to get the right-hand areas, then from the left.
         let mut right_area = [0.0; BINS];
         let mut right_count = [0usize; BINS];
@@ -260,9 +252,8 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
             return leaf(items, offset);
         }
         Some((_, axis, bin)) => {
-            let scale = BINS as f64 / extent[axis];
             let lo = cbounds.min[axis];
-            let mid = partition(items, |it| bin_of(it.centroid[axis], lo, scale) < bin);
+            let mid = partition(items, |it| bin_of(it.centroid[axis], lo, scale[axis]) < bin);
             (axis, mid)
         }
         None => {
@@ -294,6 +285,63 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
             axis: axis as u8,
         },
     }
+}
+
+/// Items per chunk when a large node's bounds and bins are computed on several threads.
+const PARALLEL_CHUNK: usize = 16384;
+
+/// The bounds of the items and of their centroids; in parallel chunks for large nodes (the
+/// top levels of the tree, where one node holds most primitives and the recursion has not yet
+/// fanned out over the cores).
+fn node_bounds(items: &[Item]) -> (Aabb, Aabb) {
+    let fold = |c: &[Item]| {
+        c.iter().fold((Aabb::EMPTY, Aabb::EMPTY), |(b, cb), it| {
+            (b.union(&it.bounds), cb.grow(it.centroid))
+        })
+    };
+    if items.len() < PARALLEL_THRESHOLD {
+        return fold(items);
+    }
+    use rayon::prelude::*;
+    items.par_chunks(PARALLEL_CHUNK).map(fold).reduce(
+        || (Aabb::EMPTY, Aabb::EMPTY),
+        |a, b| (a.0.union(&b.0), a.1.union(&b.1)),
+    )
+}
+
+/// The SAH bins of all three axes (axes with no extent get garbage that is never read).
+fn bin_all(items: &[Item], cbounds: &Aabb, scale: DVec3) -> [[Bin; BINS]; 3] {
+    let empty = [[Bin {
+        bounds: Aabb::EMPTY,
+        count: 0,
+    }; BINS]; 3];
+    let fill = |c: &[Item]| {
+        let mut bins = empty;
+        for it in c {
+            for (axis, axis_bins) in bins.iter_mut().enumerate() {
+                let b = bin_of(it.centroid[axis], cbounds.min[axis], scale[axis]);
+                axis_bins[b].count += 1;
+                axis_bins[b].bounds = axis_bins[b].bounds.union(&it.bounds);
+            }
+        }
+        bins
+    };
+    if items.len() < PARALLEL_THRESHOLD {
+        return fill(items);
+    }
+    use rayon::prelude::*;
+    items.par_chunks(PARALLEL_CHUNK).map(fill).reduce(
+        || empty,
+        |mut a, b| {
+            for axis in 0..3 {
+                for i in 0..BINS {
+                    a[axis][i].count += b[axis][i].count;
+                    a[axis][i].bounds = a[axis][i].bounds.union(&b[axis][i].bounds);
+                }
+            }
+            a
+        },
+    )
 }
 
 fn bin_of(c: f64, lo: f64, scale: f64) -> usize {

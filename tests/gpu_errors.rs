@@ -11,16 +11,26 @@ use pinhole::render::{Caster, RenderOptions};
 fn images_beyond_the_limits_are_refused_up_front() {
     let g = gpu();
     let max = g.device.limits().max_texture_dimension_2d;
-    let err = pinhole::gpu::renderer::Target::new(&g.device, max + 1, 8, false).err().expect("too wide");
+    let err = pinhole::gpu::renderer::Target::new(&g.device, max + 1, 8, false)
+        .err()
+        .expect("too wide");
     assert!(matches!(err, GpuError::TooLarge { .. }), "{err}");
-    assert!(err.to_string().contains("max_texture_dimension_2d"), "{err}");
+    assert!(
+        err.to_string().contains("max_texture_dimension_2d"),
+        "{err}"
+    );
     // An AOV image bigger than one storage binding may be.
     let limit = g.device.limits().max_storage_buffer_binding_size;
     let side = ((limit / 16) as f64).sqrt() as u32 + 64;
     if side <= max {
-        let err = pinhole::gpu::renderer::Target::new(&g.device, side, side, true).err().expect("too big");
+        let err = pinhole::gpu::renderer::Target::new(&g.device, side, side, true)
+            .err()
+            .expect("too big");
         let msg = err.to_string();
-        assert!(msg.contains("max_storage_buffer_binding_size") && msg.contains("AOV"), "{msg}");
+        assert!(
+            msg.contains("max_storage_buffer_binding_size") && msg.contains("AOV"),
+            "{msg}"
+        );
     }
 }
 
@@ -37,10 +47,16 @@ fn a_lost_device_is_an_error_not_a_crash() {
     };
     caster.render(&g.device, &g.queue, &scene, &opts).unwrap();
     g.device.destroy();
-    let result = caster.render(&g.device, &g.queue, &scene, &opts).map(|_| ()).and_then(|_| g.errors.check("rendering"));
+    let result = caster
+        .render(&g.device, &g.queue, &scene, &opts)
+        .map(|_| ())
+        .and_then(|_| g.errors.check("rendering"));
     let err = result.expect_err("rendering on a destroyed device must fail");
     eprintln!("{err}");
-    assert!(matches!(err, GpuError::DeviceLost(_) | GpuError::Validation(_)), "{err}");
+    assert!(
+        matches!(err, GpuError::DeviceLost(_) | GpuError::Validation(_)),
+        "{err}"
+    );
 }
 
 /// A scene whose arrays exceed the device's storage-binding limit is refused before anything is
@@ -58,9 +74,16 @@ fn scenes_beyond_the_binding_limit_are_refused_naming_the_limit() {
     while big.shapes.len() * 48 <= 1 << 20 {
         big.shapes.extend(scene.shapes.iter().cloned());
     }
-    let err = Caster::new(&device, &queue, &big).err().expect("over the limit");
+    let err = Caster::new(&device, &queue, &big)
+        .err()
+        .expect("over the limit");
     let msg = err.to_string();
     eprintln!("{msg}");
     assert!(matches!(err, GpuError::TooLarge { .. }), "{msg}");
-    assert!(msg.contains("triangle array") && msg.contains("max_storage_buffer_binding_size") && msg.contains("1048576"), "{msg}");
+    assert!(
+        msg.contains("triangle array")
+            && msg.contains("max_storage_buffer_binding_size")
+            && msg.contains("1048576"),
+        "{msg}"
+    );
 }

@@ -16,9 +16,11 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let px = tile.origin + gid.xy;
-    let o = frame.eye;
     let d = camera_dir(px);
-    let hit = trace(o, d, MISS);
+    // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
+    let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
+    let o = frame.eye + d * t0;
+    var hit = trace(o, d, MISS);
     // #if SHADED
     var color = frame.background;
     // #else
@@ -28,6 +30,7 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     var prim = NO_HIT;
     if hit.slot != NO_HIT {
         let p = o + d * hit.t;
+        hit.t += t0;
         normal = normal_slot(hit.slot, p);
         // #if HIT_INFO
         let info = hit_info[hit.slot];

@@ -30,6 +30,11 @@ struct Frame {
     background: vec3<f32>,
     // Upper bound for the cost heat map (node visits + primitive tests).
     cost_scale: f32,
+    // Near ("hither") plane distance along `towards`; 0 for none.
+    near: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // The part of the image one dispatch covers (src/gpu/layout.rs GpuTile).

@@ -204,8 +204,11 @@ impl<'a> Reference<'a> {
             .into_par_iter()
             .flat_map_iter(|y| {
                 (0..frame.width).map(move |x| {
-                    let ray = Ray::new(frame.eye, frame.direction(x, y));
+                    let dir = frame.direction(x, y);
+                    let t0 = frame.near_distance(dir);
+                    let ray = Ray::new(frame.eye + dir * t0, dir);
                     self.cast(&ray, f64::INFINITY)
+                        .map(|h| RefHit { t: h.t + t0, ..h })
                 })
             })
             .collect()
@@ -312,11 +315,14 @@ pub fn compare_image(
             (i % frame.width as usize) as u32,
             (i / frame.width as usize) as u32,
         );
-        let ray = Ray::new(frame.eye, frame.direction(x, y));
-        scene
+        let dir = frame.direction(x, y);
+        let t0 = frame.near_distance(dir);
+        let ray = Ray::new(frame.eye + dir * t0, dir);
+        let t = scene
             .shapes
             .get(prim as usize)?
             .geometry
-            .intersect(&ray, REFERENCE_METHODS)
+            .intersect(&ray, REFERENCE_METHODS)?;
+        Some(t + t0)
     })
 }

@@ -198,3 +198,41 @@ fn rings_matches_pov_ray_geometry() {
 fn tetra_matches_pov_ray_geometry() {
     compare_with_pov("tetra", true);
 }
+
+/// NFF's `hither` clips: a sphere in front of the near plane is not seen, the one behind it is,
+/// at its distance from the eye; GPU and reference agree.
+#[test]
+fn hither_clips_what_lies_in_front_of_it() {
+    let dir = std::env::temp_dir().join(format!("pinhole-hither-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("hither.nff");
+    let text = "v\nfrom 0 0 10\nat 0 0 0\nup 0 1 0\nangle 30\nhither 3\nresolution 64 64\nl 0 5 10\n\
+                f 1 0 0 1 0 1 0 1\ns 0 0 8 0.5\nf 0 1 0 1 0 1 0 1\ns 0 0 0 1\n";
+    std::fs::write(&path, text).unwrap();
+    let scene = load(&path);
+    assert_eq!(scene.camera.near, 3.0);
+    let o = RenderOptions {
+        width: 64,
+        height: 64,
+        aov: true,
+        ..Default::default()
+    };
+    let g = gpu();
+    let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap();
+    let out = caster
+        .render(&g.device, &g.queue, &scene, &o)
+        .unwrap()
+        .readback;
+    let centre = 32 * 64 + 32;
+    assert_eq!(
+        out.prim_ids.as_ref().unwrap()[centre],
+        1,
+        "the far sphere, behind the near plane"
+    );
+    let t = out.aov.as_ref().unwrap()[centre].t;
+    assert!(
+        (t - 9.0).abs() < 0.05,
+        "distance from the eye, not from the near plane: {t}"
+    );
+    assert_agrees("hither", &gpu_vs_cpu(&scene, &o), 0.9999, 1e-6);
+}

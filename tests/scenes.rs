@@ -428,7 +428,12 @@ fn nff_errors_name_file_and_line() {
         (
             "v\nfrom 0 0 0\nat 0 0 0\nup 0 1 0\nangle 40\ns 0 0 0 1\n",
             "a.nff:1",
-            "coincide",
+            "view direction is zero",
+        ),
+        (
+            "v\nfrom 0 0 5\nat 0 0 0\nup 0 1 0\nangle 40\nhither -1\ns 0 0 0 1\n",
+            "a.nff:6",
+            "negative",
         ),
         (
             "v\nfrom 0 0 5\nat 0 0 0\nangle 40\ns 0 0 0 1\n",

@@ -30,8 +30,12 @@ pub struct GpuFrame {
     pub background: [f32; 3],
     /// Node visits + primitive tests shown red in the cost view.
     pub cost_scale: f32,
+    /// Near-plane distance along `towards` (0: none).
+    pub near: f32,
+    /// Unused.
+    pub _pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<GpuFrame>() == 80);
+const _: () = assert!(std::mem::size_of::<GpuFrame>() == 96);
 
 /// The region of the image one dispatch covers. Kept in sync with `Tile` in `shaders/types.wgsl`.
 ///

@@ -575,6 +575,8 @@ impl Renderer {
             depth_far: far as f32,
             background: f(params.background),
             cost_scale: params.cost_scale.max(1.0),
+            near: cam.near as f32,
+            _pad: [0; 3],
         };
         queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
 

@@ -40,6 +40,9 @@ pub struct Camera {
     pub fov_y: f64,
     /// What `fov_y` spans.
     pub span: FovSpan,
+    /// Distance of the near ("hither") plane along `towards`: hits in front of it are clipped.
+    /// 0 for no clipping.
+    pub near: f64,
 }
 
 /// The camera resolved for one image size: everything a ray generator needs.
@@ -61,6 +64,8 @@ pub struct CameraFrame {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// Near-plane distance along `towards` (see [`Camera::near`]).
+    pub near: f64,
 }
 
 impl Camera {
@@ -99,6 +104,7 @@ impl Camera {
             up: u,
             fov_y,
             span,
+            near: 0.0,
         })
     }
 
@@ -142,6 +148,7 @@ impl Camera {
             right: self.right() * tan * aspect,
             width,
             height,
+            near: self.near,
         }
     }
 }
@@ -152,6 +159,16 @@ impl CameraFrame {
         let u = 2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0;
         let v = 1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64;
         (self.towards + self.right * u + self.up * v).normalize()
+    }
+
+    /// Where the ray along unit `dir` crosses the near plane: casting from there finds the
+    /// first hit beyond it, and that distance is added back to t.
+    pub fn near_distance(&self, dir: DVec3) -> f64 {
+        if self.near > 0.0 {
+            self.near / dir.dot(self.towards)
+        } else {
+            0.0
+        }
     }
 }
 

@@ -4,7 +4,7 @@
 //! Read as a stream of whitespace-separated words, because the SPD generators print a cone on one
 //! line where NFF.TXT shows two. `#` starts a comment to the end of the line. The view `angle`
 //! spans from the centre of the top pixel row to the centre of the bottom row
-//! ([`FovSpan::PixelCenters`]). NFF has no light intensities: each of the n lights gets white of
+//! ([`FovSpan::PixelCenters`]); `hither` is the near clipping plane. NFF has no light intensities: each of the n lights gets white of
 //! 1/√n, so that scenes with many lights do not wash out. NFF says objects are one-sided; pinhole
 //! shades both sides (it warns where a file asks for inside-only shapes).
 
@@ -179,6 +179,7 @@ fn push(scene: &mut Scene, current: &mut Option<u32>, geometry: Geometry) {
 /// The `v` block: from, at, up, angle, hither, resolution.
 fn view(t: &mut Tokens, line: usize) -> Result<(Camera, Option<(u32, u32)>), SceneError> {
     let (mut from, mut at, mut up, mut angle) = (None, None, None, None);
+    let mut hither = 0.0;
     let mut resolution = None;
     while let Some(k) = t.peek() {
         match k.text {
@@ -192,9 +193,13 @@ fn view(t: &mut Tokens, line: usize) -> Result<(Camera, Option<(u32, u32)>), Sce
             "at" => at = Some(t.vec3("view at")?),
             "up" => up = Some(t.vec3("view up")?),
             "angle" => angle = Some(t.f64("view angle")?),
-            // Eye rays start at the eye; a near plane this close changes nothing visible.
             "hither" => {
-                t.f64("hither distance")?;
+                let l = t.line();
+                let h = t.f64("hither distance")?;
+                if h < 0.0 {
+                    return Err(t.error(l, format!("hither distance {h} is negative")));
+                }
+                hither = h;
             }
             _ => {
                 let l = t.line();
@@ -212,20 +217,14 @@ fn view(t: &mut Tokens, line: usize) -> Result<(Camera, Option<(u32, u32)>), Sce
     let at = at.ok_or_else(|| missing("at"))?;
     let up = up.ok_or_else(|| missing("up"))?;
     let angle = angle.ok_or_else(|| missing("angle"))?;
-    let camera = Camera::new(
+    let mut camera = Camera::new(
         from,
         at - from,
         up,
         angle.to_radians(),
         FovSpan::PixelCenters,
     )
-    .and_then(|c| {
-        if (at - from).length() == 0.0 {
-            Err("view from and at coincide".into())
-        } else {
-            Ok(c)
-        }
-    })
     .map_err(|m| t.error(line, m))?;
+    camera.near = hither;
     Ok((camera, resolution))
 }

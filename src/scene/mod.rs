@@ -6,8 +6,10 @@
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
 mod geometry;
+pub mod gltf;
 pub mod nff;
 pub mod obj;
+pub mod ply;
 pub mod ray;
 pub mod tokens;
 
@@ -246,11 +248,25 @@ fn reader_for(path: &Path) -> Result<Reader, SceneError> {
         "ray" => Ok(ray::parse),
         "obj" => Ok(obj::parse),
         "nff" => Ok(nff::parse),
+        "ply" => Ok(ply::parse),
+        // `.ply.gz`, or a bare `.gz`: the PLY reader inflates gzip itself.
+        "gz" if matches!(inner_extension(path).as_deref(), None | Some("ply")) => Ok(ply::parse),
+        "gltf" | "glb" => Ok(gltf::parse),
         _ => Err(SceneError::file(
             path,
-            format!("unknown scene format `.{ext}` (pinhole reads .ray, .nff and .obj)"),
+            format!(
+                "unknown scene format `.{ext}` (pinhole reads .ray, .nff, .obj, .ply, .ply.gz, .gltf and .glb)"
+            ),
         )),
     }
+}
+
+/// The extension under a compression suffix: `ply` for `dragon.ply.gz`.
+fn inner_extension(path: &Path) -> Option<String> {
+    Path::new(path.file_stem()?)
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
 }
 
 /// One primitive: its shape and its material.

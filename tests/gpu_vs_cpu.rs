@@ -169,3 +169,21 @@ fn one_kind_scenes() {
         check(name, &scene_file(&format!("primitives/{name}")), 240, 180);
     }
 }
+
+/// The full Stanford dragon (871,414 triangles; its gzipped PLY is split in three parts) agrees
+/// with the f64 reference like the bunny does.
+#[test]
+fn full_stanford_dragon() {
+    let Some(dir) = shared("scenes/meshes/dragon") else {
+        return;
+    };
+    let mut bytes = Vec::new();
+    for part in 0..3 {
+        bytes.extend(std::fs::read(dir.join(format!("dragon_vrip.ply.gz.part{part}"))).unwrap());
+    }
+    let scene = pinhole::scene::Scene::from_bytes(&dir.join("dragon_vrip.ply.gz"), &bytes)
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(scene.shapes.len(), 871_414);
+    let a = gpu_vs_cpu(&scene, &opts(640, 480));
+    assert_agrees("dragon", &a, AGREE, T_P50);
+}

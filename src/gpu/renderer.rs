@@ -66,49 +66,65 @@ fn scoped<T>(device: &wgpu::Device, during: &str, f: impl FnOnce() -> T) -> Resu
     }
 }
 
+/// A storage buffer holding `data`, written through a mapping at creation: no staging copy, so
+/// that on an adapter whose memory is host memory (lavapipe) a scene is not held three times.
 fn storage_buffer<T: Pod>(
     device: &wgpu::Device,
-    queue: &wgpu::Queue,
     what: &str,
     data: &[T],
 ) -> Result<wgpu::Buffer, GpuError> {
     let bytes = std::mem::size_of_val(data) as u64;
     check_size(device, what, bytes)?;
+    let size = bytes.max(16).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
     let buffer = scoped(
         device,
         &format!("allocating the {what} ({bytes} bytes)"),
         || {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(what),
-                size: bytes.max(16),
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
+                size,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: true,
             })
         },
     )?;
-    queue.write_buffer(&buffer, 0, bytemuck::cast_slice(data));
+    {
+        let mut view = buffer
+            .slice(..)
+            .get_mapped_range_mut()
+            .map_err(|e| GpuError::Validation(format!("mapping the {what}: {e}")))?;
+        view.slice(..bytes as usize)
+            .copy_from_slice(bytemuck::cast_slice(data));
+    }
+    buffer.unmap();
     Ok(buffer)
 }
 
 impl GpuScene {
-    /// Upload a prepared scene. Refuses buffers beyond the adapter's limits up front.
+    /// Upload a prepared scene. Every buffer is checked against the adapter's limits before
+    /// any is allocated; each packed CPU array is released once it is on the GPU (so
+    /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded).
     pub fn upload(
         device: &wgpu::Device,
-        queue: &wgpu::Queue,
-        prepared: Prepared,
+        _queue: &wgpu::Queue,
+        mut prepared: Prepared,
     ) -> Result<GpuScene, GpuError> {
+        let what = |r: Resource| match r {
+            Resource::Kind(k) => format!("{} array", k.name()),
+            other => format!("{other:?} buffer"),
+        };
+        for (&r, data) in &prepared.buffers {
+            check_size(device, &what(r), data.len() as u64)?;
+        }
         let mut buffers = HashMap::new();
         let mut bytes = 0;
-        for (&r, data) in &prepared.buffers {
+        for (&r, data) in prepared.buffers.iter_mut() {
             if data.is_empty() {
                 continue;
             }
-            let what = match r {
-                Resource::Kind(k) => format!("{} array", k.name()),
-                other => format!("{other:?} buffer"),
-            };
-            buffers.insert(r, storage_buffer(device, queue, &what, data)?);
+            buffers.insert(r, storage_buffer(device, &what(r), data)?);
             bytes += data.len() as u64;
+            *data = Vec::new();
         }
         Ok(GpuScene {
             prepared,
@@ -758,7 +774,7 @@ impl Renderer {
         let mut ids = Vec::with_capacity(rays.len());
         for chunk in rays.chunks(max_rays.max(1)) {
             let n = chunk.len() as u64;
-            let ray_buf = storage_buffer(device, queue, "probe rays", chunk)?;
+            let ray_buf = storage_buffer(device, "probe rays", chunk)?;
             let mk = |label: &str, size: u64| {
                 device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some(label),

@@ -71,9 +71,9 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 /// Options shared by everything that casts rays.
 #[derive(Args, Clone)]
 struct CastArgs {
-    /// Image size in pixels.
-    #[arg(long, value_parser = parse_size, default_value = "800x600")]
-    size: (u32, u32),
+    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
     /// Eye position (overrides the scene's camera).
     #[arg(long, value_parser = parse_v3, allow_hyphen_values = true)]
     eye: Option<V3>,
@@ -188,7 +188,8 @@ fn bench(a: &BenchArgs) -> Result<()> {
     let reference = if a.methods || a.accuracy {
         let start = Instant::now();
         let camera = opts.camera.unwrap_or(scene.camera).frame(w, h);
-        let r = pinhole::reference::render(&scene, &caster.scene.prepared.bvh, &camera);
+        let r =
+            pinhole::reference::Reference::new(&scene, &caster.scene.prepared.bvh).render(&camera);
         println!(
             "reference f64 CPU cast {:.0} ms",
             start.elapsed().as_secs_f64() * 1e3
@@ -200,10 +201,11 @@ fn bench(a: &BenchArgs) -> Result<()> {
     let show = |t: &KernelTiming| {
         let acc = t.accuracy.as_ref().map_or(String::new(), |a| {
             format!(
-                "  agree {:.5}% (hit {} prim {}), rel t p50 {:.2e} max {:.2e}",
+                "  agree {:.5}% (hit {} prim {} ties {}), rel t p50 {:.2e} max {:.2e}",
                 a.agree_fraction * 100.0,
                 a.hit_mismatches,
                 a.prim_mismatches,
+                a.ties,
                 a.rel_t_p50,
                 a.rel_t_max
             )
@@ -224,7 +226,19 @@ fn bench(a: &BenchArgs) -> Result<()> {
             methods: m,
             ..opts.clone()
         };
-        let label = format!("{}/{}", m.triangle.name(), m.sphere.name());
+        let p = &caster.scene.prepared;
+        let mut names = Vec::new();
+        if p.kinds.contains(&pinhole::scene::Kind::Triangle) {
+            names.push(m.triangle.name());
+        }
+        if p.kinds.contains(&pinhole::scene::Kind::Sphere) {
+            names.push(m.sphere.name());
+        }
+        let label = if names.is_empty() {
+            "specialised".to_string()
+        } else {
+            names.join("/")
+        };
         let mut t = time_frames(
             &gpu.device,
             &gpu.queue,
@@ -378,9 +392,10 @@ fn load(path: &Path) -> Result<(Scene, f64)> {
 }
 
 fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
+    let (width, height) = a.size.or(scene.resolution).unwrap_or((800, 600));
     Ok(RenderOptions {
-        width: a.size.0,
-        height: a.size.1,
+        width,
+        height,
         camera: Some(camera_from(scene, a)?),
         shade: a.shade,
         methods: Methods {

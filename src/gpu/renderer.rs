@@ -66,91 +66,65 @@ fn scoped<T>(device: &wgpu::Device, during: &str, f: impl FnOnce() -> T) -> Resu
     }
 }
 
+/// A storage buffer holding `data`, written through a mapping at creation: no staging copy, so
+/// that on an adapter whose memory is host memory (lavapipe) a scene is not held three times.
 fn storage_buffer<T: Pod>(
     device: &wgpu::Device,
-    queue: &wgpu::Queue,
     what: &str,
     data: &[T],
 ) -> Result<wgpu::Buffer, GpuError> {
     let bytes = std::mem::size_of_val(data) as u64;
     check_size(device, what, bytes)?;
+    let size = bytes.max(16).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
     let buffer = scoped(
         device,
         &format!("allocating the {what} ({bytes} bytes)"),
         || {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(what),
-                size: bytes.max(16),
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
+                size,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: true,
             })
         },
     )?;
-    queue.write_buffer(&buffer, 0, bytemuck::cast_slice(data));
+    {
+        let mut view = buffer
+            .slice(..)
+            .get_mapped_range_mut()
+            .map_err(|e| GpuError::Validation(format!("mapping the {what}: {e}")))?;
+        view.slice(..bytes as usize)
+            .copy_from_slice(bytemuck::cast_slice(data));
+    }
+    buffer.unmap();
     Ok(buffer)
 }
 
 impl GpuScene {
-    /// Upload a prepared scene. Refuses buffers beyond the adapter's limits up front.
+    /// Upload a prepared scene. Every buffer is checked against the adapter's limits before
+    /// any is allocated; each packed CPU array is released once it is on the GPU (so
+    /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded).
     pub fn upload(
         device: &wgpu::Device,
-        queue: &wgpu::Queue,
-        prepared: Prepared,
+        _queue: &wgpu::Queue,
+        mut prepared: Prepared,
     ) -> Result<GpuScene, GpuError> {
+        let what = |r: Resource| match r {
+            Resource::Kind(k) => format!("{} array", k.name()),
+            other => format!("{other:?} buffer"),
+        };
+        for (&r, data) in &prepared.buffers {
+            check_size(device, &what(r), data.len() as u64)?;
+        }
         let mut buffers = HashMap::new();
         let mut bytes = 0;
-        {
-            let p = &prepared;
-            let mut put = |r: Resource, what: &str, data: &[u8]| -> Result<(), GpuError> {
-                if data.is_empty() {
-                    return Ok(());
-                }
-                let b = storage_buffer(device, queue, what, data)?;
-                bytes += data.len() as u64;
-                buffers.insert(r, b);
-                Ok(())
-            };
-            put(
-                Resource::Nodes,
-                "BVH nodes",
-                bytemuck::cast_slice(&p.bvh.nodes),
-            )?;
-            put(
-                Resource::HitInfo,
-                "hit info",
-                bytemuck::cast_slice(&p.hit_info),
-            )?;
-            put(
-                Resource::PrimRefs,
-                "primitive references",
-                bytemuck::cast_slice(&p.prim_refs),
-            )?;
-            put(
-                Resource::Triangles,
-                "triangle array",
-                bytemuck::cast_slice(&p.triangles),
-            )?;
-            put(
-                Resource::TriangleNormals,
-                "triangle normals",
-                bytemuck::cast_slice(&p.triangle_normals),
-            )?;
-            put(
-                Resource::Spheres,
-                "sphere array",
-                bytemuck::cast_slice(&p.spheres),
-            )?;
-            put(
-                Resource::Ellipsoids,
-                "ellipsoid array",
-                bytemuck::cast_slice(&p.ellipsoids),
-            )?;
-            put(
-                Resource::Materials,
-                "materials",
-                bytemuck::cast_slice(&p.materials),
-            )?;
-            put(Resource::Lights, "lights", bytemuck::cast_slice(&p.lights))?;
+        for (&r, data) in prepared.buffers.iter_mut() {
+            if data.is_empty() {
+                continue;
+            }
+            buffers.insert(r, storage_buffer(device, &what(r), data)?);
+            bytes += data.len() as u64;
+            *data = Vec::new();
         }
         Ok(GpuScene {
             prepared,
@@ -448,6 +422,19 @@ impl Renderer {
             message,
         })?;
         let bindings = spec.bindings();
+        let storage = bindings
+            .iter()
+            .filter(|b| matches!(b.ty, BindingType::StorageRead | BindingType::StorageWrite))
+            .count() as u32;
+        let allowed = device.limits().max_storage_buffers_per_shader_stage;
+        if storage > allowed {
+            return Err(GpuError::Shader {
+                kernel: name,
+                message: format!(
+                    "needs {storage} storage buffers, more than this adapter's max_storage_buffers_per_shader_stage ({allowed})"
+                ),
+            });
+        }
         let start = Instant::now();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -604,6 +591,8 @@ impl Renderer {
             depth_far: far as f32,
             background: f(params.background),
             cost_scale: params.cost_scale.max(1.0),
+            near: cam.near as f32,
+            _pad: [0; 3],
         };
         queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
 
@@ -785,7 +774,7 @@ impl Renderer {
         let mut ids = Vec::with_capacity(rays.len());
         for chunk in rays.chunks(max_rays.max(1)) {
             let n = chunk.len() as u64;
-            let ray_buf = storage_buffer(device, queue, "probe rays", chunk)?;
+            let ray_buf = storage_buffer(device, "probe rays", chunk)?;
             let mk = |label: &str, size: u64| {
                 device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some(label),
@@ -829,6 +818,10 @@ impl Renderer {
 /// view.
 pub fn depth_range(p: &Prepared, eye: DVec3) -> (f64, f64) {
     let b = p.bounds;
+    if b.is_empty() {
+        // Planes only: no scale to go by.
+        return (0.0, 100.0);
+    }
     let nearest = eye.clamp(b.min, b.max);
     let near = (nearest - eye).length();
     let mut far: f64 = 0.0;

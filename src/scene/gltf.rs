@@ -7,7 +7,13 @@
 //! are loaded here (its importer `unwrap`s the percent-decoding of a URI and reads any path it is
 //! given, a device file included), and accessors are read here with every offset, stride and
 //! count checked against the bytes really present, so that a declared count can never drive an
-//! allocation the file does not back.
+//! allocation the file does not back. Before the crate validates, the primitives' attribute
+//! indices are checked here too: gltf-json 1.4.1's POSITION check indexes `accessors` with them
+//! unchecked (a panic that the bad-input corpus found).
+//!
+//! Accessors must be plain: sparse accessors and accessors without a buffer view are refused
+//! with a message. POSITION accessors without the `min`/`max` that glTF requires are accepted
+//! with a warning (pinhole computes its own bounds, and exporters leave them out often enough).
 //!
 //! What is read: triangle primitives (other modes are skipped with a warning naming the mesh)
 //! with `POSITION`, `NORMAL` when present, and indices of any width; the node hierarchy of the

@@ -66,21 +66,10 @@ fn dragon_res4_agrees_with_the_gpu() {
     let Some(p) = shared(&format!("{DRAGON}/dragon_vrip_res4.ply.gz")) else {
         return;
     };
-    let mut scene = load(&p);
-    // 502 of the decimated dragon's faces repeat another face's three vertices (the decimation
-    // is crude, says its README). Where two triangles coincide, which one a ray reports is up to
-    // rounding, on the GPU in f32 and in the f64 reference alike, so the comparison is made
-    // without the repeats; the load itself keeps them (11,102 triangles, as the file says).
-    let mut seen = std::collections::HashSet::new();
-    scene.shapes.retain(|s| {
-        let Geometry::Triangle { p, .. } = &s.geometry else {
-            return true;
-        };
-        let mut key = p.map(|v| v.to_array().map(f64::to_bits));
-        key.sort();
-        seen.insert(key)
-    });
-    assert_eq!(scene.shapes.len(), 11_102 - 502);
+    // 502 of the decimated dragon's faces repeat another face's three vertices (its README
+    // calls the decimation crude). Where two coincide, which one a ray reports is up to rounding;
+    // the comparison counts those pixels as ties, not as disagreement.
+    let scene = load(&p);
     let opts = RenderOptions {
         width: 320,
         height: 240,

@@ -333,3 +333,19 @@ fn gltf_scene_agrees_with_the_gpu() {
     let a = gpu_vs_cpu(&scene, &opts);
     assert_agrees("hierarchy.glb", &a, 0.9999, 1e-6);
 }
+
+/// gltf-json 1.4.1's validation indexes `accessors` with a POSITION index before checking it
+/// (found by the bad-input corpus, `gltf-bad-reference.gltf`): pinhole checks first, so this is an
+/// error naming the primitive, not a panic.
+#[test]
+fn gltf_position_index_out_of_bounds_is_an_error() {
+    let json =
+        r#"{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":7}}]}]}"#;
+    let e = Scene::from_bytes(Path::new("a.gltf"), json.as_bytes())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("a.gltf") && e.contains("meshes[0].primitives[0]: attribute accessor 7"),
+        "{e}"
+    );
+}

@@ -20,7 +20,7 @@ pub fn plane(ray: &Ray, normal: DVec3, offset: f64) -> Option<f64> {
 }
 
 /// Whether 2D point `q` lies in the convex polygon `p` (boundary included): the signs of
-/// (p[i+1] − p[i]) × (q − p[i]) never disagree.
+/// (p\[i+1\] − p\[i\]) × (q − p\[i\]) never disagree.
 pub fn inside_convex(p: &[DVec2], q: DVec2) -> bool {
     let (mut pos, mut neg) = (false, false);
     for i in 0..p.len() {

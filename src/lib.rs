@@ -24,6 +24,8 @@ pub mod prepare;
 pub mod reference;
 pub mod render;
 pub mod scene;
+#[cfg(feature = "viewer")]
+pub mod viewer;
 
 pub use error::{Error, FileLoc, SceneError, Warning};
 

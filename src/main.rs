@@ -31,6 +31,9 @@ enum Command {
     Info(InfoArgs),
     /// Measure: GPU time per frame, BVH build, generic vs specialised kernel, methods, Embree.
     Bench(BenchArgs),
+    /// Fly through a scene in a window (W/A/S/D, Q/E, right mouse drag, scroll wheel, Home).
+    #[cfg(feature = "viewer")]
+    View(ViewArgs),
 }
 
 /// A three-component vector written `X,Y,Z`.
@@ -68,12 +71,9 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((p(w)?, p(h)?))
 }
 
-/// Options shared by everything that casts rays.
+/// Camera overrides, shared by `render`, `bench` and `view`.
 #[derive(Args, Clone)]
-struct CastArgs {
-    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
-    #[arg(long, value_parser = parse_size)]
-    size: Option<(u32, u32)>,
+struct CameraArgs {
     /// Eye position (overrides the scene's camera).
     #[arg(long, value_parser = parse_v3, allow_hyphen_values = true)]
     eye: Option<V3>,
@@ -86,6 +86,16 @@ struct CastArgs {
     /// Full vertical field of view in degrees, from the top edge of the image to the bottom.
     #[arg(long)]
     fov: Option<f64>,
+}
+
+/// Options shared by everything that casts rays.
+#[derive(Args, Clone)]
+struct CastArgs {
+    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    #[command(flatten)]
+    camera: CameraArgs,
     /// Colouring: shaded, or a debug view.
     #[arg(long, value_enum, default_value_t = ShadeMode::Shaded)]
     shade: ShadeMode,
@@ -156,6 +166,94 @@ struct BenchArgs {
     /// Write all figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+#[cfg(feature = "viewer")]
+#[derive(Args)]
+struct ViewArgs {
+    /// Scene file (.ray, .obj).
+    scene: PathBuf,
+    /// Inner window size in points.
+    #[arg(long, value_parser = parse_size, default_value = "1280x800")]
+    window: (u32, u32),
+    /// Size the window so that the 3D area is exactly WxH pixels (overrides --window).
+    #[arg(long, value_parser = parse_size)]
+    view_size: Option<(u32, u32)>,
+    // Where to start instead of the scene's camera (Home returns here).
+    #[command(flatten)]
+    camera: CameraArgs,
+    /// Colouring to start with.
+    #[arg(long, value_enum, default_value_t = ShadeMode::Shaded)]
+    shade: ShadeMode,
+    /// Ray–triangle routine to start with.
+    #[arg(long, value_enum, default_value_t = TriangleMethod::default())]
+    triangle: TriangleMethod,
+    /// Ray–sphere routine to start with.
+    #[arg(long, value_enum, default_value_t = SphereMethod::default())]
+    sphere: SphereMethod,
+    /// Cast at this fraction of the 3D area's resolution and scale up (0.1 to 1).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f32,
+    /// Scripted mode: cast this many frames (every one, moving or not), then close.
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Scripted mode: save a screenshot of the whole window here (PNG) before closing.
+    #[arg(long, requires = "frames")]
+    screenshot: Option<PathBuf>,
+    /// Scripted mode: write where the 3D area sits in the screenshot and its camera (JSON).
+    #[arg(long, requires = "frames")]
+    screenshot_layout: Option<PathBuf>,
+    /// Scripted mode: fly along this camera path (JSON list of {eye, look_at, up, fov}).
+    #[arg(long, requires = "frames")]
+    camera_path: Option<PathBuf>,
+    /// Scripted mode: after the frames, open this scene as if typed into the path field.
+    #[arg(long, requires = "frames")]
+    open: Option<PathBuf>,
+    /// Print each cast's GPU and wall time, and the medians at the end of a script.
+    #[arg(long)]
+    print_frame_times: bool,
+}
+
+#[cfg(feature = "viewer")]
+fn view(a: &ViewArgs) -> Result<()> {
+    use pinhole::viewer::{Script, ViewOptions, path::CameraPath};
+    if !(a.scale > 0.0 && a.scale <= 1.0) {
+        bail!("--scale must be in (0, 1], not {}", a.scale);
+    }
+    if a.frames == Some(0) {
+        bail!("--frames must be at least 1");
+    }
+    let path = match &a.camera_path {
+        Some(p) => Some(CameraPath::load(p).map_err(|e| anyhow::anyhow!(e))?),
+        None => None,
+    };
+    let (scene, _) = load(&a.scene)?;
+    let camera = Some(camera_from(&scene, &a.camera)?);
+    let window = match a.view_size {
+        // A first guess: the side panel's default width beside the view; the script corrects it.
+        Some((w, h)) => (w + 340, h),
+        None => a.window,
+    };
+    let opts = ViewOptions {
+        camera,
+        window,
+        view_size: a.view_size,
+        shade: a.shade,
+        methods: Methods {
+            triangle: a.triangle,
+            sphere: a.sphere,
+        },
+        scale: a.scale,
+        print_frame_times: a.print_frame_times,
+        script: a.frames.map(|frames| Script {
+            frames,
+            screenshot: a.screenshot.clone(),
+            layout: a.screenshot_layout.clone(),
+            path,
+            open: a.open.clone(),
+        }),
+    };
+    pinhole::viewer::run(scene, opts)
 }
 
 fn bench(a: &BenchArgs) -> Result<()> {
@@ -366,7 +464,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
 }
 
 /// The camera after command-line overrides.
-fn camera_from(scene: &Scene, a: &CastArgs) -> Result<Camera> {
+fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
     let c = scene.camera;
     if a.eye.is_none() && a.look_at.is_none() && a.up.is_none() && a.fov.is_none() {
         return Ok(c);
@@ -396,7 +494,7 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
     Ok(RenderOptions {
         width,
         height,
-        camera: Some(camera_from(scene, a)?),
+        camera: Some(camera_from(scene, &a.camera)?),
         shade: a.shade,
         methods: Methods {
             triangle: a.triangle,
@@ -576,6 +674,8 @@ fn main() {
         Command::Render(a) => render(a),
         Command::Info(a) => info(a),
         Command::Bench(a) => bench(a),
+        #[cfg(feature = "viewer")]
+        Command::View(a) => view(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -1,0 +1,473 @@
+//! The viewer window end to end, under Xvfb on whatever Vulkan driver there is (lavapipe in CI):
+//! the scripted mode's screenshot against the headless render of the same camera, idle frames
+//! that cast nothing, load errors shown in the window, a lost device replaced, and failures as
+//! exit codes.
+//!
+//! How the comparison works: `pinhole view --screenshot-layout` writes where the 3D area sits in
+//! the screenshot (in physical pixels) and the `pinhole render` arguments of the image it shows
+//! (the same text "copy camera" puts on the clipboard). The test crops that rectangle out of the
+//! screenshot and renders the arguments headless. At resolution scale 1 the window shows the cast
+//! texture 1:1 with nearest sampling, egui samples the `Rgba8Unorm` texture as the gamma-space
+//! bytes the kernel wrote and writes them to a non-sRGB framebuffer unchanged, and dithering is
+//! off, so the two images should agree to the byte. The tolerance allows 1/255 on at most 0.1% of
+//! the pixels, for a driver that rounds in its blending unit; a colour-space mistake (sampling the
+//! sRGB view) moves mid-tones by tens of levels and fails at once.
+#![cfg(feature = "viewer")]
+
+mod common;
+
+use common::*;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// One X server at a time: the tests are small, and lavapipe on two cores gains nothing from
+/// two windows at once.
+static XVFB: Mutex<()> = Mutex::new(());
+
+/// A private Xvfb, killed on drop.
+struct Xvfb {
+    child: Child,
+    display: String,
+}
+
+impl Xvfb {
+    /// Start Xvfb on a display it picks itself (`-displayfd`, so parallel runs cannot race for a
+    /// number), or `None` after saying why the test is skipped.
+    fn start() -> Option<Xvfb> {
+        // -noreset: by default the server resets when its last client leaves, and a client
+        // that connects during the reset is refused.
+        let spawned = Command::new("Xvfb")
+            .args(["-displayfd", "1", "-noreset", "-nolisten", "tcp"])
+            .args(["-screen", "0", "1280x800x24"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn();
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                eprintln!(
+                    "SKIPPED: Xvfb is not installed (Debian: apt-get install xvfb; .ci/setup does)"
+                );
+                return None;
+            }
+            Err(e) => panic!("starting Xvfb: {e}"),
+        };
+        // Xvfb writes the display number once it accepts connections.
+        let mut line = String::new();
+        let stdout = child.stdout.take().expect("piped stdout");
+        BufReader::new(stdout)
+            .read_line(&mut line)
+            .expect("reading Xvfb's display number");
+        let n = line.trim();
+        assert!(
+            !n.is_empty() && n.chars().all(|c| c.is_ascii_digit()),
+            "Xvfb gave no display number (got {line:?})"
+        );
+        Some(Xvfb {
+            display: format!(":{n}"),
+            child,
+        })
+    }
+}
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        // SIGTERM, so that Xvfb removes its lock file and socket: a later Xvfb that finds them
+        // stale may take the same display number while the old socket still lingers.
+        let terminated = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !terminated {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+fn xdg_dir() -> PathBuf {
+    let xdg = std::env::temp_dir().join(format!("pinhole-xdg-viewer-{}", std::process::id()));
+    std::fs::create_dir_all(&xdg).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
+    }
+    xdg
+}
+
+fn pinhole() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pinhole"));
+    c.env("XDG_RUNTIME_DIR", xdg_dir());
+    c
+}
+
+/// Run `cmd` to completion or kill it after `limit`.
+fn run_with_limit(mut cmd: Command, limit: Duration) -> Output {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Drain the pipes on threads so that a chatty child cannot block on a full pipe.
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let t_out = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut out, &mut v).ok();
+        v
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut err, &mut v).ok();
+        v
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "{:?} ran longer than {limit:?}; stderr so far:\n{}",
+                cmd.get_args().collect::<Vec<_>>(),
+                String::from_utf8_lossy(&t_err.join().unwrap_or_default())
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    Output {
+        status,
+        stdout: t_out.join().unwrap_or_default(),
+        stderr: t_err.join().unwrap_or_default(),
+    }
+}
+
+/// `pinhole view` on `display`, in a known, unscaled window.
+fn view(display: &str, scene: &Path, args: &[&str]) -> Output {
+    view_with(display, scene, args, &[])
+}
+
+fn view_with(display: &str, scene: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = pinhole();
+    c.envs(env.iter().copied());
+    c.env("DISPLAY", display)
+        .env_remove("WAYLAND_DISPLAY")
+        // Xvfb reports no physical size winit trusts; pin one point to one pixel.
+        .env("WINIT_X11_SCALE_FACTOR", "1")
+        .arg("view")
+        .arg(scene)
+        .args(args);
+    run_with_limit(c, Duration::from_secs(240))
+}
+
+fn outdir(name: &str) -> PathBuf {
+    let d = root().join("target").join("viewer-test").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn succeed(what: &str, out: &Output) {
+    assert!(
+        out.status.success(),
+        "{what} failed ({}):\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(
+        &std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap()
+}
+
+fn rgba(path: &Path) -> image::RgbaImage {
+    image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgba8()
+}
+
+/// The 3D area of a screenshot, as the layout file places it.
+fn crop(shot: &image::RgbaImage, layout: &serde_json::Value) -> (Vec<u8>, u32, u32) {
+    let r = &layout["image_rect"];
+    let g = |k: &str| r[k].as_u64().unwrap() as u32;
+    let (x, y, w, h) = (g("x"), g("y"), g("width"), g("height"));
+    assert!(
+        x + w <= shot.width() && y + h <= shot.height(),
+        "{r} outside the screenshot"
+    );
+    let img = image::imageops::crop_imm(shot, x, y, w, h).to_image();
+    (img.into_raw(), w, h)
+}
+
+/// Render headless with the arguments the layout recorded.
+fn headless(scene: &Path, layout: &serde_json::Value, out: &Path) -> image::RgbaImage {
+    let args: Vec<String> = layout["render_args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
+    let o = pinhole()
+        .arg("render")
+        .arg(scene)
+        .arg("-o")
+        .arg(out)
+        .args(&args)
+        .output()
+        .unwrap();
+    succeed("pinhole render", &o);
+    rgba(out)
+}
+
+#[test]
+fn scripted_screenshot_matches_the_headless_render() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("path");
+    let scene = scene_file("ray/snowman.ray");
+    // Frame 0 starts near the scene's camera; the last frame, the one in the screenshot, sits at
+    // the second keyframe.
+    let path = dir.join("path.json");
+    std::fs::write(
+        &path,
+        r#"[
+            {"eye": [0, 2.6, 10.5], "look_at": [0, 2, 0], "up": [0, 1, 0], "fov": 35},
+            {"eye": [4, 3.5, 7], "look_at": [0, 1.6, 0], "up": [0, 1, 0], "fov": 40}
+        ]"#,
+    )
+    .unwrap();
+    let shot = dir.join("window.png");
+    let layout = dir.join("layout.json");
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "320x240",
+            "--frames",
+            "4",
+            "--camera-path",
+            path.to_str().unwrap(),
+            "--screenshot",
+            shot.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+            "--print-frame-times",
+        ],
+    );
+    succeed("pinhole view", &out);
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let l = read_json(&layout);
+    eprintln!("layout: {l}");
+    let img = rgba(&shot);
+    assert_eq!(
+        [img.width() as u64, img.height() as u64],
+        [
+            l["screenshot_size"][0].as_u64().unwrap(),
+            l["screenshot_size"][1].as_u64().unwrap()
+        ]
+    );
+    assert!(
+        img.width() > 320,
+        "the screenshot is of the whole window, side panel included"
+    );
+    assert_eq!(l["render_size"], serde_json::json!([320, 240]));
+    assert_eq!(l["image_rect"]["width"], 320);
+    assert_eq!(l["image_rect"]["height"], 240);
+    assert_eq!(l["frames"]["count"], 4, "every scripted frame casts");
+    assert_eq!(l["idle_casts"], 0, "idle frames must not cast");
+    let eye: Vec<f64> = serde_json::from_value(l["camera"]["eye"].clone()).unwrap();
+    assert_eq!(eye, [4.0, 3.5, 7.0], "the screenshot shows the path's end");
+
+    let (window, w, h) = crop(&img, &l);
+    let expected = headless(&scene, &l, &dir.join("headless.png"));
+    assert_eq!((expected.width(), expected.height()), (w, h));
+    let (differ, worst) = window
+        .chunks(4)
+        .zip(expected.as_raw().chunks(4))
+        .map(|(a, b)| (0..3).map(|i| a[i].abs_diff(b[i])).max().unwrap_or(0))
+        .fold((0, 0), |(n, m), d| (n + usize::from(d > 0), m.max(d)));
+    eprintln!(
+        "viewer vs headless: {differ} of {} pixels differ, by at most {worst}/255",
+        w * h
+    );
+    assert_images_close(
+        "viewer-vs-headless",
+        &window,
+        expected.as_raw(),
+        w,
+        h,
+        1,
+        0.001,
+    );
+}
+
+#[test]
+fn a_scene_that_fails_to_load_keeps_the_old_one() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("bad-open");
+    let bad = dir.join("broken.obj");
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nf 1 2 7\n").unwrap();
+    let layout = dir.join("layout.json");
+    let shot = dir.join("window.png");
+    let scene = scene_file("meshes/cube.obj");
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "240x180",
+            "--frames",
+            "1",
+            "--open",
+            bad.to_str().unwrap(),
+            "--screenshot",
+            shot.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+    );
+    succeed("pinhole view", &out);
+    let l = read_json(&layout);
+    let error = l["load_error"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no load error in {l}"));
+    assert!(error.contains("broken.obj"), "{error}");
+    assert_eq!(
+        l["scene"].as_str().unwrap(),
+        scene.to_str().unwrap(),
+        "the old scene stays"
+    );
+    assert_eq!(l["idle_casts"], 0);
+
+    // And a good one replaces it.
+    let good = scene_file("ray/snowman.ray");
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "240x180",
+            "--frames",
+            "1",
+            "--open",
+            good.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+    );
+    succeed("pinhole view", &out);
+    let l = read_json(&layout);
+    assert!(l["load_error"].is_null(), "{l}");
+    assert_eq!(l["scene"].as_str().unwrap(), good.to_str().unwrap());
+}
+
+#[test]
+fn a_lost_device_is_replaced_not_a_crash() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("lost-device");
+    let layout = dir.join("layout.json");
+    let out = view_with(
+        &x.display,
+        &scene_file("meshes/cube.obj"),
+        &[
+            "--view-size",
+            "240x180",
+            "--frames",
+            "3",
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+        // Destroy the device before the second cast of the first window.
+        &[("PINHOLE_VIEWER_LOSE_DEVICE_AFTER", "1")],
+    );
+    succeed("pinhole view", &out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("device was lost") && err.contains("new device"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    let l = read_json(&layout);
+    assert_eq!(l["device_losses"], 1, "{l}");
+    assert_eq!(
+        l["frames"]["count"], 3,
+        "the script ran again on the new device: {l}"
+    );
+}
+
+#[test]
+fn failures_exit_non_zero_with_a_message() {
+    // None of these gets as far as a window.
+    let missing = root().join("target").join("no-such-scene.obj");
+    let o = pinhole()
+        .args(["view", missing.to_str().unwrap(), "--frames", "1"])
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no-such-scene.obj"), "{err}");
+
+    let dir = outdir("bad-path");
+    let path = dir.join("path.json");
+    std::fs::write(
+        &path,
+        r#"[{"eye": [0, 0, 1], "look_at": [0, 0, 1], "fov": 40}]"#,
+    )
+    .unwrap();
+    let o = pinhole()
+        .arg("view")
+        .arg(scene_file("meshes/cube.obj"))
+        .args(["--frames", "2", "--camera-path", path.to_str().unwrap()])
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("keyframe 0") && err.contains("coincide"),
+        "{err}"
+    );
+
+    let o = pinhole()
+        .arg("view")
+        .arg(scene_file("meshes/cube.obj"))
+        .args(["--screenshot", "x.png"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "--screenshot needs --frames");
+}
+
+#[test]
+fn no_display_is_an_error_not_a_crash() {
+    let o = pinhole()
+        .arg("view")
+        .arg(scene_file("meshes/cube.obj"))
+        .args(["--frames", "1"])
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("could not open the viewer window"), "{err}");
+}

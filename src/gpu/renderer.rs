@@ -180,8 +180,11 @@ impl Target {
                 usage: wgpu::TextureUsages::STORAGE_BINDING
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
-                // The kernel writes display values; a viewer that samples the image through an
-                // sRGB view gets them back unchanged after its own sRGB encoding.
+                // The kernel writes display (sRGB-encoded) values. A renderer that treats samples
+                // as linear and encodes to sRGB on output gets them back unchanged through an sRGB
+                // view (created with `usage: TEXTURE_BINDING` alone: sRGB formats cannot be
+                // storage). egui 0.37 is not one: it takes texture bytes as gamma values, so the
+                // viewer samples the plain view.
                 view_formats: &[wgpu::TextureFormat::Rgba8UnormSrgb],
             })
         })?;

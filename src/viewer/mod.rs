@@ -266,6 +266,9 @@ struct CastRecord {
     index: u64,
     key: CastKey,
     timing: FrameTiming,
+    /// Wall time since the previous cast began: the frame interval while flying (cast, egui's
+    /// own painting and presenting), unless the window sat idle in between.
+    interval_ms: Option<f64>,
 }
 
 impl CastRecord {
@@ -386,6 +389,7 @@ struct Viewer {
     shown: Option<CastKey>,
     history: VecDeque<CastRecord>,
     casts: u64,
+    last_cast_at: Option<Instant>,
     last_move: Option<Instant>,
     cast_error: Option<String>,
     device_lost: Option<String>,
@@ -441,6 +445,7 @@ impl Viewer {
             shown: None,
             history: VecDeque::new(),
             casts: 0,
+            last_cast_at: None,
             last_move: None,
             cast_error: None,
             device_lost: None,
@@ -616,6 +621,11 @@ impl Viewer {
             log::warn!("{LOSE_DEVICE_ENV}: destroying the device");
             self.rs.device.destroy();
         }
+        let began = Instant::now();
+        let interval_ms = self
+            .last_cast_at
+            .replace(began)
+            .map(|t| began.duration_since(t).as_secs_f64() * 1e3);
         match self.cast(key) {
             Ok(timing) => {
                 self.casts += 1;
@@ -623,16 +633,18 @@ impl Viewer {
                     index: self.casts,
                     key,
                     timing,
+                    interval_ms,
                 };
                 if self.print_frame_times {
                     println!(
-                        "cast {:>4}: {}x{} gpu {:8.3} ms  wall {:8.3} ms  {:8.2} Mrays/s",
+                        "cast {:>4}: {}x{} gpu {:8.3} ms  wall {:8.3} ms  {:8.2} Mrays/s  since last cast {}",
                         record.index,
                         key.width,
                         key.height,
                         timing.gpu_ms,
                         timing.wall_ms,
-                        record.mrays_per_s()
+                        record.mrays_per_s(),
+                        interval_ms.map_or("-".into(), |t| format!("{t:.1} ms"))
                     );
                 }
                 self.history.push_back(record);
@@ -701,6 +713,7 @@ impl Viewer {
         let (scene, prepared) = match result {
             Ok(x) => x,
             Err(e) => {
+                log::warn!("not loaded: {e}");
                 self.load_error = Some(e);
                 return;
             }
@@ -714,7 +727,9 @@ impl Viewer {
                 return;
             }
             Err(e) => {
-                self.load_error = Some(format!("{}: {e}", scene.path.display()));
+                let e = format!("{}: {e}", scene.path.display());
+                log::warn!("not loaded: {e}");
+                self.load_error = Some(e);
                 return;
             }
         };
@@ -763,17 +778,18 @@ impl Viewer {
                 self.finish(ctx, result.map_err(|e| format!("{e:#}")));
             }
             Some(ShotPurpose::Button) | None => {
-                let secs = std::time::SystemTime::now()
+                // Milliseconds, so that two clicks within a second do not overwrite each other.
+                let ms = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
+                    .map(|d| d.as_millis())
                     .unwrap_or(0);
-                let path = PathBuf::from(format!("pinhole-screenshot-{secs}.png"));
-                self.status = Some(
-                    match crate::output::write_png(&path, w as u32, h as u32, &rgba) {
-                        Ok(()) => format!("saved {}", path.display()),
-                        Err(e) => format!("screenshot failed: {e}"),
-                    },
-                );
+                let path = PathBuf::from(format!("pinhole-screenshot-{ms}.png"));
+                let status = match crate::output::write_png(&path, w as u32, h as u32, &rgba) {
+                    Ok(()) => format!("saved {}", path.display()),
+                    Err(e) => format!("screenshot failed: {e}"),
+                };
+                log::info!("{status}");
+                self.status = Some(status);
             }
         }
     }
@@ -831,6 +847,7 @@ impl Viewer {
             "frames": summary.map(|s| serde_json::json!({
                 "width": s.width, "height": s.height, "count": s.count, "median_gpu_ms": s.gpu_ms, "median_wall_ms": s.wall_ms,
                 "median_mrays_per_s": s.mrays_per_s,
+                "median_interval_ms": if s.interval_ms.is_finite() { Some(s.interval_ms) } else { None },
             })),
             "time_source": self.loaded.caster.renderer.time_source(),
             "adapter": self.gpu.adapter_name(),
@@ -1065,13 +1082,15 @@ impl Viewer {
             return;
         };
         println!(
-            "median of {} frames at {}x{}: gpu {:.3} ms, wall {:.3} ms, {:.2} Mrays/s ({:?} on {})",
+            "median of {} frames at {}x{}: gpu {:.3} ms, wall {:.3} ms, {:.2} Mrays/s, \
+             frame interval {:.1} ms ({:?} on {})",
             m.count,
             m.width,
             m.height,
             m.gpu_ms,
             m.wall_ms,
             m.mrays_per_s,
+            m.interval_ms,
             self.loaded.caster.renderer.time_source(),
             self.gpu.adapter_name()
         );
@@ -1274,8 +1293,9 @@ impl Viewer {
             .y_axis_label("ms")
             .legend(egui_plot::Legend::default())
             .show(ui, |p| {
-                p.line(egui_plot::Line::new("GPU", gpu));
+                // GPU time last, on top: it is the figure that matters, and wall time hugs it.
                 p.line(egui_plot::Line::new("wall", wall));
+                p.line(egui_plot::Line::new("GPU", gpu));
             });
     }
 
@@ -1426,6 +1446,8 @@ struct Summary {
     gpu_ms: f64,
     wall_ms: f64,
     mrays_per_s: f64,
+    /// Median interval between consecutive scripted casts (NaN for one frame).
+    interval_ms: f64,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -1454,6 +1476,8 @@ fn summarize(log: &[CastRecord]) -> Option<Summary> {
         gpu_ms: median(same.iter().map(|r| r.timing.gpu_ms).collect()),
         wall_ms: median(same.iter().map(|r| r.timing.wall_ms).collect()),
         mrays_per_s: median(same.iter().map(|r| r.mrays_per_s()).collect()),
+        // The first scripted cast's interval reaches back into the settling frames.
+        interval_ms: median(same.iter().skip(1).filter_map(|r| r.interval_ms).collect()),
     })
 }
 

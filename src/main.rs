@@ -479,8 +479,11 @@ fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
         Some(deg) => (deg.to_radians(), FovSpan::Edges),
         None => (c.fov_y, c.span),
     };
-    Camera::new(eye, towards, up, fov, span)
-        .map_err(|m| anyhow::anyhow!("camera from the command line: {m}"))
+    let mut camera = Camera::new(eye, towards, up, fov, span)
+        .map_err(|m| anyhow::anyhow!("camera from the command line: {m}"))?;
+    // The scene's near plane (NFF `hither`) stays: the flags move the camera, not the clipping.
+    camera.near = c.near;
+    Ok(camera)
 }
 
 fn load(path: &Path) -> Result<(Scene, f64)> {

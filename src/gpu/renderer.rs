@@ -180,12 +180,9 @@ impl Target {
                 usage: wgpu::TextureUsages::STORAGE_BINDING
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
-                // The kernel writes display (sRGB-encoded) values. A renderer that treats samples
-                // as linear and encodes to sRGB on output gets them back unchanged through an sRGB
-                // view (created with `usage: TEXTURE_BINDING` alone: sRGB formats cannot be
-                // storage). egui 0.37 is not one: it takes texture bytes as gamma values, so the
-                // viewer samples the plain view.
-                view_formats: &[wgpu::TextureFormat::Rgba8UnormSrgb],
+                // The kernel writes display (sRGB-encoded) values, and egui 0.37 takes texture
+                // bytes as such, so the viewer samples this very view; no sRGB view is needed.
+                view_formats: &[],
             })
         })?;
         let color_view = color.create_view(&Default::default());

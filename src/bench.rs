@@ -17,12 +17,14 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-/// The median of `v` (mean of the middle two for even lengths). Panics on an empty slice.
+/// The median of `v` (mean of the middle two for even lengths); NaN for none.
 pub fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     let n = s.len();
-    if n % 2 == 1 {
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
         s[n / 2]
     } else {
         (s[n / 2 - 1] + s[n / 2]) * 0.5

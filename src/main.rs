@@ -88,14 +88,9 @@ struct CameraArgs {
     fov: Option<f64>,
 }
 
-/// Options shared by everything that casts rays.
-#[derive(Args, Clone)]
-struct CastArgs {
-    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
-    #[arg(long, value_parser = parse_size)]
-    size: Option<(u32, u32)>,
-    #[command(flatten)]
-    camera: CameraArgs,
+/// How the picture is made: colouring and intersection routines (render, bench and view).
+#[derive(Args, Clone, Copy)]
+struct LookArgs {
     /// Colouring: shaded, or a debug view.
     #[arg(long, value_enum, default_value_t = ShadeMode::Shaded)]
     shade: ShadeMode,
@@ -105,6 +100,27 @@ struct CastArgs {
     /// Ray–sphere routine.
     #[arg(long, value_enum, default_value_t = SphereMethod::default())]
     sphere: SphereMethod,
+}
+
+impl LookArgs {
+    fn methods(&self) -> Methods {
+        Methods {
+            triangle: self.triangle,
+            sphere: self.sphere,
+        }
+    }
+}
+
+/// Options shared by everything that casts rays.
+#[derive(Args, Clone)]
+struct CastArgs {
+    /// Image size in pixels [default: the scene's own (NFF `resolution`), else 800x600].
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    #[command(flatten)]
+    camera: CameraArgs,
+    #[command(flatten)]
+    look: LookArgs,
     /// Tile edge in pixels: each tile is one dispatch and one submission.
     #[arg(long, default_value_t = DEFAULT_TILE)]
     tile: u32,
@@ -182,15 +198,9 @@ struct ViewArgs {
     // Where to start instead of the scene's camera (Home returns here).
     #[command(flatten)]
     camera: CameraArgs,
-    /// Colouring to start with.
-    #[arg(long, value_enum, default_value_t = ShadeMode::Shaded)]
-    shade: ShadeMode,
-    /// Ray–triangle routine to start with.
-    #[arg(long, value_enum, default_value_t = TriangleMethod::default())]
-    triangle: TriangleMethod,
-    /// Ray–sphere routine to start with.
-    #[arg(long, value_enum, default_value_t = SphereMethod::default())]
-    sphere: SphereMethod,
+    // The colouring and routines to start with.
+    #[command(flatten)]
+    look: LookArgs,
     /// Cast at this fraction of the 3D area's resolution and scale up (0.1 to 1).
     #[arg(long, default_value_t = 1.0)]
     scale: f32,
@@ -238,11 +248,8 @@ fn view(a: &ViewArgs) -> Result<()> {
         camera,
         window,
         view_size: a.view_size,
-        shade: a.shade,
-        methods: Methods {
-            triangle: a.triangle,
-            sphere: a.sphere,
-        },
+        shade: a.look.shade,
+        methods: a.look.methods(),
         scale: a.scale,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
@@ -498,11 +505,8 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
         width,
         height,
         camera: Some(camera_from(scene, &a.camera)?),
-        shade: a.shade,
-        methods: Methods {
-            triangle: a.triangle,
-            sphere: a.sphere,
-        },
+        shade: a.look.shade,
+        methods: a.look.methods(),
         aov,
         tile: a.tile,
         ..Default::default()

@@ -19,6 +19,7 @@ pub mod camera;
 pub mod path;
 
 use crate::Methods;
+use crate::bench::median;
 use crate::geom::{SphereMethod, TriangleMethod};
 use crate::gpu::kernel::ShadeMode;
 use crate::gpu::renderer::{DEFAULT_TILE, FrameTiming, Target};
@@ -1450,18 +1451,6 @@ struct Summary {
     interval_ms: f64,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 fn summarize(log: &[CastRecord]) -> Option<Summary> {
     let last = log.last()?;
     // Only casts of the final size: a window still settling casts other sizes first.
@@ -1473,11 +1462,17 @@ fn summarize(log: &[CastRecord]) -> Option<Summary> {
         width: last.key.width,
         height: last.key.height,
         count: same.len(),
-        gpu_ms: median(same.iter().map(|r| r.timing.gpu_ms).collect()),
-        wall_ms: median(same.iter().map(|r| r.timing.wall_ms).collect()),
-        mrays_per_s: median(same.iter().map(|r| r.mrays_per_s()).collect()),
+        gpu_ms: median(&same.iter().map(|r| r.timing.gpu_ms).collect::<Vec<_>>()),
+        wall_ms: median(&same.iter().map(|r| r.timing.wall_ms).collect::<Vec<_>>()),
+        mrays_per_s: median(&same.iter().map(|r| r.mrays_per_s()).collect::<Vec<_>>()),
         // The first scripted cast's interval reaches back into the settling frames.
-        interval_ms: median(same.iter().skip(1).filter_map(|r| r.interval_ms).collect()),
+        interval_ms: median(
+            &same
+                .iter()
+                .skip(1)
+                .filter_map(|r| r.interval_ms)
+                .collect::<Vec<_>>(),
+        ),
     })
 }
 
@@ -1546,12 +1541,5 @@ mod tests {
         assert_eq!(render_size(a, 1.0), (1280, 720));
         assert_eq!(render_size(a, 0.5), (640, 360));
         assert_eq!(render_size(a, 0.0), (13, 7), "never zero");
-    }
-
-    #[test]
-    fn medians() {
-        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
-        assert!(median(vec![]).is_nan());
     }
 }

@@ -180,9 +180,9 @@ impl Target {
                 usage: wgpu::TextureUsages::STORAGE_BINDING
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
-                // The kernel writes display values; a viewer that samples the image through an
-                // sRGB view gets them back unchanged after its own sRGB encoding.
-                view_formats: &[wgpu::TextureFormat::Rgba8UnormSrgb],
+                // The kernel writes display (sRGB-encoded) values, and egui 0.37 takes texture
+                // bytes as such, so the viewer samples this very view; no sRGB view is needed.
+                view_formats: &[],
             })
         })?;
         let color_view = color.create_view(&Default::default());

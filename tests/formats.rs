@@ -66,21 +66,10 @@ fn dragon_res4_agrees_with_the_gpu() {
     let Some(p) = shared(&format!("{DRAGON}/dragon_vrip_res4.ply.gz")) else {
         return;
     };
-    let mut scene = load(&p);
-    // 502 of the decimated dragon's faces repeat another face's three vertices (the decimation
-    // is crude, says its README). Where two triangles coincide, which one a ray reports is up to
-    // rounding, on the GPU in f32 and in the f64 reference alike, so the comparison is made
-    // without the repeats; the load itself keeps them (11,102 triangles, as the file says).
-    let mut seen = std::collections::HashSet::new();
-    scene.shapes.retain(|s| {
-        let Geometry::Triangle { p, .. } = &s.geometry else {
-            return true;
-        };
-        let mut key = p.map(|v| v.to_array().map(f64::to_bits));
-        key.sort();
-        seen.insert(key)
-    });
-    assert_eq!(scene.shapes.len(), 11_102 - 502);
+    // 502 of the decimated dragon's faces repeat another face's three vertices (its README
+    // calls the decimation crude). Where two coincide, which one a ray reports is up to rounding;
+    // the comparison counts those pixels as ties, not as disagreement.
+    let scene = load(&p);
     let opts = RenderOptions {
         width: 320,
         height: 240,
@@ -343,4 +332,20 @@ fn gltf_scene_agrees_with_the_gpu() {
     };
     let a = gpu_vs_cpu(&scene, &opts);
     assert_agrees("hierarchy.glb", &a, 0.9999, 1e-6);
+}
+
+/// gltf-json 1.4.1's validation indexes `accessors` with a POSITION index before checking it
+/// (found by the bad-input corpus, `gltf-bad-reference.gltf`): pinhole checks first, so this is an
+/// error naming the primitive, not a panic.
+#[test]
+fn gltf_position_index_out_of_bounds_is_an_error() {
+    let json =
+        r#"{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":7}}]}]}"#;
+    let e = Scene::from_bytes(Path::new("a.gltf"), json.as_bytes())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("a.gltf") && e.contains("meshes[0].primitives[0]: attribute accessor 7"),
+        "{e}"
+    );
 }

@@ -7,7 +7,13 @@
 //! are loaded here (its importer `unwrap`s the percent-decoding of a URI and reads any path it is
 //! given, a device file included), and accessors are read here with every offset, stride and
 //! count checked against the bytes really present, so that a declared count can never drive an
-//! allocation the file does not back.
+//! allocation the file does not back. Before the crate validates, the primitives' attribute
+//! indices are checked here too: gltf-json 1.4.1's POSITION check indexes `accessors` with them
+//! unchecked (a panic that the bad-input corpus found).
+//!
+//! Accessors must be plain: sparse accessors and accessors without a buffer view are refused
+//! with a message. POSITION accessors without the `min`/`max` that glTF requires are accepted
+//! with a warning (pinhole computes its own bounds, and exporters leave them out often enough).
 //!
 //! What is read: triangle primitives (other modes are skipped with a warning naming the mesh)
 //! with `POSITION`, `NORMAL` when present, and indices of any width; the node hierarchy of the
@@ -35,9 +41,10 @@ use std::path::{Path, PathBuf};
 /// How many triangles a file may expand to per byte of input (JSON and buffers together).
 ///
 /// Node instancing multiplies a mesh without costing bytes; pinhole flattens instances, so a
-/// small file could otherwise ask for more triangles than memory holds. Real files instance far
-/// less than this; [`MAX_PRIMITIVES`] bounds large ones as for `.ray`.
-pub const TRIANGLES_PER_INPUT_BYTE: usize = 64;
+/// small file could otherwise ask for more triangles than memory holds (each costs about 160
+/// bytes in the scene). Real files instance far less: a 100,000-triangle tree placed 100 times
+/// is about 4 triangles per byte. [`MAX_PRIMITIVES`] bounds large files as for `.ray`.
+pub const TRIANGLES_PER_INPUT_BYTE: usize = 16;
 
 /// Required extensions that change geometry: a file that needs them cannot be read correctly.
 const GEOMETRY_EXTENSIONS: [&str; 4] = [
@@ -766,7 +773,8 @@ impl<'b> Reader<'_, 'b, '_> {
                 Some(m) => m as u32,
                 None => self.default_material(),
             };
-            if indices.len() / 3 > self.budget {
+            // Cumulative: every primitive of a mesh may reuse one large index accessor.
+            if shapes.len() + indices.len() / 3 > self.budget {
                 return Err(self.too_many());
             }
             shapes.reserve(indices.len() / 3);

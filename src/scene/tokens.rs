@@ -23,6 +23,8 @@ pub struct Tokens<'a> {
     text: &'a str,
     pos: usize,
     line: usize,
+    /// The line of the last word taken.
+    last_line: usize,
     /// What starts a comment running to the end of the line, if the format has comments.
     comment: Option<&'static str>,
 }
@@ -35,6 +37,7 @@ impl<'a> Tokens<'a> {
             text,
             pos: 0,
             line: 1,
+            last_line: 1,
             comment,
         }
     }
@@ -109,17 +112,21 @@ impl<'a> Tokens<'a> {
     pub fn next(&mut self) -> Option<Token<'a>> {
         let t = self.peek()?;
         self.pos += t.text.len();
+        self.last_line = t.line;
         Some(t)
     }
 
     /// The next word, or an error that says what was expected.
+    ///
+    /// At the end of the file the error names the last line with a word on it, where the
+    /// truncated item is, not the empty line after the final newline.
     pub fn expect(&mut self, what: &str) -> Result<Token<'a>, SceneError> {
         match self.next() {
             Some(t) => Ok(t),
-            None => {
-                let line = self.line;
-                Err(self.error(line, format!("unexpected end of file: expected {what}")))
-            }
+            None => Err(self.error(
+                self.last_line,
+                format!("unexpected end of file: expected {what}"),
+            )),
         }
     }
 

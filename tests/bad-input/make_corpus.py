@@ -379,6 +379,49 @@ js += b" " * (-len(js) % 4)
 f = struct.pack("<4sII", b"glTF", 2, 20 + len(js)) + struct.pack("<I4s", len(js), b"JSON") + js
 put("glb-no-bin.glb", f, "-", "buffers[0]: has no uri and the file has no GLB binary chunk")
 
+# ---------------------------------------------------------------- NFF
+VIEW = "v\nfrom 0 0 5\nat 0 0 0\nup 0 1 0\nangle 40\nhither 0.01\nresolution 64 64\n"
+put("nff-empty.nff", "", "-", "the scene has no shapes to render")
+put("nff-only-comments.nff", "# nothing but a comment\n", "-", "the scene has no shapes to render")
+put("nff-truncated-sphere.nff", VIEW + "s 0 0 0", "nff-truncated-sphere.nff:8",
+    "unexpected end of file: expected sphere radius")
+put("nff-nan.nff", VIEW + "s 0 0 nan 1\n", "nff-nan.nff:8", "sphere centre is not finite")
+put("nff-inf.nff", VIEW + "c 0 0 0 1  0 0 inf 1\n", "nff-inf.nff:8", "cone apex is not finite")
+put("nff-word-for-number.nff", VIEW + "s 0 zero 0 1\n", "nff-word-for-number.nff:8",
+    "expected sphere centre (a number), found `zero`")
+put("nff-polygon-count-huge.nff", VIEW + "p 4000000000\n0 0 0\n", "nff-polygon-count-huge.nff:8",
+    "more than this file can hold")
+put("nff-polygon-count-negative.nff", VIEW + "p -3\n0 0 0\n", "nff-polygon-count-negative.nff:8",
+    "polygon vertex count is negative")
+put("nff-polygon-truncated.nff", VIEW + "p 4\n0 0 0\n1 0 0\n1 1 0\n", "nff-polygon-truncated.nff:11",
+    "unexpected end of file: expected polygon vertex")
+put("nff-polygon-not-planar.nff", VIEW + "p 4\n0 0 0\n1 0 0\n1 1 1\n0 1 0\n",
+    "nff-polygon-not-planar.nff:8", "polygon is not planar")
+put("nff-polygon-collinear.nff", VIEW + "p 4\n0 0 0\n1 0 0\n2 0 0\n3 0 0\n",
+    "nff-polygon-collinear.nff:8", "polygon has no area")
+put("nff-patch-missing-normals.nff", VIEW + "pp 3\n0 0 0 0 0 1\n1 0 0 0 0 1\n0 1 0\n",
+    "nff-patch-missing-normals.nff:11", "unexpected end of file: expected polygon vertex normal")
+put("nff-cone-ends-coincide.nff", VIEW + "c 1 2 3 0.5  1 2 3 0.5\n", "nff-cone-ends-coincide.nff:8",
+    "cone/cylinder base and apex coincide")
+put("nff-cone-zero-radii.nff", VIEW + "c 0 0 0 0  0 1 0 0\n", "nff-cone-zero-radii.nff:8",
+    "cone/cylinder has two zero radii")
+put("nff-sphere-zero-radius.nff", VIEW + "zz an unknown entity\ns 0 0 0 0\n", "nff-sphere-zero-radius.nff:9",
+    "sphere radius is zero")
+put("nff-camera-eye-is-at.nff", "v\nfrom 1 2 3\nat 1 2 3\nup 0 1 0\nangle 40\ns 0 0 0 1\n",
+    "nff-camera-eye-is-at.nff:1", "view direction is zero")
+put("nff-camera-up-parallel.nff", "v\nfrom 0 0 5\nat 0 0 0\nup 0 0 1\nangle 40\ns 0 0 0 1\n",
+    "nff-camera-up-parallel.nff:1", "parallel to the view direction")
+put("nff-camera-angle-180.nff", "v\nfrom 0 0 5\nat 0 0 0\nup 0 1 0\nangle 180\ns 0 0 0 1\n",
+    "nff-camera-angle-180.nff:1", "field of view")
+put("nff-camera-no-up.nff", "v\nfrom 0 0 5\nat 0 0 0\nangle 40\ns 0 0 0 1\n",
+    "nff-camera-no-up.nff:1", "view `v` lacks `up`")
+put("nff-zero-resolution.nff", "v\nfrom 0 0 5\nat 0 0 0\nup 0 1 0\nangle 40\nresolution 0 64\ns 0 0 0 1\n",
+    "nff-zero-resolution.nff:6", "resolution has a zero side")
+put("nff-negative-hither.nff", "v\nfrom 0 0 5\nat 0 0 0\nup 0 1 0\nangle 40\nhither -2\ns 0 0 0 1\n",
+    "nff-negative-hither.nff:6", "hither distance -2 is negative")
+g = garbage(5, 300)
+put("nff-binary-garbage.nff", g, "nff-binary-garbage.nff: byte %d" % invalid_utf8_at(g), "not a text file")
+
 # ---------------------------------------------------------------- warnings only
 warn_only("unknown-directive.ray", MAT + "#frobnicate 1 2 3\n#shape_sphere 0 0 0 0 1\n",
           "unknown-directive.ray:2", "unknown directive `#frobnicate` skipped")

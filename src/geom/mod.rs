@@ -135,24 +135,10 @@ impl Ray {
     }
 }
 
-/// The nearest positive root of a·t² + 2·h·t + c = 0 (note the half linear coefficient),
-/// computed without cancellation: q = −(h + sign(h)·√(h² − ac)), roots q/a and c/q.
-pub fn nearest_positive_root(a: f64, h: f64, c: f64, disc: f64) -> Option<f64> {
-    if disc < 0.0 || a == 0.0 {
-        return None;
-    }
-    let q = -(h + h.signum() * (disc).sqrt());
-    let (mut t0, mut t1) = (q / a, if q != 0.0 { c / q } else { q / a });
-    if t0 > t1 {
-        std::mem::swap(&mut t0, &mut t1);
-    }
-    if t0 > 0.0 {
-        Some(t0)
-    } else if t1 > 0.0 {
-        Some(t1)
-    } else {
-        None
-    }
+/// The first of two ascending distances that is positive: the nearest hit in front of the ray's
+/// origin, from outside (t0) or from inside (t1).
+pub fn first_positive(t0: f64, t1: f64) -> Option<f64> {
+    [t0, t1].into_iter().find(|&t| t > 0.0 && t.is_finite())
 }
 
 #[cfg(test)]
@@ -184,7 +170,10 @@ mod tests {
     #[test]
     fn roots_without_cancellation() {
         // t² − 1e8 t + 1 = 0 has a root near 1e-8 that the textbook formula loses.
-        let t = nearest_positive_root(1.0, -0.5e8, 1.0, 0.25e16 - 1.0).unwrap();
+        let (t0, t1) = quadric::roots(1.0, -0.5e8, 1.0, 0.25e16 - 1.0).unwrap();
+        let t = first_positive(t0, t1).unwrap();
         assert!((t - 1e-8).abs() / 1e-8 < 1e-12, "{t}");
+        assert_eq!(first_positive(-2.0, 3.0), Some(3.0));
+        assert_eq!(first_positive(-2.0, -1.0), None);
     }
 }

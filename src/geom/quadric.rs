@@ -54,7 +54,7 @@ pub fn unit_sphere(o: DVec3, d: DVec3) -> Option<f64> {
     let perp = o - d * (h / a);
     let disc = a * (1.0 - perp.dot(perp));
     let (t0, t1) = roots(a, h, o.dot(o) - 1.0, disc)?;
-    nearer(nearer(None, t1), t0)
+    super::first_positive(t0, t1)
 }
 
 /// The unit cylinder x² + y² = 1, 0 ≤ z ≤ 1, closed by two unit disks if `caps`.
@@ -138,7 +138,7 @@ pub fn unit_box(o: DVec3, d: DVec3) -> Option<f64> {
     if near > far {
         return None;
     }
-    nearer(nearer(None, far), near)
+    super::first_positive(near, far)
 }
 
 /// The outward normal of the unit cylinder at object-space point `p` (side or cap, whichever

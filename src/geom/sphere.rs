@@ -1,6 +1,6 @@
 //! Ray–sphere intersection, three ways (f64; `shaders/sphere_*.wgsl` are the f32 twins).
 
-use super::{Ray, nearest_positive_root};
+use super::{Ray, first_positive, quadric};
 use glam::DVec3;
 
 /// How to intersect a ray with a sphere.
@@ -48,15 +48,7 @@ fn algebraic(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
         return None;
     }
     let s = disc.sqrt();
-    let t0 = (-b - s) / (2.0 * a);
-    let t1 = (-b + s) / (2.0 * a);
-    if t0 > 0.0 {
-        Some(t0)
-    } else if t1 > 0.0 {
-        Some(t1)
-    } else {
-        None
-    }
+    first_positive((-b - s) / (2.0 * a), (-b + s) / (2.0 * a))
 }
 
 fn geometric(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
@@ -71,15 +63,7 @@ fn geometric(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
         return None;
     }
     let t_hc = (r2 - d2).sqrt();
-    let (t0, t1) = (t_ca - t_hc, t_ca + t_hc);
-    let t = if t0 > 0.0 {
-        t0
-    } else if t1 > 0.0 {
-        t1
-    } else {
-        return None;
-    };
-    Some(t / len)
+    first_positive(t_ca - t_hc, t_ca + t_hc).map(|t| t / len)
 }
 
 fn stable(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
@@ -91,7 +75,8 @@ fn stable(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
     // computed from a vector difference instead of a difference of large squares.
     let perp = f - ray.dir * (h / a);
     let disc = a * (radius * radius - perp.dot(perp));
-    nearest_positive_root(a, h, c, disc)
+    let (t0, t1) = quadric::roots(a, h, c, disc)?;
+    first_positive(t0, t1)
 }
 
 #[cfg(test)]

@@ -104,11 +104,7 @@ impl GpuScene {
     /// Upload a prepared scene. Every buffer is checked against the adapter's limits before
     /// any is allocated; each packed CPU array is released once it is on the GPU (so
     /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded).
-    pub fn upload(
-        device: &wgpu::Device,
-        _queue: &wgpu::Queue,
-        mut prepared: Prepared,
-    ) -> Result<GpuScene, GpuError> {
+    pub fn upload(device: &wgpu::Device, mut prepared: Prepared) -> Result<GpuScene, GpuError> {
         let what = |r: Resource| match r {
             Resource::Kind(k) => format!("{} array", k.name()),
             other => format!("{other:?} buffer"),

@@ -150,6 +150,9 @@ struct InfoArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+    /// Print the WGSL of the kernel this scene gets (shaded view) instead.
+    #[arg(long)]
+    wgsl: bool,
 }
 
 #[derive(Args)]
@@ -580,9 +583,12 @@ fn info(a: &InfoArgs) -> Result<()> {
     let prepared = pinhole::prepare::Prepared::new(&scene);
     let s = &prepared.bvh.stats;
     let b = scene.bounds();
-    let kernel = prepared
-        .kernel_spec(Entry::Cast, ShadeMode::Shaded, false, Methods::default())
-        .name();
+    let spec = prepared.kernel_spec(Entry::Cast, ShadeMode::Shaded, false, Methods::default());
+    if a.wgsl {
+        print!("{}", spec.source().map_err(|e| anyhow::anyhow!(e))?);
+        return Ok(());
+    }
+    let kernel = spec.name();
     let c = scene.camera;
     if a.json {
         let v = serde_json::json!({

@@ -103,14 +103,6 @@ impl Caster {
         }
     }
 
-    /// Name of the kernel `opts` would use.
-    pub fn kernel_name(&self, opts: &RenderOptions) -> String {
-        self.scene
-            .prepared
-            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods)
-            .name()
-    }
-
     /// Cast into a new target of the options' size and read it back.
     pub fn render(
         &mut self,

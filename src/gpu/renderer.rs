@@ -237,8 +237,6 @@ pub struct Kernel {
     pub spec: KernelSpec,
     /// Its description.
     pub name: String,
-    /// Its WGSL source.
-    pub source: String,
     /// Wall time to create the shader module and pipeline and run its first, empty dispatch
     /// (drivers such as llvmpipe compile on first use).
     pub compile_ms: std::sync::Mutex<f64>,
@@ -492,7 +490,6 @@ impl Renderer {
         let kernel = Arc::new(Kernel {
             spec: spec.clone(),
             name,
-            source,
             compile_ms: std::sync::Mutex::new(start.elapsed().as_secs_f64() * 1e3),
             warmed: false.into(),
             bindings,

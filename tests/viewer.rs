@@ -49,8 +49,8 @@ impl Xvfb {
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                eprintln!(
-                    "SKIPPED: Xvfb is not installed (Debian: apt-get install xvfb; .ci/setup does)"
+                common::skipped(
+                    "Xvfb is not installed (Debian: apt-get install xvfb; .ci/setup does)",
                 );
                 return None;
             }

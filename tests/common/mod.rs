@@ -21,12 +21,19 @@ pub fn shared(rel: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        eprintln!(
-            "SKIPPED: {} is absent (tests that read ../shared run where it exists, as in CI)",
+        skipped(&format!(
+            "{} is absent (tests that read ../shared run where it exists, as in CI)",
             p.display()
-        );
+        ));
         None
     }
+}
+
+/// Say that a test is skipped, and why, where `cargo test` shows it: straight to the stderr
+/// handle, past the harness's capture of `eprintln!` (which hides a passing test's output).
+pub fn skipped(why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED: {why}");
 }
 
 /// A file under `scenes/`.

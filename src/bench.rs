@@ -126,18 +126,33 @@ pub fn accuracy(
     ))
 }
 
-/// Median BVH build time over `repeat` builds.
-pub fn bvh_build_ms(scene: &Scene, repeat: usize) -> (f64, Vec<f64>) {
-    let times: Vec<f64> = (0..repeat.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            let p = Prepared::new(scene);
-            let ms = start.elapsed().as_secs_f64() * 1e3;
-            std::hint::black_box(p);
-            ms
-        })
-        .collect();
-    (median(&times), times)
+/// Median BVH build and preparation times over `repeat` preparations.
+pub fn bvh_build_ms(scene: &Scene, repeat: usize) -> BuildTimes {
+    let mut bvh = Vec::new();
+    let mut prepare = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let start = Instant::now();
+        let p = Prepared::new(scene);
+        prepare.push(start.elapsed().as_secs_f64() * 1e3);
+        bvh.push(p.build_ms);
+        std::hint::black_box(p);
+    }
+    BuildTimes {
+        bvh_ms: median(&bvh),
+        prepare_ms: median(&prepare),
+        runs: bvh.len(),
+    }
+}
+
+/// Medians of repeated CPU-side preparations of a scene.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct BuildTimes {
+    /// The BVH build alone (binned SAH and flattening).
+    pub bvh_ms: f64,
+    /// All of [`Prepared::new`]: the build plus packing the GPU arrays.
+    pub prepare_ms: f64,
+    /// How many preparations the medians are over.
+    pub runs: usize,
 }
 
 /// One Embree run's figures, from `embree_cast`'s output line.

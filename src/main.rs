@@ -278,14 +278,17 @@ fn bench(a: &BenchArgs) -> Result<()> {
         a.scene.display(),
         scene.shapes.len()
     );
-    let (build_ms, builds) = bvh_build_ms(&scene, a.repeat.min(5));
+    let build = bvh_build_ms(&scene, a.repeat.min(5));
     println!(
-        "bvh build median {build_ms:.1} ms over {} builds",
-        builds.len()
+        "bvh build median {:.1} ms ({:.1} ms with packing the GPU arrays) over {} builds, {} threads",
+        build.bvh_ms,
+        build.prepare_ms,
+        build.runs,
+        rayon::current_num_threads()
     );
     let mut report = serde_json::json!({
         "adapter": gpu.adapter_name(), "scene": a.scene, "width": w, "height": h,
-        "primitives": scene.shapes.len(), "bvh_build_ms": build_ms, "bvh_build_runs_ms": builds,
+        "primitives": scene.shapes.len(), "build": build, "threads": rayon::current_num_threads(),
         "repeat": a.repeat, "warmup": a.warmup,
     });
     let mut caster = Caster::new(&gpu.device, &gpu.queue, &scene)?;

@@ -71,24 +71,17 @@ fn quiet_lavapipe() {
 pub fn gpu_vs_cpu(scene: &Scene, opts: &RenderOptions) -> Agreement {
     let g = gpu();
     let mut caster = Caster::new(&g.device, &g.queue, scene).unwrap_or_else(|e| panic!("{e}"));
-    let mut o = opts.clone();
-    o.aov = true;
-    let out = caster
-        .render(&g.device, &g.queue, scene, &o)
+    let camera = opts
+        .camera
+        .unwrap_or(scene.camera)
+        .frame(opts.width, opts.height);
+    let reference = reference::Reference::new(scene, &caster.scene.prepared.bvh).render(&camera);
+    let a = pinhole::bench::accuracy(&g.device, &g.queue, &mut caster, scene, opts, &reference)
         .unwrap_or_else(|e| panic!("{e}"));
     g.errors
         .check("test render")
         .unwrap_or_else(|e| panic!("{e}"));
-    let camera = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
-    let reference = reference::Reference::new(scene, &caster.scene.prepared.bvh).render(&camera);
-    let rb = out.readback;
-    reference::compare_image(
-        scene,
-        &camera,
-        rb.aov.as_deref().unwrap(),
-        rb.prim_ids.as_deref().unwrap(),
-        &reference,
-    )
+    a
 }
 
 /// Assert the agreement the issue asks for: hit/miss and primitive equal on at least

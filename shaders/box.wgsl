@@ -1,5 +1,5 @@
 // Boxes: the unit cube [0, 1]³ under an affine map (a diagonal one for axis-aligned boxes),
-// intersected by slabs in object space. Needs affine.wgsl and bvh.wgsl's `safe_inverse`.
+// intersected by slabs in object space. Needs affine.wgsl and ray.wgsl's `safe_inverse`.
 // f64 twin: src/geom/quadric.rs `unit_box`, `box_normal`.
 
 // Kept in sync with src/gpu/layout.rs GpuAffine (a box is just its map).

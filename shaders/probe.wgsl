@@ -1,6 +1,7 @@
 // Entry point for tests and error measurements: cast arbitrary rays from a buffer (from inside
 // shapes, grazing, axis-aligned, ...) through the same traversal and intersection code as
-// cast.wgsl, and write t, normal and primitive index per ray.
+// cast.wgsl, and write t, normal and primitive index per ray. A ray marked `any_hit` asks the
+// `occluded` query instead: its primitive index is 1 if something lies nearer than t_max, else 0.
 
 @compute @workgroup_size(64, 1, 1)
 fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -9,6 +10,11 @@ fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let r = rays[i];
+    if r.any_hit != 0u {
+        aov[i] = vec4<f32>(0.0);
+        prim_ids[i] = select(0u, 1u, occluded(r.origin, r.dir, r.t_max));
+        return;
+    }
     let hit = trace(r.origin, r.dir, r.t_max);
     if hit.slot == NO_HIT {
         aov[i] = vec4<f32>(0.0, 0.0, 0.0, bitcast<f32>(0x7f800000u));

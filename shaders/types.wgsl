@@ -1,19 +1,9 @@
 // Shared structs of every pinhole kernel.
 //
-// Each struct here is kept in sync with its `#[repr(C)]` twin in src/gpu/layout.rs (or
-// src/bvh.rs for BvhNode); the Rust side asserts the sizes at compile time. Every struct is laid
-// out in 16-byte rows (a vec3 and a scalar) so that WGSL's vec3 alignment never adds hidden
-// padding.
-
-// One node of the flattened BVH (src/bvh.rs FlatNode).
-// Interior: `index` is the second child (the first is the next node), `count` is 0.
-// Leaf: `index` is the first slot, `count` the number of primitives.
-struct BvhNode {
-    min: vec3<f32>,
-    index: u32,
-    max: vec3<f32>,
-    count: u32,
-}
+// Each struct here is kept in sync with its `#[repr(C)]` twin in src/gpu/layout.rs; the Rust
+// side asserts the sizes at compile time and a test compares member offsets with naga's. Every
+// struct is laid out in 16-byte rows (a vec3 and a scalar) so that WGSL's vec3 alignment never
+// adds hidden padding. Acceleration structures declare their own nodes (shaders/accel/).
 
 // Per-frame camera and shading constants (src/gpu/layout.rs GpuFrame).
 struct Frame {
@@ -28,7 +18,7 @@ struct Frame {
     right: vec3<f32>,
     depth_far: f32,
     background: vec3<f32>,
-    // Upper bound for the cost heat map (node visits + primitive tests).
+    // Upper bound for the cost heat map (traversal steps + primitive tests).
     cost_scale: f32,
     // Near ("hither") plane distance along `towards`; 0 for none.
     near: f32,
@@ -78,7 +68,8 @@ struct ProbeRay {
     origin: vec3<f32>,
     t_max: f32,
     dir: vec3<f32>,
-    _pad: u32,
+    // Nonzero: ask `occluded` (any hit before t_max) instead of `trace`.
+    any_hit: u32,
 }
 
 const NO_HIT: u32 = 0xffffffffu;

@@ -7,9 +7,10 @@
 //! on a noisy shared machine.
 
 use crate::Methods;
+use crate::accel::{AccelKind, BuildParams};
 use crate::gpu::GpuError;
 use crate::gpu::kernel::{Entry, ShadeMode};
-use crate::prepare::Prepared;
+use crate::gpu::pack::Prepared;
 use crate::reference::{self, Agreement};
 use crate::render::{Caster, RenderOptions};
 use crate::scene::Scene;
@@ -126,30 +127,33 @@ pub fn accuracy(
     ))
 }
 
-/// Median BVH build and preparation times over `repeat` preparations.
-pub fn bvh_build_ms(scene: &Scene, repeat: usize) -> BuildTimes {
-    let mut bvh = Vec::new();
+/// Median build and preparation times of one structure over `repeat` preparations.
+pub fn build_ms(scene: &Scene, kind: AccelKind, params: &BuildParams, repeat: usize) -> BuildTimes {
+    let mut build = Vec::new();
     let mut prepare = Vec::new();
     for _ in 0..repeat.max(1) {
         let start = Instant::now();
-        let p = Prepared::new(scene);
+        let p = Prepared::with_accel(scene, kind.into(), params);
         prepare.push(start.elapsed().as_secs_f64() * 1e3);
-        bvh.push(p.build_ms);
+        build.push(p.accel.build_ms);
         std::hint::black_box(p);
     }
     BuildTimes {
-        bvh_ms: median(&bvh),
+        accel: kind,
+        build_ms: median(&build),
         prepare_ms: median(&prepare),
-        runs: bvh.len(),
+        runs: build.len(),
     }
 }
 
 /// Medians of repeated CPU-side preparations of a scene.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct BuildTimes {
-    /// The BVH build alone (binned SAH and flattening).
-    pub bvh_ms: f64,
-    /// All of [`Prepared::new`]: the build plus packing the GPU arrays.
+    /// The structure built.
+    pub accel: AccelKind,
+    /// The build alone (including flattening to the GPU layout).
+    pub build_ms: f64,
+    /// All of [`Prepared::with_accel`]: the build plus packing the GPU arrays.
     pub prepare_ms: f64,
     /// How many preparations the medians are over.
     pub runs: usize,

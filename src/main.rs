@@ -374,7 +374,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
     }
     report["kernels"] = serde_json::to_value(&timings)?;
     if a.generic {
-        let generic = pinhole::prepare::Prepared::generic(&scene);
+        let generic = pinhole::gpu::pack::Prepared::generic(&scene);
         let mut gcaster = Caster::from_prepared(&gpu.device, &gpu.queue, generic)?;
         let g = time_frames(
             &gpu.device,
@@ -583,7 +583,7 @@ fn render(a: &RenderArgs) -> Result<()> {
 
 fn info(a: &InfoArgs) -> Result<()> {
     let (scene, load_ms) = load(&a.scene)?;
-    let prepared = pinhole::prepare::Prepared::new(&scene);
+    let prepared = pinhole::gpu::pack::Prepared::new(&scene);
     let s = &prepared.bvh.stats;
     let b = scene.bounds();
     let spec = prepared.kernel_spec(Entry::Cast, ShadeMode::Shaded, false, Methods::default());

@@ -1,13 +1,14 @@
-//! The CPU reference: the kernel's ray casting redone in f64, with its own plain traversal of the
-//! build tree, for tests and error figures to diff the GPU against (as vello's
-//! `compare_gpu_cpu` does).
+//! The CPU reference: the kernel's ray casting redone in f64, through the f64 traversal of the
+//! acceleration structure in use, for tests and error figures to diff the GPU against (as
+//! vello's `compare_gpu_cpu` does).
 //!
-//! It shares with the GPU path only the scene and the BVH's topology. The topology cannot change
-//! which hit is closest, only how fast it is found; the flattening, the f32 packing, the kernel and
-//! its traversal are all independent of this code.
+//! It shares with the GPU path only the scene and the structure's topology. The topology cannot
+//! change which hit is closest, only how fast it is found (each structure's f64 traversal is
+//! itself checked against brute force); the flattening, the f32 packing, the kernel and its
+//! traversal are all independent of this code.
 
 use crate::Methods;
-use crate::bvh::{BuildContent, BuildNode, Bvh};
+use crate::accel::SceneAccel;
 use crate::geom::{Ray, polygon, quadric, sphere, triangle};
 use crate::gpu::layout::GpuAov;
 use crate::scene::{CameraFrame, Geometry, Scene};
@@ -115,46 +116,40 @@ impl Geometry {
     }
 }
 
-/// The reference caster for one scene and its BVH.
+/// The reference caster for one scene and its acceleration structure.
 pub struct Reference<'a> {
     scene: &'a Scene,
-    bvh: &'a Bvh,
-    /// Primitives outside the BVH (planes), tested for every ray.
-    unbounded: Vec<u32>,
+    accel: &'a SceneAccel,
 }
 
 impl<'a> Reference<'a> {
-    /// A caster over `scene`, whose bounded primitives `bvh` holds.
-    pub fn new(scene: &'a Scene, bvh: &'a Bvh) -> Self {
-        let unbounded = scene
-            .shapes
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| !s.geometry.kind().bounded())
-            .map(|(i, _)| i as u32)
-            .collect();
-        Reference {
-            scene,
-            bvh,
-            unbounded,
-        }
+    /// A caster over `scene`, whose bounded primitives `accel` holds.
+    pub fn new(scene: &'a Scene, accel: &'a SceneAccel) -> Self {
+        Reference { scene, accel }
     }
 
-    /// The closest hit of `ray` with t < `t_max`, walking the build tree nearer child first.
+    fn intersect(&self, prim: u32, ray: &Ray, t_max: f64) -> Option<f64> {
+        self.scene.shapes[prim as usize]
+            .geometry
+            .intersect(ray, REFERENCE_METHODS)
+            .filter(|&t| t < t_max)
+    }
+
+    /// The closest hit of `ray` with t < `t_max`: the planes, then the structure's f64 walk.
     pub fn cast(&self, ray: &Ray, t_max: f64) -> Option<RefHit> {
         let mut best: Option<(f64, u32)> = None;
         let mut t_limit = t_max;
-        for &prim in &self.unbounded {
-            if let Some(t) = self.scene.shapes[prim as usize]
-                .geometry
-                .intersect(ray, REFERENCE_METHODS)
-                && t < t_limit
-            {
+        for &prim in &self.accel.unbounded {
+            if let Some(t) = self.intersect(prim, ray, t_limit) {
                 t_limit = t;
                 best = Some((t, prim));
             }
         }
-        self.visit(&self.bvh.root, ray, &mut t_limit, &mut best);
+        let prims = &self.accel.prims;
+        let mut test = |slot: u32, t: f64| self.intersect(prims[slot as usize], ray, t);
+        if let Some((t, slot)) = self.accel.accel.closest(ray, t_limit, &mut test) {
+            best = Some((t, prims[slot as usize]));
+        }
         best.map(|(t, prim)| RefHit {
             t,
             prim,
@@ -164,38 +159,19 @@ impl<'a> Reference<'a> {
         })
     }
 
-    fn visit(&self, node: &BuildNode, ray: &Ray, t_limit: &mut f64, best: &mut Option<(f64, u32)>) {
-        if node.bounds.hit(ray, *t_limit).is_none() {
-            return;
+    /// Whether anything is hit with 0 < t < `t_max` (the f64 twin of the kernel's `occluded`).
+    pub fn occluded(&self, ray: &Ray, t_max: f64) -> bool {
+        if self
+            .accel
+            .unbounded
+            .iter()
+            .any(|&p| self.intersect(p, ray, t_max).is_some())
+        {
+            return true;
         }
-        match &node.content {
-            BuildContent::Leaf { first, count } => {
-                for slot in *first..first + count {
-                    let prim = self.bvh.order[slot as usize];
-                    if let Some(t) = self.scene.shapes[prim as usize]
-                        .geometry
-                        .intersect(ray, REFERENCE_METHODS)
-                        && t < *t_limit
-                    {
-                        *t_limit = t;
-                        *best = Some((t, prim));
-                    }
-                }
-            }
-            BuildContent::Interior { children, .. } => {
-                let ta = children[0]
-                    .bounds
-                    .hit(ray, *t_limit)
-                    .unwrap_or(f64::INFINITY);
-                let tb = children[1]
-                    .bounds
-                    .hit(ray, *t_limit)
-                    .unwrap_or(f64::INFINITY);
-                let (first, second) = if ta <= tb { (0, 1) } else { (1, 0) };
-                self.visit(&children[first], ray, t_limit, best);
-                self.visit(&children[second], ray, t_limit, best);
-            }
-        }
+        let prims = &self.accel.prims;
+        let mut test = |slot: u32, t: f64| self.intersect(prims[slot as usize], ray, t);
+        self.accel.accel.occluded(ray, t_max, &mut test)
     }
 
     /// Cast every pixel of `frame` (rows in parallel); row-major, top row first.

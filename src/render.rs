@@ -8,7 +8,7 @@ use crate::gpu::kernel::{Entry, ShadeMode};
 use crate::gpu::renderer::{
     DEFAULT_TILE, FrameParams, FrameTiming, GpuScene, Readback, Renderer, Target,
 };
-use crate::prepare::Prepared;
+use crate::gpu::pack::Prepared;
 use crate::scene::{Camera, Scene};
 
 /// How to render.

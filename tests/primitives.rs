@@ -44,7 +44,7 @@ fn cast_both(scene: &Scene, rays: &[Ray], methods: Methods) -> Vec<Pair> {
             origin: r.origin.as_vec3().to_array(),
             t_max: 3.0e38,
             dir: r.dir.as_vec3().to_array(),
-            _pad: 0,
+            any_hit: 0,
         })
         .collect();
     let (aov, ids) = caster

@@ -4,6 +4,7 @@
 //! returns the nearest hit with t > 0 (the lecture's "first hit with positive t"), from outside
 //! or inside. The WGSL twins in `shaders/` compute the same in f32.
 
+pub mod overlap;
 pub mod polygon;
 pub mod quadric;
 pub mod sphere;

@@ -9,6 +9,7 @@
 //! The binding table here is the single source of both the WGSL declarations and the wgpu bind
 //! group layout, so the two cannot drift apart.
 
+use crate::accel::{AccelBuffer, AccelKind};
 use crate::geom::{SphereMethod, TriangleMethod};
 use crate::scene::Kind;
 use std::collections::BTreeSet;
@@ -17,7 +18,12 @@ use std::fmt::Write as _;
 /// The WGSL sources, compiled into the binary.
 pub const MODULES: &[(&str, &str)] = &[
     ("types.wgsl", include_str!("../../shaders/types.wgsl")),
-    ("bvh.wgsl", include_str!("../../shaders/bvh.wgsl")),
+    ("ray.wgsl", include_str!("../../shaders/ray.wgsl")),
+    ("trace.wgsl", include_str!("../../shaders/trace.wgsl")),
+    (
+        "accel/bvh.wgsl",
+        include_str!("../../shaders/accel/bvh.wgsl"),
+    ),
     ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
     ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
     ("disk.wgsl", include_str!("../../shaders/disk.wgsl")),
@@ -80,7 +86,7 @@ pub const FLAGS: &[&str] = &[
     "CONVEX_POLYGON",
     "POLYGON",
     "PLANE",
-    "BVH",
+    "ACCEL",
     "MULTI_KIND",
     "SMOOTH",
     "AOV",
@@ -91,10 +97,14 @@ pub const FLAGS: &[&str] = &[
     "SHADE_ID",
     "SHADE_COST",
     "COST",
+    "COUNTERS",
     "LIGHTS",
     "LIGHT_DIRECTIONAL",
     "LIGHT_SPOT",
 ];
+
+/// The largest traversal stack a kernel may declare; every structure's builder stays within it.
+pub const MAX_STACK: u32 = 256;
 
 /// Bit position of the kind code in a primitive reference (`kind << KIND_SHIFT | local index`).
 pub const KIND_SHIFT: u32 = 28;
@@ -112,7 +122,7 @@ pub enum ShadeMode {
     Depth,
     /// A colour per primitive index.
     Id,
-    /// Traversal cost (node visits + primitive tests) as a heat map.
+    /// Traversal cost (steps through nodes or cells + primitive tests) as a heat map.
     Cost,
 }
 
@@ -181,6 +191,10 @@ pub struct LightSet {
 pub struct KernelSpec {
     /// Entry point.
     pub entry: Entry,
+    /// Acceleration structure, whose traversal module the kernel includes.
+    pub accel: AccelKind,
+    /// Whether to write traversal steps and primitive tests per pixel (cast kernels).
+    pub counters: bool,
     /// Primitive kinds present (at least one).
     pub kinds: BTreeSet<Kind>,
     /// Triangle routine.
@@ -197,12 +211,12 @@ pub struct KernelSpec {
     pub aov: bool,
     /// Number of planes (unbounded primitives, tested outside the BVH).
     pub planes: u32,
-    /// Number of primitives in the BVH: the planes' slots follow theirs.
+    /// Number of primitives in the structure: the planes' slots follow theirs.
     pub bounded: u32,
-    /// Entries of the traversal stack: the depth of the scene's BVH (the traversal pushes at
-    /// most one node per level below the root), at most [`crate::bvh::MAX_DEPTH`]. A stack no
-    /// bigger than the tree needs is cheaper on every GPU (and much cheaper on llvmpipe, where
-    /// each invocation zero-fills its stack).
+    /// Entries of the traversal stack, as the structure asks for (for a BVH its depth: the
+    /// traversal pushes at most one node per level below the root), at most [`MAX_STACK`]. A
+    /// stack no bigger than the tree needs is cheaper on every GPU (and much cheaper on
+    /// llvmpipe, where each invocation zero-fills its stack).
     pub stack_size: u32,
 }
 
@@ -213,8 +227,10 @@ pub enum Resource {
     Frame,
     /// [`super::layout::GpuTile`] uniform, dynamic offset.
     Tile,
-    /// [`crate::bvh::FlatNode`] array.
-    Nodes,
+    /// One of the acceleration structure's buffers.
+    Accel(AccelBuffer),
+    /// Traversal steps and primitive tests per pixel, `vec2<u32>` each.
+    Counters,
     /// The rgba8 colour image (storage texture).
     Color,
     /// [`super::layout::GpuAov`] per pixel or ray.
@@ -305,7 +321,13 @@ pub const BINDINGS: &[Binding] = &[
         "Tile",
         BindingType::Uniform { dynamic: true },
     ),
-    b(2, Resource::Nodes, "nodes", "array<BvhNode>", READ),
+    b(
+        2,
+        Resource::Accel(AccelBuffer::Nodes),
+        "nodes",
+        "array<AccelNode>",
+        READ,
+    ),
     b(
         3,
         Resource::Color,
@@ -334,6 +356,21 @@ pub const BINDINGS: &[Binding] = &[
         "array<vec2<f32>>",
         READ,
     ),
+    b(
+        13,
+        Resource::Accel(AccelBuffer::Refs),
+        "refs",
+        "array<u32>",
+        READ,
+    ),
+    b(
+        14,
+        Resource::Accel(AccelBuffer::Header),
+        "accel",
+        "AccelHeader",
+        READ,
+    ),
+    b(15, Resource::Counters, "counters", "array<vec2<u32>>", WRITE),
     b(
         16,
         Resource::Kind(Kind::Triangle),
@@ -457,7 +494,7 @@ impl KernelSpec {
             f.insert("MULTI_KIND");
         }
         if self.kinds.iter().any(|k| k.bounded()) {
-            f.insert("BVH");
+            f.insert("ACCEL");
         }
         if self.smooth && self.kinds.contains(&Kind::Triangle) {
             f.insert("SMOOTH");
@@ -476,8 +513,11 @@ impl KernelSpec {
                     ShadeMode::Cost => "SHADE_COST",
                 };
                 f.insert(shade);
-                if self.shade == ShadeMode::Cost {
+                if self.shade == ShadeMode::Cost || self.counters {
                     f.insert("COST");
+                }
+                if self.counters {
+                    f.insert("COUNTERS");
                 }
                 if self.aov {
                     f.insert("AOV");
@@ -509,7 +549,8 @@ impl KernelSpec {
             .filter(|b| match b.resource {
                 Resource::Frame | Resource::Tile | Resource::Color => self.entry == Entry::Cast,
                 Resource::Rays => self.entry == Entry::Probe,
-                Resource::Nodes => has("BVH"),
+                Resource::Accel(r) => has("ACCEL") && self.accel.buffers().contains(&r),
+                Resource::Counters => has("COUNTERS"),
                 Resource::Aov | Resource::PrimIds => has("AOV"),
                 Resource::Materials => has("SHADED"),
                 Resource::Lights => has("LIGHTS"),
@@ -536,6 +577,9 @@ impl KernelSpec {
         if !methods.is_empty() {
             let _ = write!(s, " ({})", methods.join(", "));
         }
+        if self.kinds.iter().any(|k| k.bounded()) {
+            let _ = write!(s, ", {}", self.accel.name());
+        }
         if self.smooth && self.kinds.contains(&Kind::Triangle) {
             s.push_str(", smooth normals");
         }
@@ -553,6 +597,9 @@ impl KernelSpec {
                 }
                 if self.aov {
                     s.push_str(", aov");
+                }
+                if self.counters {
+                    s.push_str(", counters");
                 }
             }
         }
@@ -582,6 +629,7 @@ impl KernelSpec {
             flags.iter().copied().collect::<Vec<_>>().join(" ")
         );
         out.push_str(&module("types.wgsl")?);
+        out.push_str(&module("ray.wgsl")?);
         out.push_str(&self.prelude());
         let parts: Vec<_> = self.kinds.iter().map(|&k| kind_parts(k, self)).collect();
         // Modules shared by several kinds (quadric.wgsl) come once.
@@ -594,7 +642,10 @@ impl KernelSpec {
             }
         }
         out.push_str(&self.dispatch());
-        out.push_str(&module("bvh.wgsl")?);
+        out.push_str(&module("trace.wgsl")?);
+        if flags.contains("ACCEL") {
+            out.push_str(&module(self.accel.module())?);
+        }
         match self.entry {
             Entry::Cast => {
                 out.push_str(&module("shade.wgsl")?);
@@ -610,7 +661,7 @@ impl KernelSpec {
         let _ = writeln!(
             s,
             "const STACK_SIZE: u32 = {}u;",
-            self.stack_size.clamp(1, crate::bvh::MAX_DEPTH as u32)
+            self.stack_size.clamp(1, MAX_STACK)
         );
         let _ = writeln!(
             s,
@@ -758,6 +809,8 @@ mod tests {
     fn spec(kinds: &[Kind]) -> KernelSpec {
         KernelSpec {
             entry: Entry::Cast,
+            accel: AccelKind::Bvh,
+            counters: false,
             kinds: kinds.iter().copied().collect(),
             triangle: TriangleMethod::default(),
             sphere: SphereMethod::default(),
@@ -865,7 +918,7 @@ mod tests {
             "switch r >>",
             "aov",
             "triangle_normals",
-            "cost +=",
+            "cost_steps +=",
         ] {
             assert!(
                 !tri.contains(absent),
@@ -881,7 +934,7 @@ mod tests {
         let mut cost = spec(&[Kind::Sphere]);
         cost.shade = ShadeMode::Cost;
         let src = code(&cost);
-        assert!(src.contains("cost += 1u") && !src.contains("materials"));
+        assert!(src.contains("cost_steps += 1u") && src.contains("cost_tests += 1u") && !src.contains("materials"));
     }
 
     #[test]
@@ -921,7 +974,7 @@ mod tests {
         let s = spec(&[Kind::Triangle, Kind::Sphere]);
         assert_eq!(
             s.name(),
-            "triangles+spheres (watertight, stable), lambert, 2 lights"
+            "triangles+spheres (watertight, stable), bvh, lambert, 2 lights"
         );
     }
 }

@@ -241,8 +241,8 @@ pub struct GpuRay {
     pub t_max: f32,
     /// Direction (any length).
     pub dir: [f32; 3],
-    /// Unused.
-    pub _pad: u32,
+    /// Nonzero: the `occluded` query (any hit before `t_max`) instead of the closest hit.
+    pub any_hit: u32,
 }
 const _: () = assert!(std::mem::size_of::<GpuRay>() == 32);
 

@@ -6,6 +6,7 @@
 
 pub mod kernel;
 pub mod layout;
+pub mod pack;
 pub mod renderer;
 
 use std::sync::{Arc, Mutex};

@@ -9,7 +9,7 @@ use super::kernel::{Binding, BindingType, Entry, KernelSpec, Resource, ShadeMode
 use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile};
 use super::{GpuError, classify};
 use crate::Methods;
-use crate::prepare::Prepared;
+use crate::gpu::pack::Prepared;
 use crate::scene::CameraFrame;
 use bytemuck::Pod;
 use glam::DVec3;

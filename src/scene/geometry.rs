@@ -290,6 +290,30 @@ impl Geometry {
         })
     }
 
+    /// Whether the shape meets the closed box `b` (see [`crate::geom::overlap`] for how exact
+    /// each kind's test is; every one is conservative).
+    pub fn overlaps(&self, b: &Aabb) -> bool {
+        use crate::geom::overlap;
+        let local = |min: f64| Aabb::new(DVec3::new(min, min, 0.0), DVec3::ONE);
+        match self {
+            Geometry::Sphere { center, radius } => overlap::sphere_box(*center, *radius, b),
+            Geometry::Triangle { p, .. } => overlap::triangle_box(p, b),
+            Geometry::Polygon {
+                points,
+                normal,
+                convex,
+            } => overlap::polygon_box(points, *normal, *convex, b),
+            Geometry::Ellipsoid { to_world } => {
+                overlap::mapped_box(to_world, &Aabb::new(DVec3::NEG_ONE, DVec3::ONE), b)
+            }
+            Geometry::Cylinder { to_world, .. } | Geometry::Cone { to_world, .. } => {
+                overlap::mapped_box(to_world, &local(-1.0), b)
+            }
+            Geometry::Box { to_world } => overlap::mapped_box(to_world, &local(0.0), b),
+            Geometry::Plane { normal, offset } => overlap::plane_box(*normal, *offset, b),
+        }
+    }
+
     /// A box that holds the whole shape; infinite for planes.
     pub fn bounds(&self) -> Aabb {
         match self {

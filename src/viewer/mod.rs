@@ -24,7 +24,7 @@ use crate::geom::{SphereMethod, TriangleMethod};
 use crate::gpu::kernel::ShadeMode;
 use crate::gpu::renderer::{DEFAULT_TILE, FrameTiming, Target};
 use crate::gpu::{Gpu, GpuError};
-use crate::prepare::Prepared;
+use crate::gpu::pack::Prepared;
 use crate::render::{Caster, RenderOptions};
 use crate::scene::{Camera, Kind, Scene};
 use anyhow::{Context as _, anyhow, bail};
@@ -1376,7 +1376,7 @@ impl Viewer {
 
     fn structure_section(&mut self, ui: &mut egui::Ui) {
         let prepared = &self.loaded.caster.scene.prepared;
-        ui.label("acceleration structure: BVH (binned SAH)");
+        ui.label(format!("acceleration structure: {}", prepared.accel.kind().describe()));
         if prepared.kinds.contains(&Kind::Triangle) {
             egui::ComboBox::from_label("ray–triangle")
                 .selected_text(self.methods.triangle.name())
@@ -1403,8 +1403,9 @@ impl Viewer {
                     }
                 });
         }
-        let s = &prepared.bvh.stats;
-        egui::Grid::new("bvh stats").num_columns(2).show(ui, |ui| {
+        let s = prepared.accel.accel.stats();
+        let build_ms = prepared.accel.build_ms;
+        egui::Grid::new("accel stats").num_columns(2).show(ui, |ui| {
             let mut row = |k: &str, v: String| {
                 ui.label(k);
                 ui.label(v);
@@ -1414,8 +1415,8 @@ impl Viewer {
             row("leaves", s.leaves.to_string());
             row("depth", s.depth.to_string());
             row("largest leaf", s.max_leaf_size.to_string());
-            row("SAH cost", format!("{:.2}", s.sah_cost));
-            row("build", format!("{:.1} ms", prepared.build_ms));
+            row("refs / primitive", format!("{:.2}", s.refs_per_prim));
+            row("build", format!("{build_ms:.1} ms"));
             row(
                 "GPU memory",
                 format!(

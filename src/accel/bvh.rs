@@ -1,12 +1,13 @@
 //! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened depth-first into the
-//! 32-byte nodes the GPU walks.
+//! 32-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`).
 //!
 //! Two types, as in pbrt-v4: [`BuildNode`] is the tree the builder makes (f64 bounds, boxed
 //! children; the CPU reference walks it), [`FlatNode`] is the array the kernel reads. The builder
 //! never makes a tree deeper than [`MAX_DEPTH`], which is the size of the kernel's traversal
 //! stack, so the stack cannot overflow whatever the scene.
 
-use crate::geom::Aabb;
+use super::{Accel, AccelBuffer, AccelKind, AccelStats, PrimTest};
+use crate::geom::{Aabb, Ray};
 use bytemuck::{Pod, Zeroable};
 use glam::DVec3;
 
@@ -59,7 +60,7 @@ pub enum BuildContent {
 /// A node of the flattened tree, as the kernel reads it.
 ///
 /// The array is in depth-first order: an interior node's first child directly follows it, so
-/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/types.wgsl`.
+/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
 ///
 /// | field | interior node | leaf |
 /// |---|---|---|
@@ -93,6 +94,10 @@ pub struct BvhStats {
     pub max_leaf_size: usize,
     /// SAH cost of the tree relative to its root's area, in units of one primitive test.
     pub sah_cost: f64,
+    /// Expected node visits of a ray through the root box (area-weighted).
+    pub expected_steps: f64,
+    /// Expected primitive tests of the same ray.
+    pub expected_tests: f64,
 }
 
 /// A built hierarchy.
@@ -164,6 +169,14 @@ impl Bvh {
         } else {
             order.len() as f64
         };
+        let (steps, tests) = expected_work(&root);
+        if root_area > 0.0 {
+            stats.expected_steps = steps / root_area;
+            stats.expected_tests = tests / root_area;
+        } else {
+            stats.expected_steps = stats.nodes as f64;
+            stats.expected_tests = order.len() as f64;
+        }
         assert!(
             stats.depth <= MAX_DEPTH,
             "BVH depth {} exceeds the traversal stack ({MAX_DEPTH})",
@@ -389,6 +402,123 @@ fn flatten(node: &BuildNode, depth: usize, out: &mut Vec<FlatNode>, stats: &mut 
     index
 }
 
+impl Bvh {
+    /// The f64 walk both queries share: nearer child first, dropping boxes entered beyond the
+    /// closest hit so far; with `any_hit` it stops at the first hit.
+    fn walk(
+        &self,
+        node: &BuildNode,
+        ray: &Ray,
+        t_limit: &mut f64,
+        best: &mut Option<(f64, u32)>,
+        test: &mut PrimTest,
+        any_hit: bool,
+    ) {
+        if node.bounds.hit(ray, *t_limit).is_none() || (any_hit && best.is_some()) {
+            return;
+        }
+        match &node.content {
+            BuildContent::Leaf { first, count } => {
+                for slot in *first..first + count {
+                    if let Some(t) = test(slot, *t_limit)
+                        && t < *t_limit
+                    {
+                        *t_limit = t;
+                        *best = Some((t, slot));
+                        if any_hit {
+                            return;
+                        }
+                    }
+                }
+            }
+            BuildContent::Interior { children, .. } => {
+                let ta = children[0].bounds.hit(ray, *t_limit).unwrap_or(f64::INFINITY);
+                let tb = children[1].bounds.hit(ray, *t_limit).unwrap_or(f64::INFINITY);
+                let (first, second) = if ta <= tb { (0, 1) } else { (1, 0) };
+                self.walk(&children[first], ray, t_limit, best, test, any_hit);
+                self.walk(&children[second], ray, t_limit, best, test, any_hit);
+            }
+        }
+    }
+}
+
+impl Accel for Bvh {
+    fn kind(&self) -> AccelKind {
+        AccelKind::Bvh
+    }
+
+    fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    fn gpu_buffers(&self) -> Vec<(AccelBuffer, Vec<u8>)> {
+        vec![(AccelBuffer::Nodes, bytemuck::cast_slice(&self.nodes).to_vec())]
+    }
+
+    fn stack_size(&self) -> u32 {
+        self.stats.depth.max(1) as u32
+    }
+
+    fn stats(&self) -> AccelStats {
+        let s = &self.stats;
+        AccelStats {
+            nodes: s.nodes,
+            leaves: s.leaves,
+            empty_leaves: if self.order.is_empty() { 1 } else { 0 },
+            depth: s.depth,
+            max_leaf_size: s.max_leaf_size,
+            refs: self.order.len(),
+            refs_per_prim: if self.order.is_empty() { 0.0 } else { 1.0 },
+            resolution: None,
+            gpu_bytes: self.gpu_bytes(),
+            expected_steps: s.expected_steps,
+            expected_tests: s.expected_tests,
+            capped: s.depth >= MAX_DEPTH,
+        }
+    }
+
+    fn warnings(&self) -> Vec<String> {
+        if self.stats.depth >= MAX_DEPTH {
+            vec![format!(
+                "the BVH reached its depth limit ({MAX_DEPTH}): some leaves hold more than {MAX_LEAF_SIZE} primitives"
+            )]
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn closest(&self, ray: &Ray, t_max: f64, test: &mut PrimTest) -> Option<(f64, u32)> {
+        let mut best = None;
+        let mut t_limit = t_max;
+        self.walk(&self.root, ray, &mut t_limit, &mut best, test, false);
+        best
+    }
+
+    fn occluded(&self, ray: &Ray, t_max: f64, test: &mut PrimTest) -> bool {
+        let mut best = None;
+        let mut t_limit = t_max;
+        self.walk(&self.root, ray, &mut t_limit, &mut best, test, true);
+        best.is_some()
+    }
+
+    fn leaves(&self) -> Vec<(Aabb, Vec<u32>)> {
+        fn collect(node: &BuildNode, out: &mut Vec<(Aabb, Vec<u32>)>) {
+            match &node.content {
+                BuildContent::Leaf { first, count } => {
+                    out.push((node.bounds, (*first..first + count).collect()))
+                }
+                BuildContent::Interior { children, .. } => {
+                    collect(&children[0], out);
+                    collect(&children[1], out);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        collect(&self.root, &mut out);
+        out
+    }
+}
+
 /// f64 bounds to f32, rounded outwards so the f32 box still holds the f64 one.
 pub fn round_out(b: &Aabb) -> ([f32; 3], [f32; 3]) {
     let down = |x: f64| {
@@ -403,6 +533,18 @@ pub fn round_out(b: &Aabb) -> ([f32; 3], [f32; 3]) {
         [down(b.min.x), down(b.min.y), down(b.min.z)],
         [up(b.max.x), up(b.max.y), up(b.max.z)],
     )
+}
+
+/// Σ over nodes of area (every node is a traversal step) and Σ over leaves of area × count.
+fn expected_work(node: &BuildNode) -> (f64, f64) {
+    let area = node.bounds.surface_area();
+    match &node.content {
+        BuildContent::Leaf { count, .. } => (area, area * *count as f64),
+        BuildContent::Interior { children, .. } => {
+            let (a, b) = (expected_work(&children[0]), expected_work(&children[1]));
+            (area + a.0 + b.0, a.1 + b.1)
+        }
+    }
 }
 
 /// Σ over nodes of area × (traversal cost for interior nodes, primitive count for leaves).
@@ -520,6 +662,19 @@ mod tests {
         let bvh = Bvh::build(&b);
         check_invariants(&bvh, &b);
         assert_eq!(bvh.stats.depth, MAX_DEPTH);
+    }
+
+    #[test]
+    fn queries_agree_with_brute_force() {
+        use crate::accel::testing::*;
+        for (n, seed) in [(1, 11), (50, 12), (3000, 13)] {
+            let boxes = random_boxes(n, seed, 20.0);
+            let bvh = Bvh::build(&boxes);
+            check_references(&bvh, &boxes, false);
+            let rays = random_rays(400, seed, 20.0);
+            let hits = check_against_brute_force(&bvh, &boxes, &rays);
+            assert!(n < 50 || hits > 50, "only {hits} rays hit");
+        }
     }
 
     #[test]

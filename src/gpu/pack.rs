@@ -1,15 +1,15 @@
-//! A scene packed for the GPU: the BVH and, per primitive kind, an array in leaf order holding
-//! only what that kind's intersection needs.
+//! A scene packed for the GPU: the acceleration structure's buffers and, per primitive kind, an
+//! array in slot order holding only what that kind's intersection needs.
 //!
-//! Slots are positions in the BVH's leaf order; unbounded primitives (planes) take the slots
-//! after the tree's. Every kind's array is ordered by slot, so the primitives of one leaf sit
-//! next to each other in memory. A scene of one kind indexes its array by slot directly; a scene
+//! Slots are the structure's order of the bounded primitives ([`crate::accel::Accel::order`]:
+//! a BVH's leaf order); unbounded primitives (planes) take the slots after. Every kind's array
+//! is ordered by slot, so the primitives of one BVH leaf sit next to each other in memory. A scene of one kind indexes its array by slot directly; a scene
 //! of several kinds reads `prim_refs[slot] = kind << 28 | local index`. Materials and
 //! scene-order indices, needed only once per pixel, live in `hit_info`, apart from the arrays
 //! the traversal reads.
 
 use crate::Methods;
-use crate::bvh::Bvh;
+use crate::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
 use crate::geom::Aabb;
 use crate::gpu::kernel::{Entry, KIND_SHIFT, KernelSpec, LightSet, Resource, ShadeMode, kind_code};
 use crate::gpu::layout::*;
@@ -17,26 +17,23 @@ use crate::scene::{Geometry, Kind, Light, Scene, dominant_axis, project};
 use bytemuck::Pod;
 use glam::DVec3;
 use std::collections::{BTreeMap, BTreeSet};
-use std::time::Instant;
 
 /// Everything the GPU needs of a scene, on the CPU side.
 #[derive(Debug)]
 pub struct Prepared {
-    /// The hierarchy over the bounded primitives (its build tree is what the CPU reference
-    /// walks); `bvh.order` holds scene indices.
-    pub bvh: Bvh,
-    /// Wall time of the BVH build.
-    pub build_ms: f64,
+    /// The acceleration structure over the bounded primitives, which the CPU reference walks
+    /// too, and the slot → scene map.
+    pub accel: SceneAccel,
     /// Kinds present.
     pub kinds: BTreeSet<Kind>,
     /// Whether some triangle has vertex normals.
     pub smooth: bool,
     /// The buffers, by what they hold: per-kind arrays, `PrimRefs`, `HitInfo`, `Materials`,
-    /// `Lights`, `TriangleNormals`, `PolygonPoints`, `Nodes`.
+    /// `Lights`, `TriangleNormals`, `PolygonPoints`, and the structure's.
     pub buffers: BTreeMap<Resource, Vec<u8>>,
     /// Elements in each per-kind array.
     pub counts: BTreeMap<Kind, usize>,
-    /// Primitives in the BVH (the planes' slots start here).
+    /// Primitives in the structure (the planes' slots start here).
     pub bounded: u32,
     /// Planes (slots `bounded..bounded + planes`).
     pub planes: u32,
@@ -44,20 +41,13 @@ pub struct Prepared {
     pub light_set: LightSet,
     /// Bounds of the bounded primitives.
     pub bounds: Aabb,
-    /// Traversal stack entries the kernel needs: the BVH's depth, or the most any BVH may
-    /// need for the generic kernel.
+    /// Traversal stack entries the kernel needs: what the structure asks for, or for the
+    /// generic kernel the most any BVH may need.
     pub stack_size: u32,
 }
 
 fn f3(v: DVec3) -> [f32; 3] {
     v.as_vec3().to_array()
-}
-
-/// Widen a curved primitive's bounds by a relative hair, so the f32 surface (rounded centre,
-/// radius, matrix) cannot poke out of its f64 box.
-fn pad(b: Aabb) -> Aabb {
-    let e = b.diagonal().max_element() * 1e-6 + b.min.abs().max(b.max.abs()).max_element() * 1e-7;
-    Aabb::new(b.min - DVec3::splat(e), b.max + DVec3::splat(e))
 }
 
 fn push<T: Pod>(buffers: &mut BTreeMap<Resource, Vec<u8>>, r: Resource, v: &T) {
@@ -82,41 +72,26 @@ pub fn element_size(kind: Kind) -> usize {
 }
 
 impl Prepared {
-    /// Build the BVH and pack the arrays, for a kernel specialised to the scene.
+    /// Build a BVH and pack the arrays, for a kernel specialised to the scene.
     pub fn new(scene: &Scene) -> Prepared {
-        Self::build(scene, false)
+        Self::with_accel(scene, AccelChoice::Bvh, &BuildParams::default())
+    }
+
+    /// Build the chosen structure and pack, for a kernel specialised to the scene.
+    pub fn with_accel(scene: &Scene, choice: AccelChoice, params: &BuildParams) -> Prepared {
+        Self::pack(scene, SceneAccel::build(scene, choice, params), false)
     }
 
     /// Pack for the generic kernel, which has every primitive kind compiled in: primitive
     /// references and vertex-normal slots for every scene, and a placeholder element in the
     /// array of each absent kind. Only for measuring what specialisation buys.
     pub fn generic(scene: &Scene) -> Prepared {
-        Self::build(scene, true)
+        let accel = SceneAccel::build(scene, AccelChoice::Bvh, &BuildParams::default());
+        Self::pack(scene, accel, true)
     }
 
-    fn build(scene: &Scene, generic: bool) -> Prepared {
-        let mut bounded_ids = Vec::new();
-        let mut bounds = Vec::new();
-        let mut planes = Vec::new();
-        for (i, s) in scene.shapes.iter().enumerate() {
-            match s.geometry.kind() {
-                Kind::Plane => planes.push(i as u32),
-                Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon => {
-                    bounded_ids.push(i as u32);
-                    bounds.push(s.geometry.bounds());
-                }
-                _ => {
-                    bounded_ids.push(i as u32);
-                    bounds.push(pad(s.geometry.bounds()));
-                }
-            }
-        }
-        let start = Instant::now();
-        let mut bvh = Bvh::build(&bounds);
-        let build_ms = start.elapsed().as_secs_f64() * 1e3;
-        for o in bvh.order.iter_mut() {
-            *o = bounded_ids[*o as usize];
-        }
+    /// Pack `scene` for the GPU around an already built structure.
+    pub fn pack(scene: &Scene, accel: SceneAccel, generic: bool) -> Prepared {
 
         let kinds: BTreeSet<Kind> = if generic {
             Kind::ALL.into_iter().collect()
@@ -132,7 +107,7 @@ impl Prepared {
         let mut buffers: BTreeMap<Resource, Vec<u8>> = BTreeMap::new();
         let mut counts: BTreeMap<Kind, usize> = BTreeMap::new();
         let mut points = 0u32;
-        let slots: Vec<u32> = bvh.order.iter().chain(&planes).copied().collect();
+        let slots: Vec<u32> = accel.slots().collect();
         for &prim in &slots {
             let shape = &scene.shapes[prim as usize];
             let kind = shape.geometry.kind();
@@ -328,24 +303,25 @@ impl Prepared {
                 .or_default()
                 .resize(8, 0);
         }
-        buffers.insert(Resource::Nodes, bytemuck::cast_slice(&bvh.nodes).to_vec());
-        let stack_size = if generic {
-            crate::bvh::MAX_DEPTH as u32
+        for (r, data) in accel.accel.gpu_buffers() {
+            buffers.insert(Resource::Accel(r), data);
+        }
+        let stack_size = if generic && accel.kind() == AccelKind::Bvh {
+            crate::accel::bvh::MAX_DEPTH as u32
         } else {
-            bvh.stats.depth.max(1) as u32
+            accel.accel.stack_size()
         };
         Prepared {
-            build_ms,
             kinds,
             smooth,
             buffers,
             counts,
-            bounded: bvh.order.len() as u32,
-            planes: planes.len() as u32,
+            bounded: accel.prims.len() as u32,
+            planes: accel.unbounded.len() as u32,
             light_set,
-            bounds: bounds.iter().fold(Aabb::EMPTY, |a, b| a.union(b)),
+            bounds: accel.bounds,
             stack_size,
-            bvh,
+            accel,
         }
     }
 
@@ -359,6 +335,8 @@ impl Prepared {
     ) -> KernelSpec {
         KernelSpec {
             entry,
+            accel: self.accel.kind(),
+            counters: false,
             kinds: self.kinds.clone(),
             triangle: methods.triangle,
             sphere: methods.sphere,
@@ -372,7 +350,7 @@ impl Prepared {
         }
     }
 
-    /// Bytes of scene data on the GPU (nodes and primitive arrays; not the image).
+    /// Bytes of scene data on the GPU (the structure and primitive arrays; not the image).
     pub fn gpu_bytes(&self) -> usize {
         self.buffers.values().map(Vec::len).sum()
     }

@@ -1,0 +1,33 @@
+// Ray helpers shared by every acceleration structure's traversal (shaders/accel/*.wgsl) and by the
+// primitives that clip against slabs (box.wgsl).
+
+// 1 + 2γ(3): widens an exit distance so that rounding in the slab test never loses a box the ray
+// touches (Ize, "Robust BVH Ray Traversal", JCGT 2013).
+const SLAB_ROBUST: f32 = 1.0000004;
+
+// 1/d, with zero components replaced by a tiny value of either sign so that no 0·∞ NaN reaches
+// the slab test (a ray parallel to a slab plane then reads as lying inside or outside it). A −0
+// component counts as positive (−0 ≥ 0), as in every traversal's sign tests.
+fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
+    let tiny = vec3<f32>(1e-20);
+    let guarded = select(d, select(-tiny, tiny, d >= vec3<f32>(0.0)), abs(d) < tiny);
+    return 1.0 / guarded;
+}
+
+// The parametric interval [enter, exit] of the ray inside the box [lo, hi], clipped to
+// [0, t_max]; the exit is widened by SLAB_ROBUST. The box is missed where enter > exit.
+fn slab_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> vec2<f32> {
+    let t0 = (lo - o) * inv_d;
+    let t1 = (hi - o) * inv_d;
+    let near = min(t0, t1);
+    let far = max(t0, t1);
+    let enter = max(max(near.x, near.y), max(near.z, 0.0));
+    let exit = min(min(far.x, far.y), min(far.z, t_max)) * SLAB_ROBUST;
+    return vec2<f32>(enter, exit);
+}
+
+// Entry distance into the box [lo, hi], or MISS if the ray misses it or enters beyond t_max.
+fn slab_enter(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
+    let span = slab_interval(lo, hi, o, inv_d, t_max);
+    return select(MISS, span.x, span.x <= span.y);
+}

@@ -1,0 +1,57 @@
+// The two ray queries every entry point uses, whatever the acceleration structure:
+//   trace(o, d, t_max) -> Hit       the closest hit with 0 < t < t_max (slot NO_HIT if none);
+//   occluded(o, d, t_max) -> bool   whether anything is hit with 0 < t < t_max (any hit).
+//
+// Unbounded primitives (planes) lie outside every structure and are tested first; the bounded
+// ones are found through the structure's module (shaders/accel/<name>.wgsl), which defines
+//   accel_trace(o, d, inv_d, hit: Hit) -> Hit      closest hit nearer than hit.t, else `hit`;
+//   accel_occluded(o, d, inv_d, t_max) -> bool      stops at the first hit nearer than t_max;
+// and reads its buffers (`nodes`, `refs`, `accel`) and STACK_SIZE from the generated prelude.
+// Both call `intersect_slot(slot, o, d, t_max)` from the generated dispatch, so primitive code
+// is shared by every structure. Needs ray.wgsl.
+
+// #if COST
+// Traversal steps (nodes or cells visited) and primitive tests of the current ray, for the cost
+// heat map and the per-ray counters.
+var<private> cost_steps: u32;
+var<private> cost_tests: u32;
+// #endif
+
+fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
+    var hit = Hit(t_max, NO_HIT);
+    setup_ray(o, d);
+    // #if PLANE
+    for (var i = 0u; i < PLANE_COUNT; i++) {
+        let t = plane_intersect(i, o, d, hit.t);
+        // #if COST
+        cost_tests += 1u;
+        // #endif
+        if t < hit.t {
+            hit = Hit(t, PLANE_FIRST_SLOT + i);
+        }
+    }
+    // #endif
+    // #if ACCEL
+    hit = accel_trace(o, d, safe_inverse(d), hit);
+    // #endif
+    return hit;
+}
+
+fn occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
+    setup_ray(o, d);
+    // #if PLANE
+    for (var i = 0u; i < PLANE_COUNT; i++) {
+        // #if COST
+        cost_tests += 1u;
+        // #endif
+        if plane_intersect(i, o, d, t_max) < t_max {
+            return true;
+        }
+    }
+    // #endif
+    // #if ACCEL
+    return accel_occluded(o, d, safe_inverse(d), t_max);
+    // #else
+    return false;
+    // #endif
+}

@@ -144,6 +144,10 @@ pub struct Input<'a> {
     /// partitions reference a primitive only from the cells it really overlaps. It must be
     /// conservative (never false where the shape, rounded to f32, touches the box).
     pub overlaps: &'a (dyn Fn(usize, &Aabb) -> bool + Sync),
+    /// The bounds of the part of primitive `i` inside the box ("perfect splits" for the
+    /// kd-tree's SAH); conservative (may be larger than that part, never smaller), and empty
+    /// where the primitive misses the box.
+    pub clip: &'a (dyn Fn(usize, &Aabb) -> Aabb + Sync),
 }
 
 impl Input<'_> {
@@ -343,6 +347,9 @@ impl AutoReport {
 /// Widen a curved primitive's bounds by a relative hair, so that the f32 surface (rounded
 /// centre, radius, matrix) cannot poke out of its f64 box.
 pub fn pad(b: Aabb) -> Aabb {
+    if b.is_empty() {
+        return b;
+    }
     let e = b.diagonal().max_element() * 1e-6 + b.min.abs().max(b.max.abs()).max_element() * 1e-7;
     Aabb::new(b.min - DVec3::splat(e), b.max + DVec3::splat(e))
 }
@@ -386,9 +393,14 @@ impl SceneAccel {
         // Cells are widened by the same hair as curved bounds, so that a shape whose f32 copy
         // reaches a hair past a cell boundary is still referenced there.
         let overlaps = |i: usize, b: &Aabb| scene.shapes[ids[i] as usize].geometry.overlaps(&pad(*b));
+        let clip = |i: usize, b: &Aabb| {
+            let shape = &scene.shapes[ids[i] as usize].geometry;
+            pad(shape.clip_bounds(b)).intersection(b)
+        };
         let input = Input {
             bounds: &bounds,
             overlaps: &overlaps,
+            clip: &clip,
         };
         let timed = |kind: AccelKind| {
             let start = Instant::now();

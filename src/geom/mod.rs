@@ -75,6 +75,12 @@ impl Aabb {
         2.0 * (d.x * d.y + d.y * d.z + d.z * d.x)
     }
 
+    /// The box both boxes hold (empty where they do not meet).
+    pub fn intersection(&self, o: &Aabb) -> Aabb {
+        let b = Aabb::new(self.min.max(o.min), self.max.min(o.max));
+        if b.is_empty() { Aabb::EMPTY } else { b }
+    }
+
     /// Whether `o` lies inside this box (boundaries included).
     pub fn contains(&self, o: &Aabb) -> bool {
         o.is_empty() || (self.min.cmple(o.min).all() && self.max.cmpge(o.max).all())

@@ -790,6 +790,41 @@ pub fn preprocess(src: &str, flags: &BTreeSet<&str>) -> Result<String, String> {
     Ok(out)
 }
 
+/// Check a `#[repr(C)]` struct against its WGSL twin in a parsed kernel: the struct named
+/// `wgsl_name` must have exactly the members `members` (name, byte offset from
+/// `std::mem::offset_of!`), in that order, and span `size` bytes (`size_of`). Sizes alone miss
+/// two fields swapped; this catches that.
+pub fn check_twin(
+    module: &naga::Module,
+    wgsl_name: &str,
+    size: usize,
+    members: &[(&str, usize)],
+) -> Result<(), String> {
+    let (_, ty) = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(wgsl_name))
+        .ok_or_else(|| format!("no struct `{wgsl_name}` in the module"))?;
+    let naga::TypeInner::Struct {
+        members: got,
+        span,
+    } = &ty.inner
+    else {
+        return Err(format!("`{wgsl_name}` is not a struct"));
+    };
+    let got: Vec<(String, usize)> = got
+        .iter()
+        .map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize))
+        .collect();
+    let want: Vec<(String, usize)> = members.iter().map(|(n, o)| (n.to_string(), *o)).collect();
+    if got != want || *span as usize != size {
+        return Err(format!(
+            "`{wgsl_name}`: WGSL has {got:?} in {span} bytes, Rust has {want:?} in {size} bytes"
+        ));
+    }
+    Ok(())
+}
+
 /// Parse and validate WGSL with naga, as wgpu will; no GPU needed.
 pub fn validate(src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;

@@ -314,6 +314,15 @@ impl Geometry {
         }
     }
 
+    /// Bounds of the part of the shape inside `b` (empty if none), for the kd-tree's perfect
+    /// splits. Conservative: the shape's bounds clipped to `b`.
+    pub fn clip_bounds(&self, b: &Aabb) -> Aabb {
+        if !self.overlaps(b) {
+            return Aabb::EMPTY;
+        }
+        self.bounds().intersection(b)
+    }
+
     /// A box that holds the whole shape; infinite for planes.
     pub fn bounds(&self) -> Aabb {
         match self {

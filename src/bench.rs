@@ -7,7 +7,7 @@
 //! on a noisy shared machine.
 
 use crate::Methods;
-use crate::accel::{AccelKind, BuildParams};
+use crate::accel::{AccelChoice, AccelKind, AccelStats, AutoReport, BuildParams};
 use crate::gpu::GpuError;
 use crate::gpu::kernel::{Entry, ShadeMode};
 use crate::gpu::pack::Prepared;
@@ -125,6 +125,115 @@ pub fn accuracy(
         rb.prim_ids.as_deref().expect("aov requested"),
         reference,
     ))
+}
+
+/// Traversal work per ray over a frame: steps (nodes or cells visited) and primitive tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Counters {
+    /// Mean steps per ray.
+    pub steps_mean: f64,
+    /// Most steps of any ray.
+    pub steps_max: u32,
+    /// Mean primitive tests per ray.
+    pub tests_mean: f64,
+    /// Most primitive tests of any ray.
+    pub tests_max: u32,
+}
+
+impl Counters {
+    /// Summarise per-pixel (steps, tests) pairs.
+    pub fn of(per_ray: &[[u32; 2]]) -> Counters {
+        let n = per_ray.len().max(1) as f64;
+        let sum = |i: usize| per_ray.iter().map(|c| c[i] as f64).sum::<f64>() / n;
+        let max = |i: usize| per_ray.iter().map(|c| c[i]).max().unwrap_or(0);
+        Counters {
+            steps_mean: sum(0),
+            steps_max: max(0),
+            tests_mean: sum(1),
+            tests_max: max(1),
+        }
+    }
+}
+
+/// Cast one frame with a counting kernel (untimed: counting costs time) and summarise.
+pub fn counters(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+) -> Result<Counters, GpuError> {
+    let o = RenderOptions {
+        counters: true,
+        ..opts.clone()
+    };
+    let out = caster.render(device, queue, scene, &o)?;
+    Ok(Counters::of(
+        out.readback.counters.as_deref().unwrap_or_default(),
+    ))
+}
+
+/// One structure measured on one scene: `pinhole bench --accel`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AccelRun {
+    /// The structure (the one `auto` picked, for `auto`).
+    pub accel: AccelKind,
+    /// Whether this row is `auto`'s, and what it weighed.
+    pub auto: Option<AutoReport>,
+    /// Build and packing times.
+    pub build: BuildTimes,
+    /// The structure's figures (GPU bytes, references per primitive, depth, ...).
+    pub stats: AccelStats,
+    /// Bytes of all the scene's buffers on the GPU (structure and primitives).
+    pub scene_gpu_bytes: u64,
+    /// GPU time per frame.
+    pub timing: KernelTiming,
+    /// Traversal work per ray.
+    pub counters: Counters,
+    /// What the build gave up.
+    pub warnings: Vec<String>,
+}
+
+/// Build `choice` over `scene`, upload it, time frames, count work, and compare with the
+/// reference hits if given.
+#[allow(clippy::too_many_arguments)]
+pub fn accel_run(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    scene: &Scene,
+    choice: AccelChoice,
+    params: &BuildParams,
+    opts: &RenderOptions,
+    runs: Runs,
+    reference: Option<&[Option<reference::RefHit>]>,
+) -> Result<AccelRun, GpuError> {
+    let prepared = Prepared::with_accel(scene, choice, params);
+    let kind = prepared.accel.kind();
+    let auto = prepared.accel.auto.clone();
+    let stats = prepared.accel.accel.stats();
+    let warnings = prepared.accel.accel.warnings();
+    // Builds again for the median; `auto` times the structure it picked.
+    let build = build_ms(scene, kind, params, runs.repeat.clamp(1, 5));
+    let mut caster = Caster::from_prepared(device, queue, prepared)?;
+    let label = match &auto {
+        Some(_) => format!("auto ({kind})"),
+        None => kind.name().to_string(),
+    };
+    let mut timing = time_frames(device, queue, &mut caster, scene, opts, runs, &label)?;
+    let counters = counters(device, queue, &mut caster, scene, opts)?;
+    if let Some(r) = reference {
+        timing.accuracy = Some(accuracy(device, queue, &mut caster, scene, opts, r)?);
+    }
+    Ok(AccelRun {
+        accel: kind,
+        auto,
+        build,
+        stats,
+        scene_gpu_bytes: caster.scene.bytes,
+        timing,
+        counters,
+        warnings,
+    })
 }
 
 /// Median build and preparation times of one structure over `repeat` preparations.

@@ -16,8 +16,8 @@
 //! # Ok::<(), pinhole::Error>(())
 //! ```
 
-pub mod bench;
 pub mod accel;
+pub mod bench;
 pub mod error;
 pub mod geom;
 pub mod gpu;

@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use glam::DVec3;
 use pinhole::Methods;
+use pinhole::accel::{AccelChoice, AccelKind, BuildParams};
 use pinhole::geom::{SphereMethod, TriangleMethod};
 use pinhole::gpu::Gpu;
 use pinhole::gpu::kernel::{Entry, ShadeMode};
@@ -27,9 +28,10 @@ struct Cli {
 enum Command {
     /// Render a scene to a PNG (and optionally AOVs and statistics).
     Render(RenderArgs),
-    /// Describe a scene: primitives, bounds, BVH, kernel.
+    /// Describe a scene: primitives, bounds, acceleration structure, kernel.
     Info(InfoArgs),
-    /// Measure: GPU time per frame, BVH build, generic vs specialised kernel, methods, Embree.
+    /// Measure: GPU time per frame, structure builds, the structures against each other,
+    /// generic vs specialised kernel, methods, Embree.
     Bench(BenchArgs),
     /// Fly through a scene in a window (W/A/S/D, Q/E, right mouse drag, scroll wheel, Home).
     #[cfg(feature = "viewer")]
@@ -126,15 +128,54 @@ struct CastArgs {
     tile: u32,
 }
 
+/// Which acceleration structure to build, with its tunables (render, info and view).
+#[derive(Args, Clone, Copy)]
+struct AccelArgs {
+    /// Acceleration structure; `auto` picks the one with the lowest estimated cost.
+    #[arg(long, value_enum, default_value_t = AccelChoice::Bvh)]
+    accel: AccelChoice,
+    /// Uniform grid: cells per primitive (D in cells = D · N).
+    #[arg(long, default_value_t = BuildParams::default().grid_density)]
+    grid_density: f64,
+}
+
+impl AccelArgs {
+    fn params(&self) -> Result<BuildParams> {
+        if !(self.grid_density > 0.0 && self.grid_density <= 1000.0) {
+            bail!(
+                "--grid-density must be in (0, 1000], not {}",
+                self.grid_density
+            );
+        }
+        Ok(BuildParams {
+            grid_density: self.grid_density,
+            ..BuildParams::default()
+        })
+    }
+}
+
+/// What `bench --accel` may name: one structure, `auto`, or `all` (every structure and auto).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum BenchAccel {
+    Bvh,
+    Grid,
+    Octree,
+    Kdtree,
+    Auto,
+    All,
+}
+
 #[derive(Args)]
 struct RenderArgs {
-    /// Scene file (.ray, .obj).
+    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb).
     scene: PathBuf,
     /// Output PNG.
     #[arg(short, long, default_value = "out.png")]
     output: PathBuf,
     #[command(flatten)]
     cast: CastArgs,
+    #[command(flatten)]
+    accel: AccelArgs,
     /// Write depth.exr, normal.exr and primitive.exr into this directory.
     #[arg(long)]
     aov_dir: Option<PathBuf>,
@@ -153,6 +194,8 @@ struct InfoArgs {
     /// Print the WGSL of the kernel this scene gets (shaded view) instead.
     #[arg(long)]
     wgsl: bool,
+    #[command(flatten)]
+    accel: AccelArgs,
 }
 
 #[derive(Args)]
@@ -161,6 +204,13 @@ struct BenchArgs {
     scene: PathBuf,
     #[command(flatten)]
     cast: CastArgs,
+    /// Acceleration structures to measure side by side (comma-separated; `all` for every
+    /// structure and `auto`). The first one is used for the other measurements.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "bvh")]
+    accel: Vec<BenchAccel>,
+    /// Uniform grid: cells per primitive (D in cells = D · N).
+    #[arg(long, default_value_t = BuildParams::default().grid_density)]
+    grid_density: f64,
     /// Timed frames per kernel (the median is reported).
     #[arg(long, default_value_t = 7)]
     repeat: usize,
@@ -190,8 +240,10 @@ struct BenchArgs {
 #[cfg(feature = "viewer")]
 #[derive(Args)]
 struct ViewArgs {
-    /// Scene file (.ray, .obj).
+    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb).
     scene: PathBuf,
+    #[command(flatten)]
+    accel: AccelArgs,
     /// Inner window size in points.
     #[arg(long, value_parser = parse_size, default_value = "1280x800")]
     window: (u32, u32),
@@ -253,6 +305,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         view_size: a.view_size,
         shade: a.look.shade,
         methods: a.look.methods(),
+        accel: a.accel.accel,
         scale: a.scale,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
@@ -278,29 +331,59 @@ fn bench(a: &BenchArgs) -> Result<()> {
         a.scene.display(),
         scene.shapes.len()
     );
-    let build = bvh_build_ms(&scene, a.repeat.min(5));
+    let params = AccelArgs {
+        accel: AccelChoice::Bvh,
+        grid_density: a.grid_density,
+    }
+    .params()?;
+    let mut choices: Vec<AccelChoice> = Vec::new();
+    for c in &a.accel {
+        let add: Vec<AccelChoice> = match c {
+            BenchAccel::Bvh => vec![AccelChoice::Bvh],
+            BenchAccel::Grid => vec![AccelChoice::Grid],
+            BenchAccel::Octree => vec![AccelChoice::Octree],
+            BenchAccel::Kdtree => vec![AccelChoice::Kdtree],
+            BenchAccel::Auto => vec![AccelChoice::Auto],
+            BenchAccel::All => AccelKind::ALL
+                .into_iter()
+                .map(AccelChoice::from)
+                .chain([AccelChoice::Auto])
+                .collect(),
+        };
+        for c in add {
+            if !choices.contains(&c) {
+                choices.push(c);
+            }
+        }
+    }
+    let primary = choices.first().copied().unwrap_or_default();
+    let mut caster = Caster::with_accel(&gpu.device, &gpu.queue, &scene, primary, &params)?;
+    let kind = caster.scene.prepared.accel.kind();
+    let build = build_ms(&scene, kind, &params, a.repeat.min(5));
     println!(
-        "bvh build median {:.1} ms ({:.1} ms with packing the GPU arrays) over {} builds, {} threads",
-        build.bvh_ms,
+        "{kind} build median {:.1} ms ({:.1} ms with packing the GPU arrays) over {} builds, {} threads",
+        build.build_ms,
         build.prepare_ms,
         build.runs,
         rayon::current_num_threads()
     );
+    for w in caster.scene.prepared.accel.accel.warnings() {
+        eprintln!("warning: {w}");
+    }
     let mut report = serde_json::json!({
         "adapter": gpu.adapter_name(), "scene": a.scene, "width": w, "height": h,
         "primitives": scene.shapes.len(), "build": build, "threads": rayon::current_num_threads(),
         "repeat": a.repeat, "warmup": a.warmup,
     });
-    let mut caster = Caster::new(&gpu.device, &gpu.queue, &scene)?;
     let runs = Runs {
         warmup: a.warmup,
         repeat: a.repeat,
     };
-    let reference = if a.methods || a.accuracy {
+    let reference = if a.methods || a.accuracy || choices.len() > 1 {
         let start = Instant::now();
         let camera = opts.camera.unwrap_or(scene.camera).frame(w, h);
-        let r =
-            pinhole::reference::Reference::new(&scene, &caster.scene.prepared.bvh).render(&camera);
+        let r = pinhole::reference::Reference::new(&scene, &caster.scene.prepared.accel)
+            .render(&camera);
         println!(
             "reference f64 CPU cast {:.0} ms",
             start.elapsed().as_secs_f64() * 1e3
@@ -309,6 +392,84 @@ fn bench(a: &BenchArgs) -> Result<()> {
     } else {
         None
     };
+    if choices.len() > 1 {
+        let mut rows = Vec::new();
+        println!(
+            "{:<16} {:>9} {:>10} {:>9} {:>9} {:>10} {:>10} {:>9} {:>9}  agreement",
+            "structure",
+            "build ms",
+            "GPU bytes",
+            "refs/prim",
+            "Mrays/s",
+            "steps/ray",
+            "tests/ray",
+            "steps max",
+            "tests max"
+        );
+        for &c in &choices {
+            let r = accel_run(
+                &gpu.device,
+                &gpu.queue,
+                &scene,
+                c,
+                &params,
+                &opts,
+                runs,
+                reference.as_deref(),
+            )?;
+            let agree = r.timing.accuracy.as_ref().map_or(String::new(), |x| {
+                format!(
+                    "{:.5}% (hit {} prim {} ties {}) rel t p50 {:.1e}",
+                    x.agree_fraction * 100.0,
+                    x.hit_mismatches,
+                    x.prim_mismatches,
+                    x.ties,
+                    x.rel_t_p50
+                )
+            });
+            println!(
+                "{:<16} {:>9.1} {:>10} {:>9.2} {:>9.2} {:>10.1} {:>10.1} {:>9} {:>9}  {agree}",
+                r.timing.label,
+                r.build.build_ms,
+                r.stats.gpu_bytes,
+                r.stats.refs_per_prim,
+                r.timing.mrays_per_s,
+                r.counters.steps_mean,
+                r.counters.tests_mean,
+                r.counters.steps_max,
+                r.counters.tests_max,
+            );
+            if let Some(auto) = &r.auto {
+                println!("                 {}", auto.reason());
+            }
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
+            }
+            rows.push(r);
+        }
+        if let Some(auto) = rows.iter().find(|r| r.auto.is_some()) {
+            let fastest = rows
+                .iter()
+                .filter(|r| r.auto.is_none())
+                .min_by(|x, y| x.timing.median_ms.total_cmp(&y.timing.median_ms));
+            if let Some(f) = fastest {
+                let same = rows
+                    .iter()
+                    .find(|r| r.auto.is_none() && r.accel == auto.accel)
+                    .map_or(auto.timing.median_ms, |r| r.timing.median_ms);
+                println!(
+                    "auto picked {} ({:.2} ms; {:.2} ms in its own row); fastest {} ({:.2} ms): auto/fastest ×{:.3}",
+                    auto.accel,
+                    auto.timing.median_ms,
+                    same,
+                    f.accel,
+                    f.timing.median_ms,
+                    same / f.timing.median_ms
+                );
+            }
+        }
+        report["accel"] = serde_json::to_value(&rows)?;
+    }
     let show = |t: &KernelTiming| {
         let acc = t.accuracy.as_ref().map_or(String::new(), |a| {
             format!(
@@ -375,6 +536,9 @@ fn bench(a: &BenchArgs) -> Result<()> {
     report["kernels"] = serde_json::to_value(&timings)?;
     if a.generic {
         let generic = pinhole::gpu::pack::Prepared::generic(&scene);
+        if kind != AccelKind::Bvh {
+            bail!("--generic compares kernels on the BVH: put bvh first in --accel");
+        }
         let mut gcaster = Caster::from_prepared(&gpu.device, &gpu.queue, generic)?;
         let g = time_frames(
             &gpu.device,
@@ -523,7 +687,19 @@ fn render(a: &RenderArgs) -> Result<()> {
     let (scene, load_ms) = load(&a.scene)?;
     let gpu = Gpu::new()?;
     let opts = options(&scene, &a.cast, a.aov_dir.is_some() || a.stats.is_some())?;
-    let mut caster = Caster::new(&gpu.device, &gpu.queue, &scene)?;
+    let mut caster = Caster::with_accel(
+        &gpu.device,
+        &gpu.queue,
+        &scene,
+        a.accel.accel,
+        &a.accel.params()?,
+    )?;
+    for w in caster.scene.prepared.accel.accel.warnings() {
+        eprintln!("warning: {w}");
+    }
+    if let Some(auto) = &caster.scene.prepared.accel.auto {
+        log::info!("{}", auto.reason());
+    }
     let out = caster.render(&gpu.device, &gpu.queue, &scene, &opts)?;
     gpu.errors.check("rendering")?;
     let rb = &out.readback;
@@ -544,6 +720,10 @@ fn render(a: &RenderArgs) -> Result<()> {
         out.kernel
     );
     if let Some(path) = &a.stats {
+        // Counting costs time, so the counts come from a second, untimed frame.
+        let counters =
+            pinhole::bench::counters(&gpu.device, &gpu.queue, &mut caster, &scene, &opts)?;
+        gpu.errors.check("counting")?;
         let p = &caster.scene.prepared;
         let hits = rb
             .prim_ids
@@ -557,11 +737,15 @@ fn render(a: &RenderArgs) -> Result<()> {
             "hits": hits,
             "primitives": scene.shapes.len(),
             "kinds": scene.kind_counts().iter().map(|(k, n)| (k.name(), *n)).collect::<std::collections::BTreeMap<_, _>>(),
-            "bvh_nodes": p.bvh.stats.nodes,
-            "bvh_leaves": p.bvh.stats.leaves,
-            "bvh_depth": p.bvh.stats.depth,
-            "bvh_sah_cost": p.bvh.stats.sah_cost,
-            "bvh_build_ms": p.build_ms,
+            "accel": p.accel.kind(),
+            "accel_stats": p.accel.accel.stats(),
+            "accel_build_ms": p.accel.build_ms,
+            "accel_auto": p.accel.auto.as_ref().map(|r| serde_json::json!({"reason": r.reason(), "candidates": r.candidates})),
+            "accel_warnings": p.accel.accel.warnings(),
+            "steps_per_ray_mean": counters.steps_mean,
+            "steps_per_ray_max": counters.steps_max,
+            "tests_per_ray_mean": counters.tests_mean,
+            "tests_per_ray_max": counters.tests_max,
             "gpu_bytes": caster.scene.bytes,
             "load_ms": load_ms,
             "gpu_ms": out.timing.gpu_ms,
@@ -583,8 +767,10 @@ fn render(a: &RenderArgs) -> Result<()> {
 
 fn info(a: &InfoArgs) -> Result<()> {
     let (scene, load_ms) = load(&a.scene)?;
-    let prepared = pinhole::gpu::pack::Prepared::new(&scene);
-    let s = &prepared.bvh.stats;
+    let prepared =
+        pinhole::gpu::pack::Prepared::with_accel(&scene, a.accel.accel, &a.accel.params()?);
+    let accel = &prepared.accel;
+    let s = accel.accel.stats();
     let b = scene.bounds();
     let spec = prepared.kernel_spec(Entry::Cast, ShadeMode::Shaded, false, Methods::default());
     if a.wgsl {
@@ -604,11 +790,13 @@ fn info(a: &InfoArgs) -> Result<()> {
             "bounds_max": b.max.to_array(),
             "camera": {"eye": c.eye.to_array(), "towards": c.towards.to_array(), "up": c.up.to_array(),
                        "fov_deg": c.fov_y.to_degrees(), "from_file": scene.camera_from_file},
-            "bvh": s,
-            "bvh_gpu_bytes": prepared.bvh.gpu_bytes(),
+            "accel": accel.kind(),
+            "accel_stats": s,
+            "accel_auto": accel.auto.as_ref().map(|r| serde_json::json!({"reason": r.reason(), "candidates": r.candidates})),
+            "accel_warnings": accel.accel.warnings(),
             "scene_gpu_bytes": prepared.gpu_bytes(),
             "load_ms": load_ms,
-            "bvh_build_ms": prepared.build_ms,
+            "accel_build_ms": accel.build_ms,
             "kernel": kernel,
             "warnings": scene.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
         });
@@ -647,18 +835,39 @@ fn info(a: &InfoArgs) -> Result<()> {
         }
     );
     println!(
-        "bvh        {} nodes, {} leaves, depth {}, largest leaf {}, SAH cost {:.2}",
-        s.nodes, s.leaves, s.depth, s.max_leaf_size, s.sah_cost
+        "accel      {}: {} nodes, {} leaves ({} empty), depth {}, largest leaf {}, {:.2} references per primitive{}",
+        accel.kind().describe(),
+        s.nodes,
+        s.leaves,
+        s.empty_leaves,
+        s.depth,
+        s.max_leaf_size,
+        s.refs_per_prim,
+        s.resolution.map_or(String::new(), |r| format!(
+            ", {}×{}×{} cells",
+            r[0], r[1], r[2]
+        ))
     );
     println!(
-        "gpu bytes  {} in BVH nodes, {} in all scene buffers ({:.1} per primitive)",
-        prepared.bvh.gpu_bytes(),
+        "estimate   {:.1} steps and {:.1} primitive tests per ray through the bounds",
+        s.expected_steps, s.expected_tests
+    );
+    if let Some(auto) = &accel.auto {
+        println!("auto       {}", auto.reason());
+    }
+    for w in accel.accel.warnings() {
+        println!("warning    {w}");
+    }
+    println!(
+        "gpu bytes  {} in the structure, {} in all scene buffers ({:.1} per primitive)",
+        s.gpu_bytes,
         prepared.gpu_bytes(),
         prepared.gpu_bytes() as f64 / scene.shapes.len() as f64
     );
     println!(
-        "times      load {load_ms:.1} ms, BVH build {:.1} ms",
-        prepared.build_ms
+        "times      load {load_ms:.1} ms, {} build {:.1} ms",
+        accel.kind(),
+        accel.build_ms
     );
     println!("kernel     {kernel}");
     if !scene.warnings.is_empty() {

@@ -1,14 +1,15 @@
-//! Rendering a loaded scene end to end: prepare, upload, cast, read back. The command line, the
+//! Rendering a loaded scene end to end: build the structure and pack, upload, cast, read back. The command line, the
 //! benchmarks and the tests all go through [`Caster`].
 
 use crate::Methods;
+use crate::accel::{AccelChoice, BuildParams};
 use crate::error::Error;
 use crate::gpu::GpuError;
 use crate::gpu::kernel::{Entry, ShadeMode};
+use crate::gpu::pack::Prepared;
 use crate::gpu::renderer::{
     DEFAULT_TILE, FrameParams, FrameTiming, GpuScene, Readback, Renderer, Target,
 };
-use crate::gpu::pack::Prepared;
 use crate::scene::{Camera, Scene};
 
 /// How to render.
@@ -26,6 +27,8 @@ pub struct RenderOptions {
     pub methods: Methods,
     /// Whether to produce t, normal and primitive index per pixel.
     pub aov: bool,
+    /// Whether to count traversal steps and primitive tests per pixel (a counting kernel).
+    pub counters: bool,
     /// Tile edge in pixels.
     pub tile: u32,
     /// Traversal cost shown as full red in the cost view.
@@ -41,6 +44,7 @@ impl Default for RenderOptions {
             shade: ShadeMode::Shaded,
             methods: Methods::default(),
             aov: false,
+            counters: false,
             tile: DEFAULT_TILE,
             cost_scale: 100.0,
         }
@@ -68,13 +72,25 @@ pub struct Caster {
 }
 
 impl Caster {
-    /// Build the BVH, pack and upload the scene.
+    /// Build a BVH, pack and upload the scene.
     pub fn new(
         device: &wgpu::Device,
         queue: &wgpu::Queue,
         scene: &Scene,
     ) -> Result<Caster, GpuError> {
         let prepared = Prepared::new(scene);
+        Self::from_prepared(device, queue, prepared)
+    }
+
+    /// Build the chosen acceleration structure, pack and upload the scene.
+    pub fn with_accel(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &Scene,
+        choice: AccelChoice,
+        params: &BuildParams,
+    ) -> Result<Caster, GpuError> {
+        let prepared = Prepared::with_accel(scene, choice, params);
         Self::from_prepared(device, queue, prepared)
     }
 
@@ -111,11 +127,15 @@ impl Caster {
         scene: &Scene,
         opts: &RenderOptions,
     ) -> Result<Rendered, GpuError> {
-        let target = Target::new(device, opts.width, opts.height, opts.aov)?;
-        let spec = self
-            .scene
-            .prepared
-            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+        let mut target = Target::new(device, opts.width, opts.height, opts.aov)?;
+        if opts.counters {
+            target = target.with_counters(device)?;
+        }
+        let mut spec =
+            self.scene
+                .prepared
+                .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+        spec.counters = opts.counters;
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);
         let timing = self

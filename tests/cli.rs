@@ -59,9 +59,13 @@ fn render_writes_png_aovs_and_stats() {
         "rays",
         "hits",
         "primitives",
-        "bvh_nodes",
-        "bvh_depth",
-        "bvh_build_ms",
+        "accel",
+        "accel_stats",
+        "accel_build_ms",
+        "steps_per_ray_mean",
+        "steps_per_ray_max",
+        "tests_per_ray_mean",
+        "tests_per_ray_max",
         "gpu_ms",
         "gpu_time_source",
         "mrays_per_s",
@@ -207,7 +211,8 @@ fn info_describes_the_scene() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["primitives"], 8);
     assert_eq!(v["kinds"]["sphere"], 5);
-    assert!(v["bvh"]["nodes"].as_u64().unwrap() >= 1);
+    assert!(v["accel_stats"]["nodes"].as_u64().unwrap() >= 1);
+    assert_eq!(v["accel"], "bvh");
     assert!(
         v["kernel"]
             .as_str()
@@ -220,7 +225,7 @@ fn info_describes_the_scene() {
         .unwrap();
     let text = String::from_utf8_lossy(&text.stdout);
     assert!(
-        text.contains("SAH cost") && text.contains("gpu bytes"),
+        text.contains("references per primitive") && text.contains("gpu bytes"),
         "{text}"
     );
 }

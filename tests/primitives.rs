@@ -52,7 +52,7 @@ fn cast_both(scene: &Scene, rays: &[Ray], methods: Methods) -> Vec<Pair> {
         .probe(&g.device, &g.queue, &caster.scene, &gpu_rays, methods)
         .unwrap_or_else(|e| panic!("{e}"));
     g.errors.check("probe").unwrap_or_else(|e| panic!("{e}"));
-    let reference = pinhole::reference::Reference::new(scene, &caster.scene.prepared.bvh);
+    let reference = pinhole::reference::Reference::new(scene, &caster.scene.prepared.accel);
     rays.iter()
         .enumerate()
         .map(|(i, r)| {

@@ -3,7 +3,9 @@
 mod common;
 
 use common::*;
-use pinhole::bvh::Bvh;
+use glam::DVec3;
+use pinhole::accel::{AccelKind, BuildParams, SceneAccel, pad};
+use pinhole::geom::Aabb;
 use pinhole::scene::{Geometry, Kind, Light, Scene};
 use std::path::Path;
 
@@ -70,7 +72,7 @@ fn bunny_obj() {
     let s = load(&p);
     assert_eq!(kinds(&s), vec![(Kind::Triangle, 69_451)]);
     assert!(!s.camera_from_file);
-    check_bvh(&s);
+    check_accel(&s, &[AccelKind::Bvh]);
 }
 
 #[test]
@@ -91,48 +93,80 @@ fn cornell_box_finds_its_mtl_beside_the_obj() {
     );
 }
 
-/// BVH invariants on a real mesh: every primitive in exactly one leaf, children inside parents,
-/// the depth within the traversal stack.
-fn check_bvh(s: &Scene) {
-    let bounds: Vec<_> = s.shapes.iter().map(|x| x.geometry.bounds()).collect();
-    let bvh = Bvh::build(&bounds);
-    let mut seen = vec![false; bounds.len()];
-    for &p in &bvh.order {
-        assert!(!seen[p as usize], "primitive {p} in two leaves");
-        seen[p as usize] = true;
-    }
-    assert!(seen.iter().all(|&x| x));
-    fn walk(n: &pinhole::bvh::BuildNode, bvh: &Bvh, bounds: &[pinhole::geom::Aabb]) {
-        match &n.content {
-            pinhole::bvh::BuildContent::Leaf { first, count } => {
-                for slot in *first..first + count {
+/// Invariants of every acceleration structure on a real mesh: each primitive in the slot order
+/// exactly once; a BVH leaf's box holds its primitives; a cell or leaf of a spatial partition
+/// references every primitive whose shape meets its interior and none that misses it (tested
+/// with the exact overlap test, on the box shrunk or grown by a hair so that shapes lying in a
+/// cell's boundary may go either way).
+fn check_accel(s: &Scene, kinds: &[AccelKind]) {
+    for &kind in kinds {
+        let a = SceneAccel::build(s, kind.into(), &BuildParams::default());
+        let mut seen = vec![false; s.shapes.len()];
+        for &p in &a.prims {
+            assert!(
+                !seen[p as usize],
+                "{kind}: primitive {p} in the order twice"
+            );
+            seen[p as usize] = true;
+        }
+        assert!(seen.iter().all(|&x| x), "{kind}: a primitive is missing");
+        let stats = a.accel.stats();
+        assert!(stats.depth <= 64 || kind != AccelKind::Bvh);
+        let mut refs = 0;
+        for (cell, slots) in a.accel.leaves() {
+            refs += slots.len();
+            let prims: Vec<u32> = slots.iter().map(|&sl| a.prims[sl as usize]).collect();
+            if kind == AccelKind::Bvh {
+                for p in &prims {
+                    assert!(cell.contains(&s.shapes[*p as usize].geometry.bounds()));
+                }
+                continue;
+            }
+            let hair = cell.diagonal().max_element() * 1e-9;
+            let inner = Aabb::new(cell.min + DVec3::splat(hair), cell.max - DVec3::splat(hair));
+            for p in &prims {
+                assert!(
+                    s.shapes[*p as usize].geometry.overlaps(&pad(cell)),
+                    "{kind}: cell {cell:?} references primitive {p}, which misses it"
+                );
+            }
+            for (i, shape) in s.shapes.iter().enumerate() {
+                let b = shape.geometry.bounds();
+                let near = b.min.cmple(cell.max).all() && cell.min.cmple(b.max).all();
+                if near && !inner.is_empty() && shape.geometry.overlaps(&inner) {
                     assert!(
-                        n.bounds
-                            .contains(&bounds[bvh.order[slot as usize] as usize])
+                        prims.contains(&(i as u32)),
+                        "{kind}: cell {cell:?} misses primitive {i}, which meets it"
                     );
                 }
             }
-            pinhole::bvh::BuildContent::Interior { children, .. } => {
-                for c in children.iter() {
-                    assert!(n.bounds.contains(&c.bounds));
-                    walk(c, bvh, bounds);
-                }
-            }
         }
+        assert_eq!(refs, stats.refs, "{kind}: reference count");
     }
-    walk(&bvh.root, &bvh, &bounds);
-    assert!(bvh.stats.depth <= pinhole::bvh::MAX_DEPTH);
 }
 
 #[test]
-fn bvh_invariants_on_the_meshes_in_scenes() {
+fn accel_invariants_on_the_meshes_in_scenes() {
     for m in [
         "spot.obj",
         "odedstein-torus.obj",
         "cube.obj",
         "CornellBox-Original.obj",
     ] {
-        check_bvh(&load(&scene_file(&format!("meshes/{m}"))));
+        check_accel(&load(&scene_file(&format!("meshes/{m}"))), &AccelKind::ALL);
+    }
+}
+
+#[test]
+fn accel_invariants_on_spd_and_primitive_scenes() {
+    // Spheres, cylinders, cones, polygons: the overlap tests of every curved and flat kind.
+    for m in [
+        "nff/balls.nff",
+        "nff/rings.nff",
+        "primitives/cones.ray",
+        "primitives/stars.nff",
+    ] {
+        check_accel(&load(&scene_file(m)), &AccelKind::ALL);
     }
 }
 

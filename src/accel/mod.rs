@@ -335,7 +335,10 @@ impl AutoReport {
     pub fn reason(&self) -> String {
         let mut c = self.candidates.clone();
         c.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-        let list: Vec<String> = c.iter().map(|c| format!("{} {:.1}", c.kind, c.cost)).collect();
+        let list: Vec<String> = c
+            .iter()
+            .map(|c| format!("{} {:.1}", c.kind, c.cost))
+            .collect();
         format!(
             "auto picked {}: lowest estimated cost per ray (primitive tests + weighted steps: {})",
             self.picked,
@@ -392,7 +395,8 @@ impl SceneAccel {
         }
         // Cells are widened by the same hair as curved bounds, so that a shape whose f32 copy
         // reaches a hair past a cell boundary is still referenced there.
-        let overlaps = |i: usize, b: &Aabb| scene.shapes[ids[i] as usize].geometry.overlaps(&pad(*b));
+        let overlaps =
+            |i: usize, b: &Aabb| scene.shapes[ids[i] as usize].geometry.overlaps(&pad(*b));
         let clip = |i: usize, b: &Aabb| {
             let shape = &scene.shapes[ids[i] as usize].geometry;
             pad(shape.clip_bounds(b)).intersection(b)
@@ -413,7 +417,8 @@ impl SceneAccel {
                 (a, ms, None)
             }
             None => {
-                let mut built: Vec<(Box<dyn Accel>, f64)> = AccelKind::ALL.into_iter().map(timed).collect();
+                let mut built: Vec<(Box<dyn Accel>, f64)> =
+                    AccelKind::ALL.into_iter().map(timed).collect();
                 let candidates: Vec<AutoCandidate> = built
                     .iter()
                     .map(|(a, ms)| AutoCandidate {
@@ -496,8 +501,7 @@ pub(crate) mod testing {
             let inside = DVec3::new(rng.random(), rng.random(), rng.random()) * spread;
             let outside = DVec3::new(rng.random(), rng.random(), rng.random()) * spread * 3.0
                 - DVec3::splat(spread);
-            let mut d =
-                DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
+            let mut d = DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
             let origin = match i % 4 {
                 0 => inside,
                 1 => outside,
@@ -557,14 +561,18 @@ pub(crate) mod testing {
                 .enumerate()
                 .filter_map(|(p, b)| box_hit(b, ray, f64::INFINITY).map(|t| (t, p as u32)))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            let mut test = |slot: u32, t_max: f64| box_hit(&boxes[order[slot as usize] as usize], ray, t_max);
+            let mut test =
+                |slot: u32, t_max: f64| box_hit(&boxes[order[slot as usize] as usize], ray, t_max);
             let got = accel
                 .closest(ray, f64::INFINITY, &mut test)
                 .map(|(t, slot)| (t, order[slot as usize]));
             match (brute, got) {
                 (None, None) => {}
                 (Some((tb, _)), Some((tg, _))) => {
-                    assert!((tb - tg).abs() <= 1e-12 * tb.max(1.0), "ray {i}: t {tg} vs brute force {tb}");
+                    assert!(
+                        (tb - tg).abs() <= 1e-12 * tb.max(1.0),
+                        "ray {i}: t {tg} vs brute force {tb}"
+                    );
                     hits += 1;
                 }
                 _ => panic!("ray {i} {ray:?}: {:?} vs brute force {brute:?}", got),
@@ -576,8 +584,14 @@ pub(crate) mod testing {
             };
             for t_max in limits {
                 let want = boxes.iter().any(|b| box_hit(b, ray, t_max).is_some());
-                let mut test = |slot: u32, t_lim: f64| box_hit(&boxes[order[slot as usize] as usize], ray, t_lim);
-                assert_eq!(accel.occluded(ray, t_max, &mut test), want, "ray {i}, t_max {t_max}");
+                let mut test = |slot: u32, t_lim: f64| {
+                    box_hit(&boxes[order[slot as usize] as usize], ray, t_lim)
+                };
+                assert_eq!(
+                    accel.occluded(ray, t_max, &mut test),
+                    want,
+                    "ray {i}, t_max {t_max}"
+                );
             }
         }
         hits
@@ -611,10 +625,16 @@ pub(crate) mod testing {
             let inner = |p: &u32| box_overlap_open(&boxes[*p as usize], &cell);
             let closed = |p: &u32| box_overlap(&boxes[*p as usize], &cell);
             for p in (0..boxes.len() as u32).filter(inner) {
-                assert!(got.binary_search(&p).is_ok(), "cell {cell:?} misses primitive {p}");
+                assert!(
+                    got.binary_search(&p).is_ok(),
+                    "cell {cell:?} misses primitive {p}"
+                );
             }
             for p in &got {
-                assert!(closed(p), "cell {cell:?} references primitive {p}, which it does not touch");
+                assert!(
+                    closed(p),
+                    "cell {cell:?} references primitive {p}, which it does not touch"
+                );
             }
         }
         assert_eq!(refs, stats.refs);

@@ -87,11 +87,7 @@ pub fn sphere_box(center: DVec3, radius: f64, b: &Aabb) -> bool {
         return false;
     }
     // Farthest corner inside the sphere: the box is inside, away from the surface.
-    let far = DVec3::select(
-        (center - b.min).cmpgt(b.max - center),
-        b.min,
-        b.max,
-    );
+    let far = DVec3::select((center - b.min).cmpgt(b.max - center), b.min, b.max);
     (far - center).length_squared() >= radius * radius
 }
 
@@ -137,15 +133,57 @@ mod tests {
     fn triangles_near_and_far_from_a_box() {
         let b = unit();
         // Inside, touching a face, crossing a corner region without a vertex inside.
-        assert!(triangle_box(&[DVec3::splat(0.2), DVec3::splat(0.3), DVec3::new(0.2, 0.8, 0.5)], &b));
-        assert!(triangle_box(&[DVec3::new(1.0, 0.0, 0.0), DVec3::new(2.0, 0.0, 0.0), DVec3::new(1.0, 1.0, 0.0)], &b));
-        assert!(triangle_box(&[DVec3::new(-1.0, 0.5, 0.5), DVec3::new(2.0, 0.5, -1.0), DVec3::new(2.0, 0.5, 2.0)], &b));
+        assert!(triangle_box(
+            &[
+                DVec3::splat(0.2),
+                DVec3::splat(0.3),
+                DVec3::new(0.2, 0.8, 0.5)
+            ],
+            &b
+        ));
+        assert!(triangle_box(
+            &[
+                DVec3::new(1.0, 0.0, 0.0),
+                DVec3::new(2.0, 0.0, 0.0),
+                DVec3::new(1.0, 1.0, 0.0)
+            ],
+            &b
+        ));
+        assert!(triangle_box(
+            &[
+                DVec3::new(-1.0, 0.5, 0.5),
+                DVec3::new(2.0, 0.5, -1.0),
+                DVec3::new(2.0, 0.5, 2.0)
+            ],
+            &b
+        ));
         // Its bounding box covers the unit box, the triangle passes beside the corner (1,1,·):
         // the plane x + y = 2.5 misses the box.
-        assert!(!triangle_box(&[DVec3::new(2.5, 0.0, -1.0), DVec3::new(0.0, 2.5, -1.0), DVec3::new(1.25, 1.25, 2.0)], &b));
+        assert!(!triangle_box(
+            &[
+                DVec3::new(2.5, 0.0, -1.0),
+                DVec3::new(0.0, 2.5, -1.0),
+                DVec3::new(1.25, 1.25, 2.0)
+            ],
+            &b
+        ));
         // A sliver beside the box's edge at (1, 1, ·), its bounding box over the box.
-        assert!(!triangle_box(&[DVec3::new(2.6, -0.5, 0.5), DVec3::new(-0.5, 2.6, 0.5), DVec3::new(-0.5, 2.6, 0.50001)], &b));
-        assert!(triangle_box(&[DVec3::new(1.6, -0.5, 0.5), DVec3::new(-0.5, 1.6, 0.5), DVec3::new(-0.5, 1.6, 0.50001)], &b));
+        assert!(!triangle_box(
+            &[
+                DVec3::new(2.6, -0.5, 0.5),
+                DVec3::new(-0.5, 2.6, 0.5),
+                DVec3::new(-0.5, 2.6, 0.50001)
+            ],
+            &b
+        ));
+        assert!(triangle_box(
+            &[
+                DVec3::new(1.6, -0.5, 0.5),
+                DVec3::new(-0.5, 1.6, 0.5),
+                DVec3::new(-0.5, 1.6, 0.50001)
+            ],
+            &b
+        ));
     }
 
     /// Sample points of each shape: where a sample lies in the box the test must say yes, and
@@ -155,7 +193,9 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut yes = 0;
         for _ in 0..3000 {
-            let r = |rng: &mut rand_chacha::ChaCha8Rng| DVec3::new(rng.random(), rng.random(), rng.random()) * 3.0 - DVec3::ONE;
+            let r = |rng: &mut rand_chacha::ChaCha8Rng| {
+                DVec3::new(rng.random(), rng.random(), rng.random()) * 3.0 - DVec3::ONE
+            };
             let tri = [r(&mut rng), r(&mut rng), r(&mut rng)];
             let hit = triangle_box(&tri, &unit());
             let mut sampled = false;
@@ -184,10 +224,14 @@ mod tests {
         assert!(sphere_box(DVec3::splat(0.5), 0.7, &b)); // surface crosses the corners
         let rot = DAffine3::from_rotation_z(std::f64::consts::FRAC_PI_4);
         // A unit cube rotated 45° about z at x = 2.3: its nearest edge reaches 2.3 − 0.707.
-        let m = DAffine3::from_translation(DVec3::new(2.3, 0.5, 0.0)) * rot * DAffine3::from_translation(DVec3::splat(-0.5));
+        let m = DAffine3::from_translation(DVec3::new(2.3, 0.5, 0.0))
+            * rot
+            * DAffine3::from_translation(DVec3::splat(-0.5));
         let cube = Aabb::new(DVec3::ZERO, DVec3::ONE);
         assert!(!mapped_box(&m, &cube, &b));
-        let m = DAffine3::from_translation(DVec3::new(1.6, 0.5, 0.0)) * rot * DAffine3::from_translation(DVec3::splat(-0.5));
+        let m = DAffine3::from_translation(DVec3::new(1.6, 0.5, 0.0))
+            * rot
+            * DAffine3::from_translation(DVec3::splat(-0.5));
         assert!(mapped_box(&m, &cube, &b));
         assert!(plane_box(DVec3::new(1.0, 1.0, 0.0).normalize(), 1.0, &b));
         assert!(!plane_box(DVec3::X, 1.5, &b));
@@ -202,6 +246,11 @@ mod tests {
             DVec3::new(-1.0, 3.0, 0.5),
         ];
         assert!(!polygon_box(&l, DVec3::Z, false, &b));
-        assert!(polygon_box(&l, DVec3::Z, false, &Aabb::new(DVec3::splat(-0.6), DVec3::ZERO)));
+        assert!(polygon_box(
+            &l,
+            DVec3::Z,
+            false,
+            &Aabb::new(DVec3::new(-0.6, -0.6, 0.4), DVec3::new(0.0, 0.0, 0.6))
+        ));
     }
 }

@@ -370,7 +370,13 @@ pub const BINDINGS: &[Binding] = &[
         "AccelHeader",
         READ,
     ),
-    b(15, Resource::Counters, "counters", "array<vec2<u32>>", WRITE),
+    b(
+        15,
+        Resource::Counters,
+        "counters",
+        "array<vec2<u32>>",
+        WRITE,
+    ),
     b(
         16,
         Resource::Kind(Kind::Triangle),
@@ -793,7 +799,9 @@ pub fn preprocess(src: &str, flags: &BTreeSet<&str>) -> Result<String, String> {
 /// Check a `#[repr(C)]` struct against its WGSL twin in a parsed kernel: the struct named
 /// `wgsl_name` must have exactly the members `members` (name, byte offset from
 /// `std::mem::offset_of!`), in that order, and span `size` bytes (`size_of`). Sizes alone miss
-/// two fields swapped; this catches that.
+/// two fields swapped; this catches that. Padding members (names starting with `_`) are left
+/// out on the WGSL side, since Rust pads with arrays where WGSL needs one scalar per field; the
+/// span still accounts for them.
 pub fn check_twin(
     module: &naga::Module,
     wgsl_name: &str,
@@ -805,16 +813,13 @@ pub fn check_twin(
         .iter()
         .find(|(_, t)| t.name.as_deref() == Some(wgsl_name))
         .ok_or_else(|| format!("no struct `{wgsl_name}` in the module"))?;
-    let naga::TypeInner::Struct {
-        members: got,
-        span,
-    } = &ty.inner
-    else {
+    let naga::TypeInner::Struct { members: got, span } = &ty.inner else {
         return Err(format!("`{wgsl_name}` is not a struct"));
     };
     let got: Vec<(String, usize)> = got
         .iter()
         .map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize))
+        .filter(|(name, _)| !name.starts_with('_'))
         .collect();
     let want: Vec<(String, usize)> = members.iter().map(|(n, o)| (n.to_string(), *o)).collect();
     if got != want || *span as usize != size {
@@ -927,6 +932,78 @@ mod tests {
         assert!(checked > 100);
     }
 
+    /// Every `#[repr(C)]` struct in `layout.rs` and the BVH node against its WGSL twin, member
+    /// by member, in a kernel that has them all.
+    #[test]
+    fn gpu_structs_match_their_wgsl_twins() {
+        use crate::gpu::layout::*;
+        use std::mem::{offset_of, size_of};
+        let mut s = spec(&Kind::ALL);
+        s.smooth = true;
+        s.lights.spot = true;
+        let cast = validate(&s.source().unwrap()).unwrap();
+        s.entry = Entry::Probe;
+        let probe = validate(&s.source().unwrap()).unwrap();
+        macro_rules! twin {
+            ($module:expr, $wgsl:literal, $ty:ty, [$($field:ident),*]) => {
+                check_twin(&$module, $wgsl, size_of::<$ty>(), &[$((stringify!($field), offset_of!($ty, $field))),*])
+                    .unwrap()
+            };
+        }
+        twin!(
+            cast,
+            "Frame",
+            GpuFrame,
+            [
+                eye, width, towards, height, up, depth_near, right, depth_far, background,
+                cost_scale, near
+            ]
+        );
+        twin!(cast, "Tile", GpuTile, [origin, size]);
+        twin!(cast, "Material", GpuMaterial, [diffuse, base]);
+        twin!(
+            cast,
+            "Light",
+            GpuLight,
+            [
+                vector,
+                kind,
+                color,
+                spot_cos,
+                attenuation,
+                spot_exponent,
+                spot_dir
+            ]
+        );
+        twin!(cast, "Triangle", GpuTriangle, [p0, p1, p2]);
+        twin!(cast, "TriangleNormals", GpuTriangleNormals, [n0, n1, n2]);
+        twin!(cast, "Sphere", GpuSphere, [center, radius]);
+        twin!(cast, "Cylinder", GpuCylinder, [m, caps]);
+        twin!(cast, "Cone", GpuCone, [m, ratio, caps]);
+        twin!(cast, "Polygon", GpuPolygon, [p0, first, normal, count_axis]);
+        twin!(cast, "Plane", GpuPlane, [normal, offset]);
+        twin!(probe, "ProbeRay", GpuRay, [origin, t_max, dir, any_hit]);
+        twin!(
+            cast,
+            "BvhNode",
+            crate::accel::bvh::FlatNode,
+            [min, index, max, count]
+        );
+        let rows = offset_of!(GpuAffine, rows);
+        check_twin(
+            &cast,
+            "Affine",
+            size_of::<GpuAffine>(),
+            &[("row0", rows), ("row1", rows + 16), ("row2", rows + 32)],
+        )
+        .unwrap();
+        for wgsl in ["Box", "Ellipsoid"] {
+            check_twin(&cast, wgsl, size_of::<GpuAffine>(), &[("m", 0)]).unwrap();
+        }
+        // A swap is caught.
+        assert!(check_twin(&cast, "Sphere", 16, &[("radius", 0), ("center", 4)]).is_err());
+    }
+
     #[test]
     fn each_module_parses_where_it_stands_alone() {
         // types.wgsl is the only module without dependencies; the rest are checked assembled.
@@ -969,7 +1046,11 @@ mod tests {
         let mut cost = spec(&[Kind::Sphere]);
         cost.shade = ShadeMode::Cost;
         let src = code(&cost);
-        assert!(src.contains("cost_steps += 1u") && src.contains("cost_tests += 1u") && !src.contains("materials"));
+        assert!(
+            src.contains("cost_steps += 1u")
+                && src.contains("cost_tests += 1u")
+                && !src.contains("materials")
+        );
     }
 
     #[test]

@@ -92,7 +92,6 @@ impl Prepared {
 
     /// Pack `scene` for the GPU around an already built structure.
     pub fn pack(scene: &Scene, accel: SceneAccel, generic: bool) -> Prepared {
-
         let kinds: BTreeSet<Kind> = if generic {
             Kind::ALL.into_iter().collect()
         } else {

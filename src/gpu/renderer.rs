@@ -141,6 +141,7 @@ pub struct Target {
     /// View of `color`.
     pub color_view: wgpu::TextureView,
     aov: Option<(wgpu::Buffer, wgpu::Buffer)>,
+    counters: Option<wgpu::Buffer>,
 }
 
 impl Target {
@@ -205,12 +206,34 @@ impl Target {
             color,
             color_view,
             aov,
+            counters: None,
         })
+    }
+
+    /// This target with a buffer for per-pixel traversal counters (steps and primitive tests):
+    /// frames cast into it use a kernel that counts, so time them into a target without.
+    pub fn with_counters(mut self, device: &wgpu::Device) -> Result<Target, GpuError> {
+        let size = self.width as u64 * self.height as u64 * 8;
+        check_size(device, "counter image", size)?;
+        self.counters = Some(scoped(device, "allocating the counter image", || {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("counters"),
+                size,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            })
+        })?);
+        Ok(self)
     }
 
     /// Whether this target has AOV buffers.
     pub fn has_aov(&self) -> bool {
         self.aov.is_some()
+    }
+
+    /// Whether this target has a counter buffer.
+    pub fn has_counters(&self) -> bool {
+        self.counters.is_some()
     }
 }
 
@@ -281,6 +304,8 @@ pub struct Readback {
     pub aov: Option<Vec<GpuAov>>,
     /// Per pixel scene primitive index (u32::MAX for a miss), if the frame had AOVs.
     pub prim_ids: Option<Vec<u32>>,
+    /// Per pixel traversal steps and primitive tests, if the target had counters.
+    pub counters: Option<Vec<[u32; 2]>>,
 }
 
 struct Timestamps {
@@ -535,6 +560,10 @@ impl Renderer {
                     _ => return Err(missing()),
                 },
                 Resource::Rays => rays.ok_or_else(missing)?.0.as_entire_binding(),
+                Resource::Counters => target
+                    .and_then(|t| t.counters.as_ref())
+                    .ok_or_else(missing)?
+                    .as_entire_binding(),
                 r => scene
                     .buffers
                     .get(&r)
@@ -565,10 +594,11 @@ impl Renderer {
         target: &Target,
         params: &FrameParams,
     ) -> Result<FrameTiming, GpuError> {
-        let spec =
+        let mut spec =
             scene
                 .prepared
                 .kernel_spec(Entry::Cast, params.shade, target.has_aov(), params.methods);
+        spec.counters = target.has_counters();
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         let (near, far) = depth_range(&scene.prepared, cam.eye);
@@ -725,6 +755,11 @@ impl Renderer {
             enc.copy_buffer_to_buffer(ids, 0, &i, 0, ids.size());
             (a, i)
         });
+        let counter_buf = target.counters.as_ref().map(|c| {
+            let r = readback_buffer(device, "counter readback", c.size());
+            enc.copy_buffer_to_buffer(c, 0, &r, 0, c.size());
+            r
+        });
         queue.submit([enc.finish()]);
         let raw = read_buffer(device, &color_buf, "reading the image back")?;
         let mut rgba = Vec::with_capacity((row * target.height) as usize);
@@ -738,12 +773,21 @@ impl Renderer {
             ),
             None => (None, None),
         };
+        let counters = match counter_buf {
+            Some(c) => Some(bytemuck::pod_collect_to_vec(&read_buffer(
+                device,
+                &c,
+                "reading counters back",
+            )?)),
+            None => None,
+        };
         Ok(Readback {
             width: target.width,
             height: target.height,
             rgba,
             aov,
             prim_ids,
+            counters,
         })
     }
 

@@ -19,12 +19,13 @@ pub mod camera;
 pub mod path;
 
 use crate::Methods;
+use crate::accel::{AccelChoice, AccelKind, BuildParams};
 use crate::bench::median;
 use crate::geom::{SphereMethod, TriangleMethod};
 use crate::gpu::kernel::ShadeMode;
+use crate::gpu::pack::Prepared;
 use crate::gpu::renderer::{DEFAULT_TILE, FrameTiming, Target};
 use crate::gpu::{Gpu, GpuError};
-use crate::gpu::pack::Prepared;
 use crate::render::{Caster, RenderOptions};
 use crate::scene::{Camera, Kind, Scene};
 use anyhow::{Context as _, anyhow, bail};
@@ -64,6 +65,8 @@ pub struct ViewOptions {
     pub shade: ShadeMode,
     /// Intersection routines to start with.
     pub methods: Methods,
+    /// Acceleration structure to start with (the panel switches it).
+    pub accel: AccelChoice,
     /// Resolution scale: the image is cast at this fraction of the 3D area and scaled up.
     pub scale: f32,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
@@ -79,6 +82,7 @@ impl Default for ViewOptions {
             window: (1280, 800),
             view_size: None,
             shade: ShadeMode::Shaded,
+            accel: AccelChoice::default(),
             methods: Methods::default(),
             scale: 1.0,
             print_frame_times: false,
@@ -122,7 +126,13 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
     loop {
         let gpu = Gpu::new()?;
         log::info!("viewer on {}", gpu.adapter_name());
-        let caster = Caster::new(&gpu.device, &gpu.queue, &scene)?;
+        let caster = Caster::with_accel(
+            &gpu.device,
+            &gpu.queue,
+            &scene,
+            opts.accel,
+            &BuildParams::default(),
+        )?;
         gpu.errors.check("uploading the scene")?;
         let outcome: Outcome = Arc::default();
 
@@ -192,6 +202,7 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
                 scene = r.scene;
                 opts.shade = r.shade;
                 opts.methods = r.methods;
+                opts.accel = r.accel;
                 opts.scale = r.scale;
                 restart = Restart {
                     fly: Some(r.fly),
@@ -222,6 +233,7 @@ struct Resume {
     fly: FlyCamera,
     shade: ShadeMode,
     methods: Methods,
+    accel: AccelChoice,
     scale: f32,
     cost_scale: f32,
     losses: u32,
@@ -338,6 +350,8 @@ struct FrameLayout {
 struct Loading {
     path: PathBuf,
     rx: mpsc::Receiver<Result<(Scene, Prepared), String>>,
+    /// A rebuild of the scene on screen with another structure: the view stays where it is.
+    rebuild: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -379,6 +393,8 @@ struct Viewer {
     fly: FlyCamera,
     shade: ShadeMode,
     methods: Methods,
+    /// The structure selected in the panel; the scene on screen is rebuilt when it changes.
+    accel: AccelChoice,
     cost_scale: f32,
     scale: f32,
     smooth_upscale: bool,
@@ -436,6 +452,7 @@ impl Viewer {
             fly,
             shade: opts.shade,
             methods: opts.methods,
+            accel: opts.accel,
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
@@ -510,6 +527,7 @@ impl Viewer {
             fly: self.fly.clone(),
             shade: self.shade,
             methods: self.methods,
+            accel: self.accel,
             scale: self.scale,
             cost_scale: self.cost_scale,
             losses: self.losses,
@@ -591,6 +609,7 @@ impl Viewer {
             shade: key.shade,
             methods: key.methods,
             aov: false,
+            counters: false,
             tile: DEFAULT_TILE,
             cost_scale: key.cost_scale,
         };
@@ -674,16 +693,36 @@ impl Viewer {
     }
 
     fn start_loading(&mut self, ctx: &egui::Context, path: PathBuf) {
+        let p = path.clone();
+        self.spawn_loader(ctx, path, false, move || {
+            Scene::load(&p).map_err(|e| e.to_string())
+        });
+    }
+
+    /// Rebuild the scene on screen with the selected structure, in the background.
+    fn start_rebuild(&mut self, ctx: &egui::Context) {
+        let scene = self.loaded.scene.clone();
+        let path = scene.path.clone();
+        self.spawn_loader(ctx, path, true, move || Ok(scene));
+    }
+
+    fn spawn_loader(
+        &mut self,
+        ctx: &egui::Context,
+        path: PathBuf,
+        rebuild: bool,
+        scene: impl FnOnce() -> Result<Scene, String> + Send + 'static,
+    ) {
         let (tx, rx) = mpsc::channel();
         let ctx = ctx.clone();
-        let p = path.clone();
-        // Reading and the BVH build take a while for big meshes; the window stays responsive
-        // and the old scene stays on screen meanwhile.
+        let accel = self.accel;
+        // Reading and building the structure take a while for big meshes; the window stays
+        // responsive and the old scene stays on screen meanwhile.
         let spawned = std::thread::Builder::new()
             .name("scene loader".into())
             .spawn(move || {
-                let result = Scene::load(&p).map_err(|e| e.to_string()).map(|scene| {
-                    let prepared = Prepared::new(&scene);
+                let result = scene().map(|scene| {
+                    let prepared = Prepared::with_accel(&scene, accel, &BuildParams::default());
                     (scene, prepared)
                 });
                 let _ = tx.send(result);
@@ -692,7 +731,7 @@ impl Viewer {
         match spawned {
             Ok(_) => {
                 self.load_error = None;
-                self.loading = Some(Loading { path, rx });
+                self.loading = Some(Loading { path, rx, rebuild });
             }
             Err(e) => self.load_error = Some(format!("could not start loading: {e}")),
         }
@@ -710,6 +749,7 @@ impl Viewer {
                 loading.path.display()
             )),
         };
+        let rebuild = loading.rebuild;
         self.loading = None;
         let (scene, prepared) = match result {
             Ok(x) => x,
@@ -734,12 +774,20 @@ impl Viewer {
                 return;
             }
         };
-        ctx.send_viewport_cmd(egui::ViewportCommand::Title(title(&scene.path)));
-        self.fly = FlyCamera::new(scene.camera, &scene.bounds());
-        self.path_field = scene.path.display().to_string();
-        self.history.clear();
-        self.status = (!scene.warnings.is_empty())
-            .then(|| format!("{} warnings while reading the scene", scene.warnings.len()));
+        if rebuild {
+            self.status = Some(format!(
+                "rebuilt with the {} in {:.1} ms",
+                caster.scene.prepared.accel.kind().describe(),
+                caster.scene.prepared.accel.build_ms
+            ));
+        } else {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Title(title(&scene.path)));
+            self.fly = FlyCamera::new(scene.camera, &scene.bounds());
+            self.path_field = scene.path.display().to_string();
+            self.history.clear();
+            self.status = (!scene.warnings.is_empty())
+                .then(|| format!("{} warnings while reading the scene", scene.warnings.len()));
+        }
         let generation = self.loaded.generation + 1;
         self.loaded = Loaded {
             scene,
@@ -1374,9 +1422,37 @@ impl Viewer {
         }
     }
 
+    fn accel_label(&self) -> String {
+        match self.accel.kind() {
+            Some(k) => k.describe().to_string(),
+            None => format!(
+                "auto: {}",
+                self.loaded.caster.scene.prepared.accel.kind().describe()
+            ),
+        }
+    }
+
     fn structure_section(&mut self, ui: &mut egui::Ui) {
+        let before = self.accel;
+        egui::ComboBox::from_label("structure")
+            .selected_text(self.accel_label())
+            .show_ui(ui, |ui| {
+                for k in AccelKind::ALL {
+                    ui.selectable_value(&mut self.accel, k.into(), k.describe());
+                }
+                ui.selectable_value(
+                    &mut self.accel,
+                    AccelChoice::Auto,
+                    "auto (lowest estimated cost)",
+                );
+            });
+        if self.accel != before {
+            self.start_rebuild(ui.ctx());
+        }
         let prepared = &self.loaded.caster.scene.prepared;
-        ui.label(format!("acceleration structure: {}", prepared.accel.kind().describe()));
+        if let Some(auto) = &prepared.accel.auto {
+            ui.add(egui::Label::new(egui::RichText::new(auto.reason()).small()).wrap());
+        }
         if prepared.kinds.contains(&Kind::Triangle) {
             egui::ComboBox::from_label("ray–triangle")
                 .selected_text(self.methods.triangle.name())
@@ -1405,26 +1481,28 @@ impl Viewer {
         }
         let s = prepared.accel.accel.stats();
         let build_ms = prepared.accel.build_ms;
-        egui::Grid::new("accel stats").num_columns(2).show(ui, |ui| {
-            let mut row = |k: &str, v: String| {
-                ui.label(k);
-                ui.label(v);
-                ui.end_row();
-            };
-            row("nodes", s.nodes.to_string());
-            row("leaves", s.leaves.to_string());
-            row("depth", s.depth.to_string());
-            row("largest leaf", s.max_leaf_size.to_string());
-            row("refs / primitive", format!("{:.2}", s.refs_per_prim));
-            row("build", format!("{build_ms:.1} ms"));
-            row(
-                "GPU memory",
-                format!(
-                    "{:.2} MiB",
-                    self.loaded.caster.scene.bytes as f64 / 1048576.0
-                ),
-            );
-        });
+        egui::Grid::new("accel stats")
+            .num_columns(2)
+            .show(ui, |ui| {
+                let mut row = |k: &str, v: String| {
+                    ui.label(k);
+                    ui.label(v);
+                    ui.end_row();
+                };
+                row("nodes", s.nodes.to_string());
+                row("leaves", s.leaves.to_string());
+                row("depth", s.depth.to_string());
+                row("largest leaf", s.max_leaf_size.to_string());
+                row("refs / primitive", format!("{:.2}", s.refs_per_prim));
+                row("build", format!("{build_ms:.1} ms"));
+                row(
+                    "GPU memory",
+                    format!(
+                        "{:.2} MiB",
+                        self.loaded.caster.scene.bytes as f64 / 1048576.0
+                    ),
+                );
+            });
         ui.weak(format!("adapter: {}", self.gpu.adapter_name()));
     }
 }

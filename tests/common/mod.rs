@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)] // each test binary uses its own subset
 
+use pinhole::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
 use pinhole::gpu::Gpu;
 use pinhole::reference::{self, Agreement};
 use pinhole::render::{Caster, RenderOptions};
@@ -75,13 +76,46 @@ pub fn gpu_vs_cpu(scene: &Scene, opts: &RenderOptions) -> Agreement {
         .camera
         .unwrap_or(scene.camera)
         .frame(opts.width, opts.height);
-    let reference = reference::Reference::new(scene, &caster.scene.prepared.bvh).render(&camera);
+    let reference = reference::Reference::new(scene, &caster.scene.prepared.accel).render(&camera);
     let a = pinhole::bench::accuracy(&g.device, &g.queue, &mut caster, scene, opts, &reference)
         .unwrap_or_else(|e| panic!("{e}"));
     g.errors
         .check("test render")
         .unwrap_or_else(|e| panic!("{e}"));
     a
+}
+
+/// Render `scene` on the GPU with every acceleration structure and compare each with one f64
+/// reference image, cast through the reference's own BVH walk (itself checked against brute
+/// force), so that a structure's GPU traversal is checked against an independent one.
+pub fn gpu_vs_cpu_every_accel(scene: &Scene, opts: &RenderOptions) -> Vec<(AccelKind, Agreement)> {
+    let g = gpu();
+    let camera = opts
+        .camera
+        .unwrap_or(scene.camera)
+        .frame(opts.width, opts.height);
+    let bvh = SceneAccel::build(scene, AccelChoice::Bvh, &BuildParams::default());
+    let reference = reference::Reference::new(scene, &bvh).render(&camera);
+    AccelKind::ALL
+        .into_iter()
+        .map(|kind| {
+            let mut caster = Caster::with_accel(
+                &g.device,
+                &g.queue,
+                scene,
+                kind.into(),
+                &BuildParams::default(),
+            )
+            .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            let a =
+                pinhole::bench::accuracy(&g.device, &g.queue, &mut caster, scene, opts, &reference)
+                    .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            (kind, a)
+        })
+        .collect()
 }
 
 /// Assert the agreement the issue asks for: hit/miss and primitive equal on at least

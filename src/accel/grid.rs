@@ -293,7 +293,8 @@ pub struct Grid {
     pub offsets: Vec<u32>,
     /// Every cell's slots, cell after cell (ascending within a cell).
     pub refs: Vec<u32>,
-    /// Slot → input primitive.
+    /// Slot → input primitive: the identity (cells name primitives through `refs`, so their
+    /// order is free; the input's own order keeps a mesh's locality).
     pub order: Vec<u32>,
     /// D of the build that was kept (lower than asked where the reference cap was hit).
     pub density: f64,
@@ -353,20 +354,19 @@ impl Grid {
             // grid box's thickness is only there for the arithmetic).
             let (res, cells_capped) = resolution(scene.diagonal(), n, density);
             let frame = frame_over(&gbox, res);
-            let order = slot_order(&frame, input.bounds);
             // The single cell holds every usable primitive once, within any cap.
             let cap = if res == [1, 1, 1] {
                 usize::MAX
             } else {
                 max_refs
             };
-            if let Some(pairs) = find_refs(&frame, input, &order, cap) {
+            if let Some(pairs) = find_refs(&frame, input, cap) {
                 let (offsets, refs) = bucket(&frame, &pairs);
                 return Grid {
                     frame,
                     offsets,
                     refs,
-                    order,
+                    order: (0..n as u32).collect(),
                     density,
                     requested_density,
                     refs_capped,
@@ -484,37 +484,19 @@ impl Grid {
     }
 }
 
-/// Slots in the order of the cell holding each primitive's centre (x fastest), so that
-/// neighbouring cells name nearby slots; ties keep the input order (a mesh's own locality).
-fn slot_order(frame: &Frame, bounds: &[Aabb]) -> Vec<u32> {
-    use rayon::prelude::*;
-    let key = |b: &Aabb| {
-        let c = b.center();
-        frame.index([0, 1, 2].map(|a| frame.locate(a, c[a])))
-    };
-    let keys: Vec<usize> = if bounds.len() >= PARALLEL_CHUNK {
-        bounds.par_iter().map(key).collect()
-    } else {
-        bounds.iter().map(key).collect()
-    };
-    let mut order: Vec<u32> = (0..bounds.len() as u32).collect();
-    order.par_sort_by_key(|&p| keys[p as usize]);
-    order
-}
-
-/// The (cell, slot) pairs: each slot's primitive in every cell its shape overlaps among those
-/// its bounds touch, in slot order; `None` as soon as more than `cap` are found.
-fn find_refs(frame: &Frame, input: &Input, order: &[u32], cap: usize) -> Option<Vec<(u32, u32)>> {
+/// The (cell, slot) pairs, in chunks of consecutive slots: each primitive in every cell its
+/// shape overlaps among those its bounds touch; `None` as soon as more than `cap` are found.
+fn find_refs(frame: &Frame, input: &Input, cap: usize) -> Option<Vec<Vec<(u32, u32)>>> {
     use rayon::prelude::*;
     let found = AtomicUsize::new(0);
-    let chunk = |first: usize, slots: &[u32]| -> Option<Vec<(u32, u32)>> {
+    let chunk = |prims: std::ops::Range<usize>| -> Option<Vec<(u32, u32)>> {
         let mut out = Vec::new();
-        for (k, &prim) in slots.iter().enumerate() {
+        for prim in prims {
             if found.load(Ordering::Relaxed) + out.len() > cap {
                 return None;
             }
-            let slot = (first + k) as u32;
-            let b = &input.bounds[prim as usize];
+            let slot = prim as u32;
+            let b = &input.bounds[prim];
             if b.is_empty() || !b.min.is_finite() || !b.max.is_finite() {
                 continue;
             }
@@ -529,7 +511,7 @@ fn find_refs(frame: &Frame, input: &Input, order: &[u32], cap: usize) -> Option<
                 for y in y0..=y1 {
                     for x in x0..=x1 {
                         let c = [x, y, z];
-                        if (input.overlaps)(prim as usize, &frame.cell_box(c)) {
+                        if (input.overlaps)(prim, &frame.cell_box(c)) {
                             out.push((frame.index(c) as u32, slot));
                         }
                     }
@@ -539,32 +521,32 @@ fn find_refs(frame: &Frame, input: &Input, order: &[u32], cap: usize) -> Option<
         let total = found.fetch_add(out.len(), Ordering::Relaxed) + out.len();
         (total <= cap).then_some(out)
     };
-    let parts: Option<Vec<Vec<(u32, u32)>>> = if order.len() >= 2 * PARALLEL_CHUNK {
-        order
-            .par_chunks(PARALLEL_CHUNK)
-            .enumerate()
-            .map(|(i, slots)| chunk(i * PARALLEL_CHUNK, slots))
+    let n = input.bounds.len();
+    if n >= 2 * PARALLEL_CHUNK {
+        (0..n.div_ceil(PARALLEL_CHUNK))
+            .into_par_iter()
+            .map(|i| chunk(i * PARALLEL_CHUNK..((i + 1) * PARALLEL_CHUNK).min(n)))
             .collect()
     } else {
-        chunk(0, order).map(|v| vec![v])
-    };
-    Some(parts?.concat())
+        chunk(0..n).map(|v| vec![v])
+    }
 }
 
 /// Counting sort of the pairs by cell: the offsets (`cells + 1`) and the slot list. Pairs come
 /// in slot order, so each cell's slots come out ascending.
-fn bucket(frame: &Frame, pairs: &[(u32, u32)]) -> (Vec<u32>, Vec<u32>) {
+fn bucket(frame: &Frame, parts: &[Vec<(u32, u32)>]) -> (Vec<u32>, Vec<u32>) {
+    let pairs = || parts.iter().flatten();
     let cells = frame.cells();
     let mut offsets = vec![0u32; cells + 1];
-    for &(c, _) in pairs {
+    for &(c, _) in pairs() {
         offsets[c as usize + 1] += 1;
     }
     for i in 0..cells {
         offsets[i + 1] += offsets[i];
     }
     let mut cursor = offsets.clone();
-    let mut refs = vec![0u32; pairs.len()];
-    for &(c, slot) in pairs {
+    let mut refs = vec![0u32; parts.iter().map(Vec::len).sum()];
+    for &(c, slot) in pairs() {
         let at = &mut cursor[c as usize];
         refs[*at as usize] = slot;
         *at += 1;
@@ -992,6 +974,41 @@ mod tests {
         );
     }
 
+    /// Build time on many boxes, on all threads and on one. A measurement, not a check:
+    /// `cargo test --release --lib grid::tests::build_time -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn build_time() {
+        for n in [100_000, 1_000_000] {
+            let spread = (n as f64).cbrt() * 2.0;
+            let boxes = random_boxes(n, 21, spread);
+            let timed = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                pool.install(|| {
+                    let start = std::time::Instant::now();
+                    let g = build(&boxes, &BuildParams::default());
+                    (g, start.elapsed().as_secs_f64() * 1e3)
+                })
+            };
+            let (g, ms_all) = timed(rayon::current_num_threads());
+            let (_, ms_one) = timed(1);
+            let bvh_start = std::time::Instant::now();
+            let _ = crate::accel::bvh::Bvh::build(&boxes);
+            let bvh_ms = bvh_start.elapsed().as_secs_f64() * 1e3;
+            let s = g.stats();
+            eprintln!(
+                "{n} boxes: grid {:?}, {:.2} refs/prim, {} MB on the GPU; build {ms_all:.0} ms on {} threads, {ms_one:.0} ms on 1 (BVH {bvh_ms:.0} ms)",
+                s.resolution.unwrap_or_default(),
+                s.refs_per_prim,
+                s.gpu_bytes / 1_000_000,
+                rayon::current_num_threads()
+            );
+        }
+    }
+
     fn spec(entry: Entry, kinds: &[Kind], shade: ShadeMode) -> KernelSpec {
         KernelSpec {
             entry,
@@ -1088,6 +1105,7 @@ mod scene_tests {
     use std::time::Instant;
 
     fn load(rel: &str) -> Scene {
+        // An absolute `rel` stays as it is.
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(rel);
         Scene::load(&path).unwrap_or_else(|e| panic!("{rel}: {e}"))
     }
@@ -1178,7 +1196,37 @@ mod scene_tests {
                 return;
             }
         };
-        for rel in ["scenes/meshes/spot.obj", "scenes/nff/balls.nff"] {
+        // A flat scene too: a 12 × 12 sheet of quads in z = 0.
+        let dir = std::env::temp_dir().join(format!("pinhole-grid-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let sheet = dir.join("sheet.obj");
+        let mut obj = String::new();
+        for y in 0..=12 {
+            for x in 0..=12 {
+                obj += &format!("v {x} {y} 0\n");
+            }
+        }
+        for y in 0..12 {
+            for x in 0..12 {
+                let v = |dx: usize, dy: usize| (y + dy) * 13 + x + dx + 1;
+                obj += &format!(
+                    "f {} {} {}\nf {} {} {}\n",
+                    v(0, 0),
+                    v(1, 0),
+                    v(1, 1),
+                    v(0, 0),
+                    v(1, 1),
+                    v(0, 1)
+                );
+            }
+        }
+        std::fs::write(&sheet, obj).unwrap();
+        let sheet = sheet.to_string_lossy().into_owned();
+        for rel in [
+            "scenes/meshes/spot.obj",
+            "scenes/nff/balls.nff",
+            sheet.as_str(),
+        ] {
             let scene = load(rel);
             let prepared = Prepared::with_accel(&scene, AccelChoice::Grid, &BuildParams::default());
             assert_eq!(prepared.accel.kind(), AccelKind::Grid);
@@ -1187,11 +1235,14 @@ mod scene_tests {
             let b = caster.scene.prepared.bounds;
             // Camera rays, and random rays from inside and around the bounds, some axis-parallel.
             let mut rays: Vec<Ray> = camera_rays(&scene, 48, 36);
+            // Origins in and around a cube over the bounds (so that a flat scene's rays do not
+            // all start in its plane).
             let unit = crate::accel::testing::random_rays(1000, 5, 1.0);
             let size = b.diagonal();
+            let cube = DVec3::splat(size.max_element());
             rays.extend(
                 unit.iter()
-                    .map(|r| Ray::new(b.min + r.origin * size, r.dir)),
+                    .map(|r| Ray::new(b.center() + (r.origin - DVec3::splat(0.5)) * cube, r.dir)),
             );
             // The f32 rays the GPU sees.
             let rays: Vec<Ray> = rays
@@ -1267,7 +1318,7 @@ mod scene_tests {
                 rays.len(),
                 occ_want.len()
             ));
-            assert!(hits > 500, "{rel}: only {hits} hits");
+            assert!(hits > 300, "{rel}: only {hits} hits");
             assert!(
                 disagree * 200 <= rays.len(),
                 "{rel}: {disagree} of {} rays disagree",
@@ -1279,6 +1330,7 @@ mod scene_tests {
             );
             assert!(worst < 1e-3, "{rel}: t error {worst}");
         }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     fn writeln_stderr(s: &str) -> std::io::Result<()> {

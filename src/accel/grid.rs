@@ -28,8 +28,11 @@
 //!
 //! The grid's min corner and cell size are f32 values (min rounded down, size rounded up, so the
 //! grid still holds the scene), and the f64 cell boundaries `min + i · size` are computed from
-//! those very values. The GPU's cell boundaries are then the f64 ones up to one f32 rounding,
-//! which the hair by which [`super::SceneAccel`] widens cells for the overlap test covers.
+//! those very values. The GPU's cell boundaries are then the f64 ones up to about one f32
+//! rounding of the coordinates, the size of the hair by which [`super::SceneAccel`] widens cells
+//! for the overlap test. Where the two still differ, a hit found in one cell is kept while the
+//! walk goes on, so only a ray that never enters any cell of a primitive (through a corner
+//! sliver a hair wide) could miss it.
 //!
 //! # References and the cap
 //!
@@ -384,9 +387,9 @@ impl Grid {
         &self.refs[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
-    /// Bytes of the three GPU buffers.
+    /// Bytes of the three GPU buffers (as [`Accel::gpu_buffers`] makes them).
     pub fn gpu_bytes(&self) -> usize {
-        self.gpu_buffers().iter().map(|(_, b)| b.len()).sum()
+        std::mem::size_of::<GpuGridHeader>() + 4 * (self.offsets.len() + self.refs.len().max(1))
     }
 
     /// The 3D-DDA both queries share, in f64: cells in the order the ray crosses them, from
@@ -713,6 +716,11 @@ mod tests {
         assert_eq!(*grid.offsets.last().unwrap() as usize, grid.refs.len());
         assert!(grid.refs.len() <= grid.max_refs.max(boxes.len()));
         assert_eq!(grid.stack_size(), 1);
+        let buffers = grid.gpu_buffers();
+        assert_eq!(
+            s.gpu_bytes,
+            buffers.iter().map(|(_, b)| b.len()).sum::<usize>()
+        );
         let rays = random_rays(500, seed, spread);
         check_against_brute_force(grid, boxes, &rays)
     }
@@ -1357,7 +1365,7 @@ mod scene_tests {
                 crate::accel::auto_cost(AccelKind::Bvh, &bs)
             ));
             let _ = writeln_stderr(
-                "   D  build ms  resolution        cells  refs/prim  E[steps]  E[tests]  auto   steps/ray  tests/ray  walk ns/ray",
+                "   D  build ms  resolution        cells  empty  max  refs/prim  E[steps]  E[tests]  auto   steps/ray  tests/ray  walk ns/ray",
             );
             for d in [0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0] {
                 let params = BuildParams {
@@ -1383,9 +1391,11 @@ mod scene_tests {
                 let ns = start.elapsed().as_secs_f64() * 1e9 / rays.len() as f64;
                 let n = rays.len() as f64;
                 let _ = writeln_stderr(&format!(
-                    "{d:>5} {ms:>8.1}  {:<16} {:>7} {:>9.2} {:>9.1} {:>9.1} {:>5.1} {:>10.1} {:>10.1} {:>11.0}{}",
+                    "{d:>5} {ms:>8.1}  {:<16} {:>7} {:>5.0}% {:>4} {:>9.2} {:>9.1} {:>9.1} {:>5.1} {:>10.1} {:>10.1} {:>11.0}{}",
                     format!("{:?}", s.resolution.unwrap_or_default()),
                     s.nodes,
+                    100.0 * s.empty_leaves as f64 / s.nodes as f64,
+                    s.max_leaf_size,
                     s.refs_per_prim,
                     s.expected_steps,
                     s.expected_tests,

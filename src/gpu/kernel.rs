@@ -24,6 +24,10 @@ pub const MODULES: &[(&str, &str)] = &[
         "accel/bvh.wgsl",
         include_str!("../../shaders/accel/bvh.wgsl"),
     ),
+    (
+        "accel/octree.wgsl",
+        include_str!("../../shaders/accel/octree.wgsl"),
+    ),
     ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
     ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
     ("disk.wgsl", include_str!("../../shaders/disk.wgsl")),

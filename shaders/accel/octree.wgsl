@@ -2,17 +2,18 @@
 //
 // Front to back with an ordered stack: at an interior node with ray interval [t0, t1], the
 // ray's crossings of the three mid-planes inside (t0, t1), sorted, and the octant holding the
-// ray at t0 give the <= 4 octants it passes, in order, each with its interval. They are pushed
-// farthest first, skipping empty octants (child mask) and those entered beyond the closest hit,
-// and the top becomes the next node. A spatial partition references a primitive from every
-// leaf it overlaps, so a hit found in a leaf may lie beyond it: the walk keeps the closest hit
-// and ends only once it lies within the current leaf (t <= the leaf's exit, widened by
-// SLAB_ROBUST). Entry distances on the stack do not decrease from the top down, so a popped
-// entry starting beyond the closest hit ends the walk too.
+// ray at t0 give the <= 4 octants it passes, in order, each with its interval. Skipping empty
+// octants (child mask) and those entered beyond the closest hit, the walk enters the nearest at
+// once and pushes the others farthest first; at a leaf it pops the next node. A spatial
+// partition references a primitive from every leaf it overlaps, so a hit found in a leaf may
+// lie beyond it: the walk keeps the closest hit and ends only once it lies within the current
+// leaf (t <= the leaf's exit, widened by SLAB_ROBUST). Entry distances on the stack do not
+// decrease from the top down, so a popped entry starting beyond the closest hit ends the walk.
 //
-// The stack never holds more than 3 * depth + 1 entries (proof in src/accel/octree.rs), which is
-// STACK_SIZE for this scene's tree. Node cubes are exact f32 numbers (the builder puts the root
-// on an f32-exact grid), so the mid-planes lo + size / 2 are the builder's own.
+// The stack never holds more than 3 * depth entries (<= 3 per level below the root; proof in
+// src/accel/octree.rs), which is STACK_SIZE for this scene's tree. Node cubes are exact f32
+// numbers (the builder puts the root on an f32-exact grid), so the mid-planes lo + size / 2 are
+// the builder's own.
 //
 // Needs ray.wgsl, and from the prelude `nodes`, `refs`, `accel`, STACK_SIZE and `intersect_slot`
 // (see trace.wgsl).
@@ -39,6 +40,9 @@ struct OctreeHeader {
 }
 
 alias AccelHeader = OctreeHeader;
+
+// No child to enter (node indices are below it).
+const NO_CHILD: u32 = 0xffffffffu;
 
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
@@ -105,13 +109,25 @@ fn octree_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hi
             var ends = vec4<f32>(ts, t1);
             ends[k] = t1;
             let kids = vec4<u32>(c0, c0 ^ bs.x, c0 ^ bs.x ^ bs.y, c0 ^ bs.x ^ bs.y ^ bs.z);
+            // Farthest first; the nearest one is not pushed but entered at once.
+            var next = NO_CHILD;
+            var next_span = vec2<f32>(0.0);
             for (var j = k + 1u; j > 0u; j--) {
                 let c = kids[j - 1u];
                 if ((node.mask >> c) & 1u) != 0u && starts[j - 1u] < hit.t {
-                    stack_node[sp] = node.first + countOneBits(node.mask & ((1u << c) - 1u));
-                    stack_span[sp] = vec2<f32>(starts[j - 1u], ends[j - 1u]);
-                    sp += 1u;
+                    if next != NO_CHILD {
+                        stack_node[sp] = next;
+                        stack_span[sp] = next_span;
+                        sp += 1u;
+                    }
+                    next = node.first + countOneBits(node.mask & ((1u << c) - 1u));
+                    next_span = vec2<f32>(starts[j - 1u], ends[j - 1u]);
                 }
+            }
+            if next != NO_CHILD {
+                index = next;
+                span = next_span;
+                continue;
             }
         }
         if sp == 0u {

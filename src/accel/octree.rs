@@ -33,29 +33,31 @@
 //! tests in its `k` non-empty octants instead of `n` tests (step = [`super::step_cost`]). A split
 //! that does not lower that only copies references — identical or mutually overlapping
 //! primitives that no plane separates — and would run into the reference cap for nothing. With
-//! the default leaf size the rule rarely fires on real scenes (never on the measured ones).
+//! the default leaf size it fires rarely on real scenes (it leaves a few leaves of 9–10 in
+//! `gears.nff` and `rotated-boxes.ray`).
 //!
 //! # Traversal and its stack bound
 //!
 //! Both traversals (WGSL and the f64 twin in [`Octree::walk`]) compute, at an interior node with
 //! ray interval `[t0, t1]`, the ray's crossings of the three mid-planes within `(t0, t1)`; the
 //! octant holding the ray at `t0` and those crossings give the ≤ 4 octants the ray passes, in
-//! order, each with its own interval. They are pushed farthest first (skipping empty octants
-//! and those entered beyond the closest hit), and the top is popped as the next node. A leaf's
-//! hit ends the walk once it lies within the leaf (`t ≤ t1`, widened for rounding); otherwise
-//! the closest hit so far is kept and the walk goes on.
+//! order, each with its own interval. Skipping empty octants (child mask) and those entered
+//! beyond the closest hit, the walk enters the nearest at once and pushes the others farthest
+//! first; at a leaf, or where no octant is left, it pops the next node. A leaf's hit ends the
+//! walk once it lies within the leaf (`t ≤ t1`, widened for rounding); otherwise the closest
+//! hit so far is kept and the walk goes on.
 //!
-//! Stack bound, `3 · depth + 1` ([`Octree::stack_size`]): the stack is ordered by depth (top =
-//! deepest), because entries are pushed only when the walk stands at a node of depth ℓ with
-//! nothing deeper than ℓ on the stack, and they are of depth ℓ + 1. When the walk arrives at a
-//! node of depth ℓ the stack holds at most 3 entries of each depth 1..=ℓ: true at the root;
-//! processing the node pushes ≤ 4 entries of depth ℓ + 1 (peak `3ℓ + 4 ≤ 3·depth + 1`, as ℓ + 1
-//! ≤ depth for a node with children) and pops one, leaving ≤ 3 of depth ℓ + 1; a pop at depth m
-//! leaves nothing deeper than m. The depth never exceeds [`MAX_DEPTH`], so the stack never
-//! exceeds `3 · MAX_DEPTH + 1 ≤ MAX_STACK`. The same ordering makes entry distances
-//! non-decreasing from the top down (a node's octant intervals partition its own interval,
-//! which ends where the entry below it starts), so a popped entry that starts beyond the
-//! closest hit ends the walk.
+//! Stack bound, `3 · depth` ([`Octree::stack_size`]; `depth` is the deepest leaf's level):
+//! entries are pushed only while the walk stands at a node of depth ℓ with nothing deeper than ℓ
+//! on the stack, and they are of depth ℓ + 1, so the stack is ordered by depth (top = deepest).
+//! When the walk arrives at a node of depth ℓ the stack holds at most 3 entries of each depth
+//! 1..=ℓ and none deeper: true at the root (empty); processing the node pushes ≤ 3 entries of
+//! depth ℓ + 1 (of ≤ 4 octants, the one entered is not pushed) before entering one of depth
+//! ℓ + 1; a pop of depth m leaves nothing deeper than m and at most 3 of each depth up to m.
+//! Entries are never deeper than `depth`, so there are at most `3 · depth ≤ 3 · MAX_DEPTH ≤
+//! MAX_STACK` of them. The same ordering makes entry distances non-decreasing from the top
+//! down (a node's octant intervals partition its own interval, which ends where the entry
+//! below it starts), so a popped entry that starts beyond the closest hit ends the walk.
 //!
 //! # Cost model
 //!
@@ -74,9 +76,9 @@ use rayon::prelude::*;
 
 /// The deepest level a node may sit at (root = 0). Twenty halvings make cells a millionth of
 /// the root's edge, finer than the cell padding of the overlap test resolves at that scale,
-/// and the traversal stack then needs `3 · 20 + 1 = 61` entries.
+/// and the traversal stack then needs `3 · 20 = 60` entries.
 pub const MAX_DEPTH: usize = 20;
-const _: () = assert!(3 * MAX_DEPTH < crate::gpu::kernel::MAX_STACK as usize);
+const _: () = assert!(3 * MAX_DEPTH <= crate::gpu::kernel::MAX_STACK as usize);
 
 /// Leaves hold at most this many references unless a cap or the cost rule stops the split.
 /// Chosen by measurement of the expected cost on meshes and random boxes (see the report in
@@ -549,7 +551,9 @@ impl Octree {
             return (None, 0);
         };
         let up: [bool; 3] = std::array::from_fn(|a| ray.dir[a] >= 0.0);
-        let mut stack: Vec<(u32, (f64, f64))> = Vec::with_capacity(self.stack_size() as usize);
+        // A fixed array like the kernel's: the proven bound, no allocation per ray.
+        let mut stack = [(0u32, (0.0f64, 0.0f64)); 3 * MAX_DEPTH];
+        let mut sp = 0;
         let mut most = 0;
         let mut index = 0u32;
         loop {
@@ -600,20 +604,31 @@ impl Octree {
                         start = end;
                     }
                 }
+                // Farthest first; the nearest one is not pushed but entered at once.
+                let mut next = None;
                 for &(c, start, end) in segments[..=k].iter().rev() {
                     if node.mask >> c & 1 != 0 && start < t_limit {
+                        if let Some(n) = next {
+                            stack[sp] = n;
+                            sp += 1;
+                        }
                         let child = node.first + (node.mask & ((1 << c) - 1)).count_ones();
-                        stack.push((child, (start, end)));
+                        next = Some((child, (start, end)));
                     }
                 }
-                most = most.max(stack.len());
-            }
-            match stack.pop() {
-                Some((i, s)) if s.0 < t_limit => {
-                    index = i;
-                    span = s;
+                most = most.max(sp);
+                if let Some(n) = next {
+                    (index, span) = n;
+                    continue;
                 }
-                _ => return (best, most),
+            }
+            if sp == 0 {
+                return (best, most);
+            }
+            sp -= 1;
+            (index, span) = stack[sp];
+            if span.0 >= t_limit {
+                return (best, most);
             }
         }
     }
@@ -680,9 +695,9 @@ impl Accel for Octree {
         ]
     }
 
-    /// `3 · depth + 1`: see the module's proof.
+    /// `3 · depth` (at least 1): see the module's proof.
     fn stack_size(&self) -> u32 {
-        3 * self.stats.depth as u32 + 1
+        (3 * self.stats.depth as u32).max(1)
     }
 
     fn stats(&self) -> AccelStats {
@@ -948,7 +963,7 @@ mod tests {
         let s = tree.stats();
         assert_eq!(s.depth, MAX_DEPTH, "{s:?}");
         assert!(tree.caps.depth && !tree.caps.refs && s.capped);
-        assert_eq!(tree.stack_size(), 3 * MAX_DEPTH as u32 + 1);
+        assert_eq!(tree.stack_size(), 3 * MAX_DEPTH as u32);
         let w = tree.warnings();
         assert!(w.len() == 1 && w[0].contains("depth limit (20)"), "{w:?}");
         // A lower limit is honoured and named.
@@ -1141,7 +1156,7 @@ mod tests {
                 aov: false,
                 planes: 1,
                 bounded: 10,
-                stack_size: 3 * MAX_DEPTH as u32 + 1,
+                stack_size: 3 * MAX_DEPTH as u32,
             }
         }
 
@@ -1215,116 +1230,139 @@ mod tests {
         }
     }
 
-    /// Figures for the report: `cargo test --lib accel::octree::tests::report -- --ignored --nocapture`.
+    /// The input `SceneAccel::build` makes of a scene's bounded shapes.
+    fn with_scene_input<R>(scene: &crate::scene::Scene, f: impl FnOnce(&Input) -> R) -> R {
+        use crate::scene::Kind;
+        let shapes: Vec<_> = scene
+            .shapes
+            .iter()
+            .filter(|s| s.geometry.kind().bounded())
+            .map(|s| &s.geometry)
+            .collect();
+        let bounds: Vec<Aabb> = shapes
+            .iter()
+            .map(|g| match g.kind() {
+                Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon => g.bounds(),
+                _ => pad(g.bounds()),
+            })
+            .collect();
+        let overlaps = |i: usize, b: &Aabb| shapes[i].overlaps(&pad(*b));
+        let clip = |i: usize, b: &Aabb| pad(shapes[i].clip_bounds(b)).intersection(b);
+        f(&Input {
+            bounds: &bounds,
+            overlaps: &overlaps,
+            clip: &clip,
+        })
+    }
+
+    fn describe(s: &AccelStats) -> String {
+        format!(
+            "{} nodes, depth {}, {:.2} refs/prim, max leaf {}, steps {:.1} + tests {:.1} = {:.1}{}",
+            s.nodes,
+            s.depth,
+            s.refs_per_prim,
+            s.max_leaf_size,
+            s.expected_steps,
+            s.expected_tests,
+            s.expected_steps + s.expected_tests,
+            if s.capped { ", CAPPED" } else { "" }
+        )
+    }
+
+    /// Figures for the report (leaf-size sweep, build times, BVH comparison, probe timings on
+    /// the GPU where there is one):
+    /// `cargo test --lib accel::octree::tests::report -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn report() {
-        use crate::accel::SceneAccel;
+        use crate::Methods;
+        use crate::accel::{AccelChoice, SceneAccel};
+        use crate::gpu::layout::GpuRay;
+        use crate::gpu::pack::Prepared;
+        use crate::render::Caster;
         use crate::scene::Scene;
         use std::time::Instant;
-        let scenes = [
-            "scenes/meshes/spot.obj",
-            "scenes/nff/balls.nff",
-            "scenes/nff/gears.nff",
-            "scenes/primitives/rotated-boxes.ray",
-        ];
-        let loaded: Vec<Scene> = scenes
-            .iter()
-            .map(|p| Scene::load(std::path::Path::new(p)).unwrap())
-            .collect();
-        {
-            for leaf_size in [2, 4, 8, 12, 16] {
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        println!("threads: {}", rayon::current_num_threads());
+        for n in [10_000usize, 100_000, 1_000_000] {
+            let boxes = random_boxes(n, 7, 20.0 * (n as f64 / 1000.0).cbrt());
+            for leaf_size in [2, 4, 8, 16] {
                 let params = OctreeParams {
                     leaf_size,
                     ..defaults()
                 };
-                let mut line = format!("leaf {leaf_size:2}:");
-                for n in [10_000usize, 100_000] {
-                    let boxes = random_boxes(n, 7, 20.0 * (n as f64 / 1000.0).cbrt());
-                    let start = Instant::now();
-                    let t = build(&boxes, &params);
-                    let ms = start.elapsed().as_secs_f64() * 1e3;
-                    let s = t.stats();
-                    line += &format!(
-                        " | boxes{n}: {ms:.0}ms n{} d{} r/p{:.2} st{:.1} te{:.1} c{:.1}{}",
-                        s.nodes,
-                        s.depth,
-                        s.refs_per_prim,
-                        s.expected_steps,
-                        s.expected_tests,
-                        s.expected_steps + s.expected_tests,
-                        if s.capped { " CAP" } else { "" }
-                    );
-                }
-                for (p, scene) in scenes.iter().zip(&loaded) {
-                    let _ = p;
-                    let start = Instant::now();
-                    let a = SceneAccel::build(
-                        scene,
-                        crate::accel::AccelChoice::Bvh,
-                        &BuildParams::default(),
-                    );
-                    let _ = start;
-                    // Build the octree over the same input as SceneAccel does.
-                    let ids: Vec<usize> = (0..scene.shapes.len())
-                        .filter(|&i| scene.shapes[i].geometry.kind().bounded())
-                        .collect();
-                    let bounds: Vec<Aabb> = a.prims.iter().map(|_| Aabb::EMPTY).collect::<Vec<_>>();
-                    let _ = bounds;
-                    let bounds: Vec<Aabb> = ids
-                        .iter()
-                        .map(|&i| {
-                            let g = &scene.shapes[i].geometry;
-                            let b = g.bounds();
-                            if matches!(
-                                g.kind(),
-                                crate::scene::Kind::Triangle
-                                    | crate::scene::Kind::ConvexPolygon
-                                    | crate::scene::Kind::Polygon
-                            ) {
-                                b
-                            } else {
-                                pad(b)
-                            }
-                        })
-                        .collect();
-                    let overlaps =
-                        |i: usize, b: &Aabb| scene.shapes[ids[i]].geometry.overlaps(&pad(*b));
-                    let clip = |i: usize, b: &Aabb| scene.shapes[ids[i]].geometry.clip_bounds(b);
-                    let input = Input {
-                        bounds: &bounds,
-                        overlaps: &overlaps,
-                        clip: &clip,
+                let start = Instant::now();
+                let t = build(&boxes, &params);
+                println!(
+                    "{n} random boxes, leaf {leaf_size}: {:.0} ms, {}",
+                    ms(start),
+                    describe(&t.stats())
+                );
+            }
+        }
+        let gpu = crate::gpu::Gpu::new().ok();
+        for path in [
+            "scenes/meshes/spot.obj",
+            "scenes/nff/balls.nff",
+            "scenes/nff/gears.nff",
+            "scenes/primitives/rotated-boxes.ray",
+        ] {
+            let scene = Scene::load(std::path::Path::new(path)).unwrap();
+            with_scene_input(&scene, |input| {
+                for leaf_size in [2, 4, 8, 16] {
+                    let params = OctreeParams {
+                        leaf_size,
+                        ..defaults()
                     };
                     let start = Instant::now();
-                    let t = Octree::build_with(&input, &params);
-                    let ms = start.elapsed().as_secs_f64() * 1e3;
-                    let s = t.stats();
-                    let name = p.rsplit('/').next().unwrap();
-                    line += &format!(
-                        " | {name}({}): {ms:.0}ms n{} d{} r/p{:.2} st{:.1} te{:.1} c{:.1}{}",
-                        ids.len(),
-                        s.nodes,
-                        s.depth,
-                        s.refs_per_prim,
-                        s.expected_steps,
-                        s.expected_tests,
-                        s.expected_steps + s.expected_tests,
-                        if s.capped { " CAP" } else { "" }
+                    let t = Octree::build_with(input, &params);
+                    println!(
+                        "{path} ({} prims), leaf {leaf_size}: {:.0} ms, {}",
+                        input.bounds.len(),
+                        ms(start),
+                        describe(&t.stats())
                     );
-                    if leaf_size == 8 {
-                        let b = a.accel.stats();
-                        line += &format!(
-                            " [bvh n{} st{:.1} te{:.1} c{:.1}]",
-                            b.nodes,
-                            b.expected_steps,
-                            b.expected_tests,
-                            b.expected_steps + b.expected_tests
-                        );
-                    }
                 }
-                println!("{line}");
+            });
+            let bvh = SceneAccel::build(&scene, AccelChoice::Bvh, &BuildParams::default());
+            println!(
+                "{path}: BVH {:.0} ms, {}",
+                bvh.build_ms,
+                describe(&bvh.accel.stats())
+            );
+            let Some(gpu) = &gpu else { continue };
+            let mut times = Vec::new();
+            for choice in [AccelChoice::Bvh, AccelChoice::Octree] {
+                let prepared = Prepared::with_accel(&scene, choice, &BuildParams::default());
+                let rays: Vec<GpuRay> = scene_rays(&prepared.bounds, 200_000, 91)
+                    .iter()
+                    .map(|r| GpuRay {
+                        origin: r.origin.as_vec3().to_array(),
+                        t_max: 1e30,
+                        dir: r.dir.as_vec3().to_array(),
+                        any_hit: 0,
+                    })
+                    .collect();
+                let mut c = Caster::from_prepared(&gpu.device, &gpu.queue, prepared).unwrap();
+                let mut probe = |rays: &[GpuRay]| {
+                    c.renderer
+                        .probe(&gpu.device, &gpu.queue, &c.scene, rays, Methods::default())
+                        .unwrap()
+                };
+                probe(&rays[..64]);
+                let best = (0..5)
+                    .map(|_| {
+                        let start = Instant::now();
+                        probe(&rays);
+                        ms(start)
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                times.push(best);
             }
+            println!(
+                "{path}: probe of 200k rays on {} (best of 5): BVH {:.0} ms, octree {:.0} ms",
+                gpu.info.name, times[0], times[1]
+            );
         }
     }
 

@@ -44,8 +44,10 @@ alias AccelHeader = OctreeHeader;
 // No child to enter (node indices are below it).
 const NO_CHILD: u32 = 0xffffffffu;
 
-// ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
-// nearer than t_max. The two queries share this one walk so that they cannot drift apart.
+// `any_hit` turns the closest-hit walk into an any-hit one: it returns at the first primitive
+// nearer than t_max. The two queries share this one walk so that they cannot drift apart. The
+// loop visits each node at most once per ray (a ray's octant intervals never overlap), which
+// bounds it by the node count and in practice by a few hundred.
 fn octree_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool) -> Hit {
     var hit = hit_in;
     var span = slab_interval(accel.lo, accel.lo + vec3<f32>(accel.size), o, inv_d, hit.t);

@@ -81,8 +81,12 @@ pub const MAX_DEPTH: usize = 20;
 const _: () = assert!(3 * MAX_DEPTH <= crate::gpu::kernel::MAX_STACK as usize);
 
 /// Leaves hold at most this many references unless a cap or the cost rule stops the split.
-/// Chosen by measurement of the expected cost on meshes and random boxes (see the report in
-/// the module's tests).
+///
+/// Measured with the `report` test: smaller leaves lower the surface-area cost somewhat (random
+/// boxes: 77 at 2, 92 at 8, 129 at 16 expected steps + tests), but triangle meshes then run
+/// into the reference cap (`spot.obj` and `gears.nff` reach 16 references per primitive at
+/// leaf size 4, against 5.6 and 9.4 at 8). Eight is the smallest that stays clear of the cap on
+/// the scenes measured.
 pub const LEAF_SIZE: usize = 8;
 
 /// Bits of an f32 significand: integers up to 2²⁴ are exact.

@@ -41,6 +41,7 @@
 
 pub mod bvh;
 pub mod grid;
+pub mod octree;
 
 use crate::geom::{Aabb, Ray};
 use crate::scene::{Kind, Scene};
@@ -78,7 +79,7 @@ pub enum AccelKind {
 
 impl AccelKind {
     /// Every structure, in menu order.
-    pub const ALL: [AccelKind; 2] = [AccelKind::Bvh, AccelKind::Grid];
+    pub const ALL: [AccelKind; 3] = [AccelKind::Bvh, AccelKind::Grid, AccelKind::Octree];
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -249,6 +250,7 @@ pub fn build(kind: AccelKind, input: &Input, params: &BuildParams) -> Box<dyn Ac
     match kind {
         AccelKind::Bvh => Box::new(bvh::Bvh::build(input.bounds)),
         AccelKind::Grid => Box::new(grid::Grid::build(input, params)),
+        AccelKind::Octree => Box::new(octree::Octree::build(input, params)),
         other => unimplemented!("{other} is not built yet"),
     }
 }

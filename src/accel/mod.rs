@@ -40,6 +40,7 @@
 //! them into the `trace` and `occluded` queries that entry points call.
 
 pub mod bvh;
+pub mod kdtree;
 
 use crate::geom::{Aabb, Ray};
 use crate::scene::{Kind, Scene};
@@ -77,7 +78,7 @@ pub enum AccelKind {
 
 impl AccelKind {
     /// Every structure, in menu order.
-    pub const ALL: [AccelKind; 1] = [AccelKind::Bvh];
+    pub const ALL: [AccelKind; 2] = [AccelKind::Bvh, AccelKind::Kdtree];
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -247,6 +248,7 @@ pub fn build(kind: AccelKind, input: &Input, params: &BuildParams) -> Box<dyn Ac
     let _ = params;
     match kind {
         AccelKind::Bvh => Box::new(bvh::Bvh::build(input.bounds)),
+        AccelKind::Kdtree => Box::new(kdtree::KdTree::build(input, params)),
         other => unimplemented!("{other} is not built yet"),
     }
 }

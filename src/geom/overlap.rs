@@ -124,6 +124,56 @@ pub fn plane_box(normal: DVec3, offset: f64, b: &Aabb) -> bool {
     (normal.dot(c) - offset).abs() <= r
 }
 
+/// The part of the planar polygon `points` (a triangle or any closed loop of corners) inside the
+/// closed box `b`, by Sutherland–Hodgman: the loop is clipped against the six slab planes in
+/// turn, each pass keeping the corners on the inner side and adding the crossings of the edges
+/// that cross the plane. Empty where the polygon misses the box.
+///
+/// The box is convex, so the result is exact for convex polygons; for a concave loop it holds the
+/// clipped region plus zero-width edges along the box's faces, whose corners still lie in the
+/// region's closure, so the bounds of the result are the bounds of the polygon's part inside the
+/// box either way (up to rounding in the crossings; callers pad).
+pub fn clip_polygon_box(points: &[DVec3], b: &Aabb) -> Vec<DVec3> {
+    let mut poly = points.to_vec();
+    if b.is_empty() {
+        poly.clear();
+        return poly;
+    }
+    let mut next = Vec::with_capacity(poly.len() + 6);
+    for axis in 0..3 {
+        for (bound, upper) in [(b.min[axis], false), (b.max[axis], true)] {
+            if poly.is_empty() {
+                return poly;
+            }
+            let inside = |p: &DVec3| {
+                if upper {
+                    p[axis] <= bound
+                } else {
+                    p[axis] >= bound
+                }
+            };
+            next.clear();
+            let mut prev = poly[poly.len() - 1];
+            for &cur in &poly {
+                let (ci, pi) = (inside(&cur), inside(&prev));
+                if ci != pi {
+                    let t = (bound - prev[axis]) / (cur[axis] - prev[axis]);
+                    let mut x = prev + (cur - prev) * t;
+                    // On the plane exactly, whatever the rounding of t.
+                    x[axis] = bound;
+                    next.push(x);
+                }
+                if ci {
+                    next.push(cur);
+                }
+                prev = cur;
+            }
+            std::mem::swap(&mut poly, &mut next);
+        }
+    }
+    poly
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,5 +253,53 @@ mod tests {
         ];
         assert!(!polygon_box(&l, DVec3::Z, false, &b));
         assert!(polygon_box(&l, DVec3::Z, false, &Aabb::new(DVec3::splat(-0.6), DVec3::ZERO)));
+    }
+
+    #[test]
+    fn sutherland_hodgman_clips_polygons_to_the_box() {
+        let b = unit();
+        // A triangle in the plane y = 0.5 that covers the box's whole cross-section there.
+        let t = [DVec3::new(-1.0, 0.5, 0.5), DVec3::new(2.0, 0.5, -1.0), DVec3::new(2.0, 0.5, 2.0)];
+        let c = Aabb::from_points(clip_polygon_box(&t, &b));
+        assert_eq!(c, Aabb::new(DVec3::new(0.0, 0.5, 0.0), DVec3::new(1.0, 0.5, 1.0)));
+        // x + y ≤ 3 meets the box [1.5, 3]² × [−1, 1] in one corner point, where the triangle's
+        // bounds clipped to the box would keep the whole box's xy extent.
+        let t = [DVec3::ZERO, DVec3::new(3.0, 0.0, 0.0), DVec3::new(0.0, 3.0, 0.0)];
+        let corner = Aabb::new(DVec3::new(1.5, 1.5, -1.0), DVec3::new(3.0, 3.0, 1.0));
+        let c = Aabb::from_points(clip_polygon_box(&t, &corner));
+        assert!((c.min - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12, "{c:?}");
+        assert!((c.max - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12, "{c:?}");
+        // Missing the box: nothing left.
+        let far = [DVec3::splat(2.0), DVec3::splat(3.0), DVec3::new(2.0, 3.0, 2.5)];
+        assert!(clip_polygon_box(&far, &b).is_empty());
+        // Random triangles: every sample inside the box lies in the clipped bounds, which lie in
+        // the triangle's bounds clipped to the box.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut tighter = 0;
+        for _ in 0..2000 {
+            let r = |rng: &mut rand_chacha::ChaCha8Rng| DVec3::new(rng.random(), rng.random(), rng.random()) * 3.0 - DVec3::ONE;
+            let tri = [r(&mut rng), r(&mut rng), r(&mut rng)];
+            let pts = clip_polygon_box(&tri, &b);
+            let c = Aabb::from_points(pts.iter().copied());
+            let loose = Aabb::from_points(tri).intersection(&b);
+            let grown_loose = Aabb::new(loose.min - DVec3::splat(1e-12), loose.max + DVec3::splat(1e-12));
+            assert!(grown_loose.contains(&c), "{tri:?}: {c:?} outside {loose:?}");
+            assert_eq!(pts.is_empty(), !triangle_box(&tri, &b), "{tri:?}");
+            if !c.is_empty() && (loose.diagonal() - c.diagonal()).max_element() > 1e-3 {
+                tighter += 1;
+            }
+            for _ in 0..100 {
+                let (mut u, mut v): (f64, f64) = (rng.random(), rng.random());
+                if u + v > 1.0 {
+                    (u, v) = (1.0 - u, 1.0 - v);
+                }
+                let p = tri[0] + (tri[1] - tri[0]) * u + (tri[2] - tri[0]) * v;
+                if p.cmpge(DVec3::ZERO).all() && p.cmple(DVec3::ONE).all() {
+                    let grown = Aabb::new(c.min - DVec3::splat(1e-12), c.max + DVec3::splat(1e-12));
+                    assert!(grown.contains(&Aabb::new(p, p)), "{tri:?}: sample {p} outside {c:?}");
+                }
+            }
+        }
+        assert!(tighter > 100, "{tighter}");
     }
 }

@@ -24,6 +24,10 @@ pub const MODULES: &[(&str, &str)] = &[
         "accel/bvh.wgsl",
         include_str!("../../shaders/accel/bvh.wgsl"),
     ),
+    (
+        "accel/kdtree.wgsl",
+        include_str!("../../shaders/accel/kdtree.wgsl"),
+    ),
     ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
     ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
     ("disk.wgsl", include_str!("../../shaders/disk.wgsl")),

@@ -315,12 +315,25 @@ impl Geometry {
     }
 
     /// Bounds of the part of the shape inside `b` (empty if none), for the kd-tree's perfect
-    /// splits. Conservative: the shape's bounds clipped to `b`.
+    /// splits. Triangles and polygons are clipped to the box (Sutherland–Hodgman,
+    /// [`crate::geom::overlap::clip_polygon_box`]) and give the bounds of what is left; the
+    /// other shapes give their bounds clipped to `b`, which is conservative.
     pub fn clip_bounds(&self, b: &Aabb) -> Aabb {
+        use crate::geom::overlap::clip_polygon_box;
         if !self.overlaps(b) {
             return Aabb::EMPTY;
         }
-        self.bounds().intersection(b)
+        let clipped = match self {
+            Geometry::Triangle { p, .. } => clip_polygon_box(p, b),
+            Geometry::Polygon { points, .. } => clip_polygon_box(points, b),
+            _ => Vec::new(),
+        };
+        if clipped.is_empty() {
+            // Not flat, or a flat shape that only touches the box, where the overlap test and
+            // the clipper's rounding may disagree: the bounds are the safe answer.
+            return self.bounds().intersection(b);
+        }
+        Aabb::from_points(clipped).intersection(b)
     }
 
     /// A box that holds the whole shape; infinite for planes.

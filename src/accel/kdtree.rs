@@ -59,7 +59,6 @@ use super::{Accel, AccelBuffer, AccelKind, AccelStats, BuildParams, Input, PrimT
 use crate::geom::{Aabb, Ray};
 use bytemuck::{Pod, Zeroable};
 use glam::DVec3;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Deepest level a leaf may sit at (the root is level 0), whatever N: the WGSL traversal stack
 /// holds one entry per level (see [`KdTree::stack_size`]).
@@ -213,8 +212,8 @@ fn ev_type(e: Event) -> u32 {
     (e as u32) >> 30
 }
 
-fn ev_prim(e: Event) -> u32 {
-    e as u32 & 0x3fff_ffff
+fn ev_prim(e: Event) -> usize {
+    (e as u32 & 0x3fff_ffff) as usize
 }
 
 fn with_prim(e: Event, prim: u32) -> Event {
@@ -239,56 +238,53 @@ fn extent(b: &Aabb, node: &Aabb, axis: usize) -> (f32, f32) {
     (lo, hi)
 }
 
-/// Append the events of primitive `prim` with (clipped) bounds `b` inside `node`.
-fn push_events(events: &mut [Vec<Event>; 3], b: &Aabb, node: &Aabb, prim: u32) {
-    for (axis, list) in events.iter_mut().enumerate() {
-        let (lo, hi) = extent(b, node, axis);
-        if lo == hi {
-            list.push(event(lo, PLANAR, prim));
-        } else {
-            list.push(event(lo, START, prim));
-            list.push(event(hi, END, prim));
-        }
+/// Append the events on `axis` of primitive `prim` with (clipped) bounds `b` inside `node`.
+fn push_events(list: &mut Vec<Event>, b: &Aabb, node: &Aabb, axis: usize, prim: u32) {
+    let (lo, hi) = extent(b, node, axis);
+    if lo == hi {
+        list.push(event(lo, PLANAR, prim));
+    } else {
+        list.push(event(lo, START, prim));
+        list.push(event(hi, END, prim));
     }
 }
 
-fn merge(a: Vec<Event>, b: Vec<Event>) -> Vec<Event> {
-    if b.is_empty() {
-        return a;
+/// Merge the sorted `new` into the sorted tail `list[start..]`, in place from the back.
+fn merge_tail(list: &mut Vec<Event>, start: usize, new: &[Event]) {
+    if new.is_empty() {
+        return;
     }
-    let mut out = Vec::with_capacity(a.len() + b.len());
-    let (mut i, mut j) = (0, 0);
-    while i < a.len() && j < b.len() {
-        if a[i] <= b[j] {
-            out.push(a[i]);
-            i += 1;
+    let mut i = list.len();
+    let mut j = new.len();
+    list.resize(list.len() + new.len(), 0);
+    let mut k = list.len();
+    while j > 0 {
+        k -= 1;
+        if i > start && list[i - 1] > new[j - 1] {
+            list[k] = list[i - 1];
+            i -= 1;
         } else {
-            out.push(b[j]);
-            j += 1;
+            list[k] = new[j - 1];
+            j -= 1;
         }
     }
-    out.extend_from_slice(&a[i..]);
-    out.extend_from_slice(&b[j..]);
-    out
 }
 
 // ---- build -----------------------------------------------------------------------------------
 
-/// A node's primitives: input indices, and per axis their events naming them by position in
-/// `prims`.
+/// A node's primitives (input indices) and their events, which name them by position in
+/// `prims`: per axis a sorted run, `events[ends[a - 1] .. ends[a]]` (from 0 for axis 0).
 struct Node {
     prims: Vec<u32>,
-    events: [Vec<Event>; 3],
+    events: Vec<Event>,
+    ends: [usize; 3],
 }
 
-/// The tree the builder makes before flattening.
-enum Build {
-    Leaf(Vec<u32>),
-    Interior {
-        axis: u8,
-        split: f32,
-        children: Box<[Build; 2]>,
-    },
+impl Node {
+    fn axis(&self, a: usize) -> &[Event] {
+        let start = if a == 0 { 0 } else { self.ends[a - 1] };
+        &self.events[start..self.ends[a]]
+    }
 }
 
 /// The best plane found by the sweep.
@@ -304,17 +300,29 @@ struct Split {
     n_right: usize,
 }
 
-fn sah(p_left: f64, p_right: f64, n_left: usize, n_right: usize) -> f64 {
-    let lambda = if n_left == 0 || n_right == 0 {
-        EMPTY_FACTOR
-    } else {
-        1.0
-    };
-    lambda * (TRAVERSAL_COST + INTERSECTION_COST * (p_left * n_left as f64 + p_right * n_right as f64))
+/// The SAH's constants.
+#[derive(Clone, Copy, Debug)]
+struct Costs {
+    traversal: f64,
+    intersection: f64,
+    empty_factor: f64,
+}
+
+impl Costs {
+    fn sah(&self, p_left: f64, p_right: f64, n_left: usize, n_right: usize) -> f64 {
+        let lambda = if n_left == 0 || n_right == 0 {
+            self.empty_factor
+        } else {
+            1.0
+        };
+        lambda
+            * (self.traversal
+                + self.intersection * (p_left * n_left as f64 + p_right * n_right as f64))
+    }
 }
 
 /// W&H Algorithm 4 on one axis: the cheapest plane strictly inside the node.
-fn sweep(axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
+fn sweep(costs: &Costs, axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
     let d = bx.diagonal();
     let area = bx.surface_area();
     if !(area > 0.0) || !(d[axis] > 0.0) {
@@ -340,13 +348,12 @@ fn sweep(axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
             i += 1;
         }
         n_right -= planars + ends;
-        let pos = unkey(kk);
-        let p = pos as f64;
+        let p = unkey(kk) as f64;
         if p > lo && p < hi {
             let p_left = 2.0 * (cap + (p - lo) * ring) * inv_area;
             let p_right = 2.0 * (cap + (hi - p) * ring) * inv_area;
-            let left = sah(p_left, p_right, n_left + planars, n_right);
-            let right = sah(p_left, p_right, n_left, n_right + planars);
+            let left = costs.sah(p_left, p_right, n_left + planars, n_right);
+            let right = costs.sah(p_left, p_right, n_left, n_right + planars);
             let (cost, planar_left) = if left <= right { (left, true) } else { (right, false) };
             if best.is_none_or(|b| cost < b.cost) {
                 let (nl, nr) = if planar_left {
@@ -357,7 +364,7 @@ fn sweep(axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
                 best = Some(Split {
                     cost,
                     axis,
-                    pos,
+                    pos: unkey(kk),
                     planar_left,
                     n_left: nl,
                     n_right: nr,
@@ -369,16 +376,13 @@ fn sweep(axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
     best
 }
 
-fn find_split(bx: &Aabb, node: &Node) -> Option<Split> {
+fn find_split(costs: &Costs, bx: &Aabb, node: &Node) -> Option<Split> {
     let n = node.prims.len();
-    let ev = &node.events;
+    let sw = |a: usize| sweep(costs, a, bx, n, node.axis(a));
     let (a, (b, c)) = if n >= PARALLEL_AXES {
-        rayon::join(
-            || sweep(0, bx, n, &ev[0]),
-            || rayon::join(|| sweep(1, bx, n, &ev[1]), || sweep(2, bx, n, &ev[2])),
-        )
+        rayon::join(|| sw(0), || rayon::join(|| sw(1), || sw(2)))
     } else {
-        (sweep(0, bx, n, &ev[0]), (sweep(1, bx, n, &ev[1]), sweep(2, bx, n, &ev[2])))
+        (sw(0), (sw(1), sw(2)))
     };
     // Lowest cost; on a tie the lower axis.
     [a, b, c]
@@ -390,10 +394,6 @@ fn find_split(bx: &Aabb, node: &Node) -> Option<Split> {
         })
 }
 
-const BOTH: u8 = 0;
-const LEFT_ONLY: u8 = 1;
-const RIGHT_ONLY: u8 = 2;
-
 /// The two child boxes of a split.
 fn child_boxes(bx: &Aabb, axis: usize, pos: f32) -> (Aabb, Aabb) {
     let mut left = *bx;
@@ -403,23 +403,53 @@ fn child_boxes(bx: &Aabb, axis: usize, pos: f32) -> (Aabb, Aabb) {
     (left, right)
 }
 
-/// W&H Algorithm 5 and the event split: the children's primitives and sorted events.
+// Per-primitive flags of a split: in the left child, in the right child, straddling (its
+// events are remade from its clipped bounds rather than passed down).
+const IN_LEFT: u8 = 1;
+const IN_RIGHT: u8 = 2;
+const STRADDLES: u8 = 4;
+
+/// Work arrays of [`split_node`], kept per thread so that the millions of small nodes of a big
+/// build do not each allocate them.
+#[derive(Default)]
+struct Scratch {
+    flags: Vec<u8>,
+    map: Vec<[u32; 2]>,
+    straddlers: Vec<u32>,
+    clipped: Vec<(Aabb, Aabb)>,
+    new: [Vec<Event>; 2],
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// W&H Algorithm 5 and the event split: the children's primitives and sorted events. Large
+/// nodes clip their straddlers in parallel (and use their own work arrays, since a thread
+/// waiting in rayon may run another node's split meanwhile).
 fn split_node(input: &Input, node: Node, bx: &Aabb, s: &Split) -> (Node, Node) {
+    if node.prims.len() >= PARALLEL_THRESHOLD {
+        return split_with(input, node, bx, s, &mut Scratch::default(), true);
+    }
+    SCRATCH.with(|cell| split_with(input, node, bx, s, &mut cell.borrow_mut(), false))
+}
+
+fn split_with(input: &Input, node: Node, bx: &Aabb, s: &Split, w: &mut Scratch, parallel: bool) -> (Node, Node) {
     let n = node.prims.len();
     let split_key = key(s.pos);
-    let mut class = vec![BOTH; n];
-    for &e in &node.events[s.axis] {
-        let p = ev_prim(e) as usize;
-        let k = ev_key(e);
-        let pos = unkey(k);
+    let flags = &mut w.flags;
+    flags.clear();
+    flags.resize(n, IN_LEFT | IN_RIGHT | STRADDLES);
+    for &e in node.axis(s.axis) {
+        let (p, k) = (ev_prim(e), ev_key(e));
         match ev_type(e) {
-            END if pos <= s.pos => class[p] = LEFT_ONLY,
-            START if pos >= s.pos => class[p] = RIGHT_ONLY,
+            END if k <= split_key => flags[p] = IN_LEFT,
+            START if k >= split_key => flags[p] = IN_RIGHT,
             PLANAR => {
-                if k < split_key || (k == split_key && s.planar_left) {
-                    class[p] = LEFT_ONLY;
+                flags[p] = if k < split_key || (k == split_key && s.planar_left) {
+                    IN_LEFT
                 } else {
-                    class[p] = RIGHT_ONLY;
+                    IN_RIGHT
                 }
             }
             _ => {}
@@ -427,93 +457,88 @@ fn split_node(input: &Input, node: Node, bx: &Aabb, s: &Split) -> (Node, Node) {
     }
     let (lbox, rbox) = child_boxes(bx, s.axis, s.pos);
 
-    // Perfect splits: the straddlers clipped to each child. A straddler whose clipped part in a
-    // child is empty (its bounds cross the plane, its shape does not) stays out of that child.
-    let straddlers: Vec<u32> = (0..n as u32).filter(|&p| class[p as usize] == BOTH).collect();
+    // Perfect splits: the straddlers clipped to each child. One whose clipped part in a child is
+    // empty (its bounds cross the plane, its shape does not) stays out of that child.
+    w.straddlers.clear();
+    w.straddlers.extend((0..n as u32).filter(|&p| flags[p as usize] & STRADDLES != 0));
     let clip_both = |&p: &u32| {
         let prim = node.prims[p as usize] as usize;
         ((input.clip)(prim, &lbox), (input.clip)(prim, &rbox))
     };
-    let clipped: Vec<(Aabb, Aabb)> = if straddlers.len() >= PARALLEL_THRESHOLD {
+    w.clipped.clear();
+    if parallel && w.straddlers.len() >= PARALLEL_THRESHOLD {
         use rayon::prelude::*;
-        straddlers.par_iter().map(clip_both).collect()
+        w.straddlers.par_iter().map(clip_both).collect_into_vec(&mut w.clipped);
     } else {
-        straddlers.iter().map(clip_both).collect()
-    };
-    let mut in_left = vec![false; n];
-    let mut in_right = vec![false; n];
-    for (p, c) in class.iter().enumerate() {
-        in_left[p] = *c == LEFT_ONLY;
-        in_right[p] = *c == RIGHT_ONLY;
+        w.clipped.extend(w.straddlers.iter().map(clip_both));
     }
-    for (&p, (l, r)) in straddlers.iter().zip(&clipped) {
-        in_left[p as usize] = !l.is_empty();
-        in_right[p as usize] = !r.is_empty();
+    for (&p, (l, r)) in w.straddlers.iter().zip(&w.clipped) {
+        flags[p as usize] = STRADDLES | if l.is_empty() { 0 } else { IN_LEFT } | if r.is_empty() { 0 } else { IN_RIGHT };
     }
 
     // Child-local indices, assigned in parent order so that remapping keeps events sorted.
-    let mut lmap = vec![u32::MAX; n];
-    let mut rmap = vec![u32::MAX; n];
-    let mut lprims = Vec::new();
-    let mut rprims = Vec::new();
+    let map = &mut w.map;
+    map.clear();
+    map.resize(n, [0; 2]);
+    let mut lprims = Vec::with_capacity(s.n_left);
+    let mut rprims = Vec::with_capacity(s.n_right);
     for p in 0..n {
-        if in_left[p] {
-            lmap[p] = lprims.len() as u32;
+        if flags[p] & IN_LEFT != 0 {
+            map[p][0] = lprims.len() as u32;
             lprims.push(node.prims[p]);
         }
-        if in_right[p] {
-            rmap[p] = rprims.len() as u32;
+        if flags[p] & IN_RIGHT != 0 {
+            map[p][1] = rprims.len() as u32;
             rprims.push(node.prims[p]);
         }
     }
 
-    // New events of the straddlers, per child, sorted.
-    let mut lnew: [Vec<Event>; 3] = Default::default();
-    let mut rnew: [Vec<Event>; 3] = Default::default();
-    for (&p, (l, r)) in straddlers.iter().zip(&clipped) {
-        if !l.is_empty() {
-            push_events(&mut lnew, l, &lbox, lmap[p as usize]);
-        }
-        if !r.is_empty() {
-            push_events(&mut rnew, r, &rbox, rmap[p as usize]);
-        }
-    }
-
-    // One-sided events go to their child in order; the straddlers' old ones are dropped.
-    let [e0, e1, e2] = node.events;
-    let [l0, l1, l2] = lnew;
-    let [r0, r1, r2] = rnew;
-    let split_axis = |events: Vec<Event>, mut lnew: Vec<Event>, mut rnew: Vec<Event>| {
-        let mut left = Vec::with_capacity(events.len() / 2 + lnew.len());
-        let mut right = Vec::with_capacity(events.len() / 2 + rnew.len());
-        for e in events {
-            let p = ev_prim(e) as usize;
-            match class[p] {
-                LEFT_ONLY => left.push(with_prim(e, lmap[p])),
-                RIGHT_ONLY => right.push(with_prim(e, rmap[p])),
+    // Per axis: the one-sided primitives' events go to their child in order (the straddlers'
+    // old ones are dropped), then the straddlers' new events, sorted, are merged in.
+    let per_prim = node.events.len() as f64 / n.max(1) as f64;
+    let mut levents = Vec::with_capacity((per_prim * lprims.len() as f64) as usize + 8);
+    let mut revents = Vec::with_capacity((per_prim * rprims.len() as f64) as usize + 8);
+    let mut lends = [0; 3];
+    let mut rends = [0; 3];
+    for axis in 0..3 {
+        let (lstart, rstart) = (levents.len(), revents.len());
+        for &e in node.axis(axis) {
+            let p = ev_prim(e);
+            match flags[p] {
+                IN_LEFT => levents.push(with_prim(e, map[p][0])),
+                IN_RIGHT => revents.push(with_prim(e, map[p][1])),
                 _ => {}
+            }
+        }
+        let [lnew, rnew] = &mut w.new;
+        lnew.clear();
+        rnew.clear();
+        for (&p, (l, r)) in w.straddlers.iter().zip(&w.clipped) {
+            let m = map[p as usize];
+            if !l.is_empty() {
+                push_events(lnew, l, &lbox, axis, m[0]);
+            }
+            if !r.is_empty() {
+                push_events(rnew, r, &rbox, axis, m[1]);
             }
         }
         lnew.sort_unstable();
         rnew.sort_unstable();
-        (merge(left, lnew), merge(right, rnew))
-    };
-    let ((a, b), ((c, d), (e, f))) = if n >= PARALLEL_AXES {
-        rayon::join(
-            || split_axis(e0, l0, r0),
-            || rayon::join(|| split_axis(e1, l1, r1), || split_axis(e2, l2, r2)),
-        )
-    } else {
-        (split_axis(e0, l0, r0), (split_axis(e1, l1, r1), split_axis(e2, l2, r2)))
-    };
+        merge_tail(&mut levents, lstart, lnew);
+        merge_tail(&mut revents, rstart, rnew);
+        lends[axis] = levents.len();
+        rends[axis] = revents.len();
+    }
     (
         Node {
             prims: lprims,
-            events: [a, c, e],
+            events: levents,
+            ends: lends,
         },
         Node {
             prims: rprims,
-            events: [b, d, f],
+            events: revents,
+            ends: rends,
         },
     )
 }
@@ -521,56 +546,115 @@ fn split_node(input: &Input, node: Node, bx: &Aabb, s: &Split) -> (Node, Node) {
 struct Ctx<'a, 'b> {
     input: &'a Input<'b>,
     max_depth: usize,
-    depth_capped: AtomicUsize,
-    refs_capped: AtomicUsize,
+    costs: Costs,
 }
 
-/// Build the subtree of `node` in box `bx`; `budget` is how many references above one per
-/// primitive of this subtree it may still add. Returns the subtree and the budget left.
-fn build_rec(ctx: &Ctx, node: Node, bx: Aabb, depth: usize, budget: usize) -> (Build, usize) {
+/// The flat tree as it is written, with the figures gathered on the way.
+#[derive(Default)]
+struct Out {
+    nodes: Vec<KdNode>,
+    refs: Vec<u32>,
+    leaves: usize,
+    empty_leaves: usize,
+    depth: usize,
+    max_leaf_size: usize,
+    /// Σ area over nodes and Σ area × count over leaves (the expected-work model).
+    area_steps: f64,
+    area_tests: f64,
+    depth_capped: usize,
+    refs_capped: usize,
+}
+
+impl Out {
+    fn leaf(&mut self, index: usize, prims: &[u32], area: f64, depth: usize) {
+        self.leaves += 1;
+        self.empty_leaves += prims.is_empty() as usize;
+        self.depth = self.depth.max(depth);
+        self.max_leaf_size = self.max_leaf_size.max(prims.len());
+        self.area_tests += area * prims.len() as f64;
+        self.nodes[index] = KdNode::leaf(self.refs.len() as u32, prims.len() as u32);
+        self.refs.extend_from_slice(prims);
+    }
+
+    /// Append a subtree built on its own, moving its indices past what is here.
+    fn append(&mut self, o: Out) {
+        let (node_off, ref_off) = (self.nodes.len() as u32, self.refs.len() as u32);
+        self.nodes.extend(o.nodes.into_iter().map(|mut nd| {
+            if nd.is_leaf() {
+                nd.split_or_first += ref_off;
+            } else {
+                nd.info += node_off << 2;
+            }
+            nd
+        }));
+        self.refs.extend_from_slice(&o.refs);
+        self.leaves += o.leaves;
+        self.empty_leaves += o.empty_leaves;
+        self.depth = self.depth.max(o.depth);
+        self.max_leaf_size = self.max_leaf_size.max(o.max_leaf_size);
+        self.area_steps += o.area_steps;
+        self.area_tests += o.area_tests;
+        self.depth_capped += o.depth_capped;
+        self.refs_capped += o.refs_capped;
+    }
+}
+
+/// Build the subtree of `node` in box `bx` into `out`, depth first (the lower child right
+/// after its parent); `budget` is how many references above one per primitive of this subtree
+/// it may still add. Returns the budget left.
+fn build_rec(ctx: &Ctx, node: Node, bx: Aabb, depth: usize, budget: usize, out: &mut Out) -> usize {
+    let index = out.nodes.len();
+    out.nodes.push(KdNode::zeroed());
+    let area = bx.surface_area();
+    out.area_steps += area;
     let n = node.prims.len();
     if n == 0 {
-        return (Build::Leaf(Vec::new()), budget);
+        out.leaf(index, &[], area, depth);
+        return budget;
     }
-    let split = match find_split(&bx, &node) {
-        Some(s) if s.cost < INTERSECTION_COST * n as f64 => s,
-        _ => return (Build::Leaf(node.prims), budget),
+    let split = match find_split(&ctx.costs, &bx, &node) {
+        Some(s) if s.cost < ctx.costs.intersection * n as f64 => s,
+        _ => {
+            out.leaf(index, &node.prims, area, depth);
+            return budget;
+        }
     };
     if depth >= ctx.max_depth {
-        ctx.depth_capped.fetch_add(1, Ordering::Relaxed);
-        return (Build::Leaf(node.prims), budget);
+        out.depth_capped += 1;
+        out.leaf(index, &node.prims, area, depth);
+        return budget;
     }
     let extra = (split.n_left + split.n_right).saturating_sub(n);
     if extra > budget {
-        ctx.refs_capped.fetch_add(1, Ordering::Relaxed);
-        return (Build::Leaf(node.prims), budget);
+        out.refs_capped += 1;
+        out.leaf(index, &node.prims, area, depth);
+        return budget;
     }
     let (left, right) = split_node(ctx.input, node, &bx, &split);
     let used = (left.prims.len() + right.prims.len()).saturating_sub(n);
     let budget = budget - used.min(budget);
     let (lbox, rbox) = child_boxes(&bx, split.axis, split.pos);
-    let ((a, b), left_over) = if n >= PARALLEL_THRESHOLD {
+    let (upper, left_over) = if n >= PARALLEL_THRESHOLD {
         let (nl, nr) = (left.prims.len(), right.prims.len());
-        let lb = ((budget as f64) * nl as f64 / (nl + nr).max(1) as f64) as usize;
-        let lb = lb.min(budget);
-        let ((a, la), (b, lr)) = rayon::join(
-            || build_rec(ctx, left, lbox, depth + 1, lb),
-            || build_rec(ctx, right, rbox, depth + 1, budget - lb),
+        let lb = (((budget as f64) * nl as f64 / (nl + nr).max(1) as f64) as usize).min(budget);
+        let mut upper_out = Out::default();
+        let (la, lr) = rayon::join(
+            || build_rec(ctx, left, lbox, depth + 1, lb, out),
+            || build_rec(ctx, right, rbox, depth + 1, budget - lb, &mut upper_out),
         );
-        ((a, b), la + lr)
+        let upper = out.nodes.len();
+        out.append(upper_out);
+        (upper, la + lr)
     } else {
-        let (a, rest) = build_rec(ctx, left, lbox, depth + 1, budget);
-        let (b, rest) = build_rec(ctx, right, rbox, depth + 1, rest);
-        ((a, b), rest)
+        let rest = build_rec(ctx, left, lbox, depth + 1, budget, out);
+        let upper = out.nodes.len();
+        (upper, build_rec(ctx, right, rbox, depth + 1, rest, out))
     };
-    (
-        Build::Interior {
-            axis: split.axis as u8,
-            split: split.pos,
-            children: Box::new([a, b]),
-        },
-        left_over,
-    )
+    out.nodes[index] = KdNode {
+        split_or_first: split.pos.to_bits(),
+        info: (upper as u32) << 2 | split.axis as u32,
+    };
+    left_over
 }
 
 /// pbrt's depth limit, 8 + 1.3 · log2 N rounded, within [`MAX_DEPTH`].
@@ -584,57 +668,12 @@ fn finite_f32(b: &Aabb) -> bool {
     (0..3).all(|a| ok(b.min[a]) && ok(b.max[a]))
 }
 
-struct Flat {
-    nodes: Vec<KdNode>,
-    refs: Vec<u32>,
-    stats: AccelStats,
-    /// Σ area over nodes and Σ area × count over leaves.
-    steps: f64,
-    tests: f64,
-}
-
-fn flatten(b: Build, bx: &Aabb, depth: usize, out: &mut Flat) {
-    let index = out.nodes.len();
-    out.nodes.push(KdNode::zeroed());
-    let area = bx.surface_area();
-    out.steps += area;
-    match b {
-        Build::Leaf(prims) => {
-            let s = &mut out.stats;
-            s.leaves += 1;
-            s.empty_leaves += prims.is_empty() as usize;
-            s.depth = s.depth.max(depth);
-            s.max_leaf_size = s.max_leaf_size.max(prims.len());
-            s.refs += prims.len();
-            out.tests += area * prims.len() as f64;
-            out.nodes[index] = KdNode::leaf(out.refs.len() as u32, prims.len() as u32);
-            out.refs.extend_from_slice(&prims);
-        }
-        Build::Interior {
-            axis,
-            split,
-            children,
-        } => {
-            let (lbox, rbox) = child_boxes(bx, axis as usize, split);
-            let [a, c] = *children;
-            flatten(a, &lbox, depth + 1, out);
-            let upper = out.nodes.len() as u32;
-            flatten(c, &rbox, depth + 1, out);
-            out.nodes[index] = KdNode {
-                split_or_first: split.to_bits(),
-                info: upper << 2 | axis as u32,
-            };
-        }
-    }
-}
-
 impl KdTree {
     /// Build over `input` with `params.max_refs_per_prim` as the reference cap.
     pub fn build(input: &Input, params: &BuildParams) -> KdTree {
         let n = input.bounds.len();
         let order: Vec<u32> = (0..n as u32).collect();
         let max_refs = (params.max_refs_per_prim.max(0.0) * n as f64).min(usize::MAX as f64) as usize;
-        let max_depth = max_depth(n);
 
         // Primitives whose bounds hold no point (or are not numbers) can be hit nowhere.
         let usable = |b: &Aabb| !b.is_empty() && b.min.is_finite() && b.max.is_finite();
@@ -653,11 +692,14 @@ impl KdTree {
             )
         };
 
+        // TEMP experiment hook
+        let envf = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+        let costs = Costs { traversal: envf("KD_KT", TRAVERSAL_COST), intersection: envf("KD_KI", INTERSECTION_COST), empty_factor: envf("KD_F", EMPTY_FACTOR) };
+        let max_depth = ((envf("KD_D0", 8.0) + 1.3 * (n.max(1) as f64).log2()).round() as usize).min(MAX_DEPTH);
         let ctx = Ctx {
             input,
             max_depth,
-            depth_capped: AtomicUsize::new(0),
-            refs_capped: AtomicUsize::new(0),
+            costs,
         };
         let prims: Vec<u32> = (0..n as u32).filter(|&p| usable(&input.bounds[p as usize])).collect();
         // A scene beyond what the event words or f32 planes hold is one leaf: slow and correct.
@@ -668,62 +710,65 @@ impl KdTree {
         } else {
             None
         };
-        let root = if prims.is_empty() || unsplit.is_some() {
-            Build::Leaf(prims)
+        let mut out = Out::default();
+        if prims.is_empty() || unsplit.is_some() {
+            out.nodes.push(KdNode::zeroed());
+            out.area_steps = bounds.surface_area();
+            out.leaf(0, &prims, bounds.surface_area(), 0);
         } else {
-            let mut events: [Vec<Event>; 3] = Default::default();
-            for list in events.iter_mut() {
-                list.reserve(2 * prims.len());
-            }
-            for (local, &p) in prims.iter().enumerate() {
-                push_events(&mut events, &input.bounds[p as usize], &bounds, local as u32);
+            let mut events = Vec::with_capacity(6 * prims.len());
+            let mut ends = [0; 3];
+            for (axis, end) in ends.iter_mut().enumerate() {
+                for (local, &p) in prims.iter().enumerate() {
+                    push_events(&mut events, &input.bounds[p as usize], &bounds, axis, local as u32);
+                }
+                *end = events.len();
             }
             {
                 use rayon::prelude::*;
-                events.par_iter_mut().for_each(|e| e.par_sort_unstable());
+                let (a, rest) = events.split_at_mut(ends[0]);
+                let (b, c) = rest.split_at_mut(ends[1] - ends[0]);
+                rayon::join(|| a.par_sort_unstable(), || rayon::join(|| b.par_sort_unstable(), || c.par_sort_unstable()));
             }
             let budget = max_refs.saturating_sub(prims.len());
-            build_rec(&ctx, Node { prims, events }, bounds, 0, budget).0
-        };
+            build_rec(&ctx, Node { prims, events, ends }, bounds, 0, budget, &mut out);
+        }
 
-        let mut flat = Flat {
-            nodes: Vec::new(),
-            refs: Vec::new(),
-            stats: AccelStats::default(),
-            steps: 0.0,
-            tests: 0.0,
+        let mut stats = AccelStats {
+            nodes: out.nodes.len(),
+            leaves: out.leaves,
+            empty_leaves: out.empty_leaves,
+            depth: out.depth,
+            max_leaf_size: out.max_leaf_size,
+            refs: out.refs.len(),
+            ..Default::default()
         };
-        flatten(root, &bounds, 0, &mut flat);
-        let depth_capped = ctx.depth_capped.into_inner();
-        let refs_capped = ctx.refs_capped.into_inner();
-        let mut stats = flat.stats;
-        stats.nodes = flat.nodes.len();
         stats.refs_per_prim = if n == 0 { 0.0 } else { stats.refs as f64 / n as f64 };
         let root_area = bounds.surface_area();
         if root_area > 0.0 {
-            stats.expected_steps = flat.steps / root_area;
-            stats.expected_tests = flat.tests / root_area;
+            stats.expected_steps = out.area_steps / root_area;
+            stats.expected_tests = out.area_tests / root_area;
         } else {
             stats.expected_steps = stats.nodes as f64;
             stats.expected_tests = stats.refs as f64;
         }
-        stats.capped = refs_capped > 0 || unsplit.is_some();
-        let mut refs = flat.refs;
+        stats.capped = out.refs_capped > 0 || unsplit.is_some();
+        let mut refs = out.refs;
         if refs.is_empty() {
             refs.push(0);
         }
-        stats.gpu_bytes = std::mem::size_of_val(flat.nodes.as_slice())
+        stats.gpu_bytes = std::mem::size_of_val(out.nodes.as_slice())
             + std::mem::size_of_val(refs.as_slice())
             + std::mem::size_of::<KdHeader>();
         assert!(stats.depth <= MAX_DEPTH, "kd-tree depth {} beyond {MAX_DEPTH}", stats.depth);
         KdTree {
-            nodes: flat.nodes,
+            nodes: out.nodes,
             refs,
             bounds,
             order,
             stats,
-            depth_capped,
-            refs_capped,
+            depth_capped: out.depth_capped,
+            refs_capped: out.refs_capped,
             max_depth,
             max_refs,
             unsplit,
@@ -762,7 +807,7 @@ impl KdTree {
 
     /// The f64 walk both queries share, step for step the WGSL `kd_walk`; with `any_hit` it
     /// stops at the first hit.
-    fn walk(&self, ray: &Ray, t_max: f64, test: &mut PrimTest, any_hit: bool) -> Option<(f64, u32)> {
+    fn walk(&self, ray: &Ray, t_max: f64, test: &mut PrimTest, any_hit: bool, steps: &mut usize) -> Option<(f64, u32)> {
         let (mut t_min, mut t_far) = self.root_interval(ray, t_max)?;
         let mut hit_t = t_max;
         let mut best = None;
@@ -773,6 +818,7 @@ impl KdTree {
         let mut index = 0usize;
         loop {
             let node = self.nodes[index];
+            *steps += 1;
             if !node.is_leaf() {
                 let axis = node.axis();
                 let split = node.split() as f64;
@@ -884,11 +930,11 @@ impl Accel for KdTree {
     }
 
     fn closest(&self, ray: &Ray, t_max: f64, test: &mut PrimTest) -> Option<(f64, u32)> {
-        self.walk(ray, t_max, test, false)
+        self.walk(ray, t_max, test, false, &mut 0)
     }
 
     fn occluded(&self, ray: &Ray, t_max: f64, test: &mut PrimTest) -> bool {
-        self.walk(ray, t_max, test, true).is_some()
+        self.walk(ray, t_max, test, true, &mut 0).is_some()
     }
 
     fn leaves(&self) -> Vec<(Aabb, Vec<u32>)> {
@@ -1357,6 +1403,44 @@ mod tests {
             }
         }
         assert!(hits > 200, "{hits}");
+        // Measured work of the f64 walks (closest hit, early termination included), over the
+        // bounded primitives as SceneAccel builds them.
+        let ids = &kd.prims;
+        let geo = |slot: usize| &scene.shapes[ids[slot] as usize].geometry;
+        let mut bounds: Vec<Aabb> = Vec::new();
+        for (slot, _) in ids.iter().enumerate() {
+            let b = geo(slot).bounds();
+            let flat = matches!(geo(slot).kind(), crate::scene::Kind::Triangle | crate::scene::Kind::ConvexPolygon | crate::scene::Kind::Polygon);
+            bounds.push(if flat { b } else { crate::accel::pad(b) });
+        }
+        let overlaps = |i: usize, b: &Aabb| geo(i).overlaps(&crate::accel::pad(*b));
+        let nopad = std::env::var("KD_NOPAD").is_ok();
+        let clip = |i: usize, b: &Aabb| if nopad { geo(i).clip_bounds(b).intersection(b) } else { crate::accel::pad(geo(i).clip_bounds(b)).intersection(b) };
+        let input = Input { bounds: &bounds, overlaps: &overlaps, clip: &clip };
+        let tree = KdTree::build(&input, &params);
+        let (mut steps, mut tests, mut btests) = (0usize, 0usize, 0usize);
+        let rays = scene_rays(&kd.bounds, 2000, 14);
+        for ray in &rays {
+            let methods = crate::reference::REFERENCE_METHODS;
+            let mut test = |slot: u32, t: f64| {
+                tests += 1;
+                geo(slot as usize).intersect(ray, methods).filter(|&x| x < t)
+            };
+            tree.walk(ray, f64::INFINITY, &mut test, false, &mut steps);
+            let mut btest = |slot: u32, t: f64| {
+                btests += 1;
+                let g = &scene.shapes[bvh.prims[slot as usize] as usize].geometry;
+                g.intersect(ray, methods).filter(|&x| x < t)
+            };
+            bvh.accel.closest(ray, f64::INFINITY, &mut btest);
+        }
+        println!("  depth-capped leaves {} of {}; own input: {:?}", tree.depth_capped, tree.stats.leaves, tree.stats);
+        println!(
+            "  measured per ray (f64 walk, closest): {:.1} nodes, {:.1} tests (BVH {:.1} tests)",
+            steps as f64 / rays.len() as f64,
+            tests as f64 / rays.len() as f64,
+            btests as f64 / rays.len() as f64
+        );
         (kd, scene)
     }
 

@@ -135,43 +135,85 @@ pub fn plane_box(normal: DVec3, offset: f64, b: &Aabb) -> bool {
 /// box either way (up to rounding in the crossings; callers pad).
 pub fn clip_polygon_box(points: &[DVec3], b: &Aabb) -> Vec<DVec3> {
     let mut poly = points.to_vec();
+    let mut next = Vec::with_capacity(poly.len() + 6);
     if b.is_empty() {
         poly.clear();
         return poly;
     }
-    let mut next = Vec::with_capacity(poly.len() + 6);
     for axis in 0..3 {
         for (bound, upper) in [(b.min[axis], false), (b.max[axis], true)] {
-            if poly.is_empty() {
-                return poly;
-            }
-            let inside = |p: &DVec3| {
-                if upper {
-                    p[axis] <= bound
-                } else {
-                    p[axis] >= bound
-                }
-            };
             next.clear();
-            let mut prev = poly[poly.len() - 1];
-            for &cur in &poly {
-                let (ci, pi) = (inside(&cur), inside(&prev));
-                if ci != pi {
-                    let t = (bound - prev[axis]) / (cur[axis] - prev[axis]);
-                    let mut x = prev + (cur - prev) * t;
-                    // On the plane exactly, whatever the rounding of t.
-                    x[axis] = bound;
-                    next.push(x);
-                }
-                if ci {
-                    next.push(cur);
-                }
-                prev = cur;
-            }
+            clip_pass(&poly, axis, bound, upper, |p| next.push(p));
             std::mem::swap(&mut poly, &mut next);
         }
     }
     poly
+}
+
+/// The bounds of [`clip_polygon_box`]'s result (empty where it is), without allocating for
+/// polygons of up to 10 corners (triangles, in the kd-tree's build, call this millions of times).
+pub fn clip_polygon_bounds(points: &[DVec3], b: &Aabb) -> Aabb {
+    // Each pass adds at most one corner: a polygon of k corners never exceeds k + 6.
+    const CAP: usize = 16;
+    if points.len() > CAP - 6 {
+        return Aabb::from_points(clip_polygon_box(points, b));
+    }
+    if b.is_empty() {
+        return Aabb::EMPTY;
+    }
+    let mut bufs = [[DVec3::ZERO; CAP]; 2];
+    let mut len = points.len();
+    bufs[0][..len].copy_from_slice(points);
+    let mut cur = 0;
+    for axis in 0..3 {
+        for (bound, upper) in [(b.min[axis], false), (b.max[axis], true)] {
+            let (src, dst) = if cur == 0 {
+                let (x, y) = bufs.split_at_mut(1);
+                (&x[0], &mut y[0])
+            } else {
+                let (x, y) = bufs.split_at_mut(1);
+                (&y[0], &mut x[0])
+            };
+            let mut n = 0;
+            clip_pass(&src[..len], axis, bound, upper, |p| {
+                dst[n] = p;
+                n += 1;
+            });
+            len = n;
+            cur ^= 1;
+        }
+    }
+    Aabb::from_points(bufs[cur][..len].iter().copied())
+}
+
+/// One Sutherland–Hodgman pass: the corners of `poly` on the inner side of the plane
+/// `p[axis] = bound` (below it where `upper`), with the crossings of the edges that cross it.
+fn clip_pass(poly: &[DVec3], axis: usize, bound: f64, upper: bool, mut emit: impl FnMut(DVec3)) {
+    let Some(&last) = poly.last() else {
+        return;
+    };
+    let inside = |p: &DVec3| {
+        if upper {
+            p[axis] <= bound
+        } else {
+            p[axis] >= bound
+        }
+    };
+    let mut prev = last;
+    for &cur in poly {
+        let (ci, pi) = (inside(&cur), inside(&prev));
+        if ci != pi {
+            let t = (bound - prev[axis]) / (cur[axis] - prev[axis]);
+            let mut x = prev + (cur - prev) * t;
+            // On the plane exactly, whatever the rounding of t.
+            x[axis] = bound;
+            emit(x);
+        }
+        if ci {
+            emit(cur);
+        }
+        prev = cur;
+    }
 }
 
 #[cfg(test)]
@@ -262,6 +304,7 @@ mod tests {
         let t = [DVec3::new(-1.0, 0.5, 0.5), DVec3::new(2.0, 0.5, -1.0), DVec3::new(2.0, 0.5, 2.0)];
         let c = Aabb::from_points(clip_polygon_box(&t, &b));
         assert_eq!(c, Aabb::new(DVec3::new(0.0, 0.5, 0.0), DVec3::new(1.0, 0.5, 1.0)));
+        assert_eq!(clip_polygon_bounds(&t, &b), c);
         // x + y ≤ 3 meets the box [1.5, 3]² × [−1, 1] in one corner point, where the triangle's
         // bounds clipped to the box would keep the whole box's xy extent.
         let t = [DVec3::ZERO, DVec3::new(3.0, 0.0, 0.0), DVec3::new(0.0, 3.0, 0.0)];
@@ -281,6 +324,7 @@ mod tests {
             let tri = [r(&mut rng), r(&mut rng), r(&mut rng)];
             let pts = clip_polygon_box(&tri, &b);
             let c = Aabb::from_points(pts.iter().copied());
+            assert_eq!(clip_polygon_bounds(&tri, &b), c);
             let loose = Aabb::from_points(tri).intersection(&b);
             let grown_loose = Aabb::new(loose.min - DVec3::splat(1e-12), loose.max + DVec3::splat(1e-12));
             assert!(grown_loose.contains(&c), "{tri:?}: {c:?} outside {loose:?}");

@@ -316,24 +316,24 @@ impl Geometry {
 
     /// Bounds of the part of the shape inside `b` (empty if none), for the kd-tree's perfect
     /// splits. Triangles and polygons are clipped to the box (Sutherland–Hodgman,
-    /// [`crate::geom::overlap::clip_polygon_box`]) and give the bounds of what is left; the
-    /// other shapes give their bounds clipped to `b`, which is conservative.
+    /// [`crate::geom::overlap::clip_polygon_bounds`]) and give the bounds of what is left; the
+    /// other shapes give their bounds clipped to `b` where they overlap it, which is conservative.
     pub fn clip_bounds(&self, b: &Aabb) -> Aabb {
-        use crate::geom::overlap::clip_polygon_box;
+        use crate::geom::overlap::clip_polygon_bounds;
+        let clipped = match self {
+            Geometry::Triangle { p, .. } => clip_polygon_bounds(p, b),
+            Geometry::Polygon { points, .. } => clip_polygon_bounds(points, b),
+            _ => Aabb::EMPTY,
+        };
+        if !clipped.is_empty() {
+            return clipped.intersection(b);
+        }
+        // Not flat, or a flat shape the clipper finds outside, where a touching shape may still
+        // pass the overlap test through rounding: the bounds are the safe answer.
         if !self.overlaps(b) {
             return Aabb::EMPTY;
         }
-        let clipped = match self {
-            Geometry::Triangle { p, .. } => clip_polygon_box(p, b),
-            Geometry::Polygon { points, .. } => clip_polygon_box(points, b),
-            _ => Vec::new(),
-        };
-        if clipped.is_empty() {
-            // Not flat, or a flat shape that only touches the box, where the overlap test and
-            // the clipper's rounding may disagree: the bounds are the safe answer.
-            return self.bounds().intersection(b);
-        }
-        Aabb::from_points(clipped).intersection(b)
+        self.bounds().intersection(b)
     }
 
     /// A box that holds the whole shape; infinite for planes.

@@ -191,46 +191,56 @@ const PLANAR: u32 = 1;
 const START: u32 = 2;
 
 /// f32 → u32 preserving order (−0 is made +0 first, so equal positions have equal keys).
+#[inline(always)]
 fn key(pos: f32) -> u32 {
     let b = (pos + 0.0).to_bits();
     if b >> 31 == 1 { !b } else { b | 0x8000_0000 }
 }
 
+#[inline(always)]
 fn unkey(k: u32) -> f32 {
     f32::from_bits(if k >> 31 == 1 { k & 0x7fff_ffff } else { !k })
 }
 
+#[inline(always)]
 fn event(pos: f32, ty: u32, prim: u32) -> Event {
     (key(pos) as u64) << 32 | (ty << 30 | prim) as u64
 }
 
+#[inline(always)]
 fn ev_key(e: Event) -> u32 {
     (e >> 32) as u32
 }
 
+#[inline(always)]
 fn ev_type(e: Event) -> u32 {
     (e as u32) >> 30
 }
 
+#[inline(always)]
 fn ev_prim(e: Event) -> usize {
     (e as u32 & 0x3fff_ffff) as usize
 }
 
+#[inline(always)]
 fn with_prim(e: Event, prim: u32) -> Event {
     (e & !0x3fff_ffff) | prim as u64
 }
 
+#[inline(always)]
 fn down(x: f64) -> f32 {
     let f = x as f32;
     if (f as f64) > x { f.next_down() } else { f }
 }
 
+#[inline(always)]
 fn up(x: f64) -> f32 {
     let f = x as f32;
     if (f as f64) < x { f.next_up() } else { f }
 }
 
 /// The f32 extent of `b` on `axis`, rounded outwards and kept inside the node box `node`.
+#[inline(always)]
 fn extent(b: &Aabb, node: &Aabb, axis: usize) -> (f32, f32) {
     let (nlo, nhi) = (node.min[axis] as f32, node.max[axis] as f32);
     let lo = down(b.min[axis]).clamp(nlo, nhi);
@@ -309,6 +319,7 @@ struct Costs {
 }
 
 impl Costs {
+    #[inline(always)]
     fn sah(&self, p_left: f64, p_right: f64, n_left: usize, n_right: usize) -> f64 {
         let lambda = if n_left == 0 || n_right == 0 {
             self.empty_factor
@@ -325,7 +336,8 @@ impl Costs {
 fn sweep(costs: &Costs, axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> Option<Split> {
     let d = bx.diagonal();
     let area = bx.surface_area();
-    if !(area > 0.0) || !(d[axis] > 0.0) {
+    // Node boxes are finite f32 boxes (the build checks the root), so no NaN reaches here.
+    if area <= 0.0 || d[axis] <= 0.0 {
         return None;
     }
     let (j, k) = ((axis + 1) % 3, (axis + 2) % 3);
@@ -354,7 +366,11 @@ fn sweep(costs: &Costs, axis: usize, bx: &Aabb, n: usize, events: &[Event]) -> O
             let p_right = 2.0 * (cap + (hi - p) * ring) * inv_area;
             let left = costs.sah(p_left, p_right, n_left + planars, n_right);
             let right = costs.sah(p_left, p_right, n_left, n_right + planars);
-            let (cost, planar_left) = if left <= right { (left, true) } else { (right, false) };
+            let (cost, planar_left) = if left <= right {
+                (left, true)
+            } else {
+                (right, false)
+            };
             if best.is_none_or(|b| cost < b.cost) {
                 let (nl, nr) = if planar_left {
                     (n_left + planars, n_right)
@@ -428,13 +444,33 @@ thread_local! {
 /// nodes clip their straddlers in parallel (and use their own work arrays, since a thread
 /// waiting in rayon may run another node's split meanwhile).
 fn split_node(input: &Input, node: Node, bx: &Aabb, s: &Split) -> (Node, Node) {
+    // Cutting off empty space (most splits of a big build): every primitive lies on one side,
+    // none straddles, and the node's events, all within the child's box, pass down unchanged.
+    let empty = || Node {
+        prims: Vec::new(),
+        events: Vec::new(),
+        ends: [0; 3],
+    };
+    if s.n_left == 0 {
+        return (empty(), node);
+    }
+    if s.n_right == 0 {
+        return (node, empty());
+    }
     if node.prims.len() >= PARALLEL_THRESHOLD {
         return split_with(input, node, bx, s, &mut Scratch::default(), true);
     }
     SCRATCH.with(|cell| split_with(input, node, bx, s, &mut cell.borrow_mut(), false))
 }
 
-fn split_with(input: &Input, node: Node, bx: &Aabb, s: &Split, w: &mut Scratch, parallel: bool) -> (Node, Node) {
+fn split_with(
+    input: &Input,
+    node: Node,
+    bx: &Aabb,
+    s: &Split,
+    w: &mut Scratch,
+    parallel: bool,
+) -> (Node, Node) {
     let n = node.prims.len();
     let split_key = key(s.pos);
     let flags = &mut w.flags;
@@ -460,7 +496,8 @@ fn split_with(input: &Input, node: Node, bx: &Aabb, s: &Split, w: &mut Scratch, 
     // Perfect splits: the straddlers clipped to each child. One whose clipped part in a child is
     // empty (its bounds cross the plane, its shape does not) stays out of that child.
     w.straddlers.clear();
-    w.straddlers.extend((0..n as u32).filter(|&p| flags[p as usize] & STRADDLES != 0));
+    w.straddlers
+        .extend((0..n as u32).filter(|&p| flags[p as usize] & STRADDLES != 0));
     let clip_both = |&p: &u32| {
         let prim = node.prims[p as usize] as usize;
         ((input.clip)(prim, &lbox), (input.clip)(prim, &rbox))
@@ -468,12 +505,17 @@ fn split_with(input: &Input, node: Node, bx: &Aabb, s: &Split, w: &mut Scratch, 
     w.clipped.clear();
     if parallel && w.straddlers.len() >= PARALLEL_THRESHOLD {
         use rayon::prelude::*;
-        w.straddlers.par_iter().map(clip_both).collect_into_vec(&mut w.clipped);
+        w.straddlers
+            .par_iter()
+            .map(clip_both)
+            .collect_into_vec(&mut w.clipped);
     } else {
         w.clipped.extend(w.straddlers.iter().map(clip_both));
     }
     for (&p, (l, r)) in w.straddlers.iter().zip(&w.clipped) {
-        flags[p as usize] = STRADDLES | if l.is_empty() { 0 } else { IN_LEFT } | if r.is_empty() { 0 } else { IN_RIGHT };
+        flags[p as usize] = STRADDLES
+            | if l.is_empty() { 0 } else { IN_LEFT }
+            | if r.is_empty() { 0 } else { IN_RIGHT };
     }
 
     // Child-local indices, assigned in parent order so that remapping keeps events sorted.
@@ -673,7 +715,8 @@ impl KdTree {
     pub fn build(input: &Input, params: &BuildParams) -> KdTree {
         let n = input.bounds.len();
         let order: Vec<u32> = (0..n as u32).collect();
-        let max_refs = (params.max_refs_per_prim.max(0.0) * n as f64).min(usize::MAX as f64) as usize;
+        let max_refs =
+            (params.max_refs_per_prim.max(0.0) * n as f64).min(usize::MAX as f64) as usize;
 
         // Primitives whose bounds hold no point (or are not numbers) can be hit nowhere.
         let usable = |b: &Aabb| !b.is_empty() && b.min.is_finite() && b.max.is_finite();
@@ -692,16 +735,19 @@ impl KdTree {
             )
         };
 
-        // TEMP experiment hook
-        let envf = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-        let costs = Costs { traversal: envf("KD_KT", TRAVERSAL_COST), intersection: envf("KD_KI", INTERSECTION_COST), empty_factor: envf("KD_F", EMPTY_FACTOR) };
-        let max_depth = ((envf("KD_D0", 8.0) + 1.3 * (n.max(1) as f64).log2()).round() as usize).min(MAX_DEPTH);
+        let max_depth = max_depth(n);
         let ctx = Ctx {
             input,
             max_depth,
-            costs,
+            costs: Costs {
+                traversal: TRAVERSAL_COST,
+                intersection: INTERSECTION_COST,
+                empty_factor: EMPTY_FACTOR,
+            },
         };
-        let prims: Vec<u32> = (0..n as u32).filter(|&p| usable(&input.bounds[p as usize])).collect();
+        let prims: Vec<u32> = (0..n as u32)
+            .filter(|&p| usable(&input.bounds[p as usize]))
+            .collect();
         // A scene beyond what the event words or f32 planes hold is one leaf: slow and correct.
         let unsplit = if n >= MAX_PRIMS {
             Some("more primitives than the kd-tree's event words hold (2^30)")
@@ -720,7 +766,13 @@ impl KdTree {
             let mut ends = [0; 3];
             for (axis, end) in ends.iter_mut().enumerate() {
                 for (local, &p) in prims.iter().enumerate() {
-                    push_events(&mut events, &input.bounds[p as usize], &bounds, axis, local as u32);
+                    push_events(
+                        &mut events,
+                        &input.bounds[p as usize],
+                        &bounds,
+                        axis,
+                        local as u32,
+                    );
                 }
                 *end = events.len();
             }
@@ -728,10 +780,24 @@ impl KdTree {
                 use rayon::prelude::*;
                 let (a, rest) = events.split_at_mut(ends[0]);
                 let (b, c) = rest.split_at_mut(ends[1] - ends[0]);
-                rayon::join(|| a.par_sort_unstable(), || rayon::join(|| b.par_sort_unstable(), || c.par_sort_unstable()));
+                rayon::join(
+                    || a.par_sort_unstable(),
+                    || rayon::join(|| b.par_sort_unstable(), || c.par_sort_unstable()),
+                );
             }
             let budget = max_refs.saturating_sub(prims.len());
-            build_rec(&ctx, Node { prims, events, ends }, bounds, 0, budget, &mut out);
+            build_rec(
+                &ctx,
+                Node {
+                    prims,
+                    events,
+                    ends,
+                },
+                bounds,
+                0,
+                budget,
+                &mut out,
+            );
         }
 
         let mut stats = AccelStats {
@@ -743,7 +809,11 @@ impl KdTree {
             refs: out.refs.len(),
             ..Default::default()
         };
-        stats.refs_per_prim = if n == 0 { 0.0 } else { stats.refs as f64 / n as f64 };
+        stats.refs_per_prim = if n == 0 {
+            0.0
+        } else {
+            stats.refs as f64 / n as f64
+        };
         let root_area = bounds.surface_area();
         if root_area > 0.0 {
             stats.expected_steps = out.area_steps / root_area;
@@ -760,7 +830,11 @@ impl KdTree {
         stats.gpu_bytes = std::mem::size_of_val(out.nodes.as_slice())
             + std::mem::size_of_val(refs.as_slice())
             + std::mem::size_of::<KdHeader>();
-        assert!(stats.depth <= MAX_DEPTH, "kd-tree depth {} beyond {MAX_DEPTH}", stats.depth);
+        assert!(
+            stats.depth <= MAX_DEPTH,
+            "kd-tree depth {} beyond {MAX_DEPTH}",
+            stats.depth
+        );
         KdTree {
             nodes: out.nodes,
             refs,
@@ -807,7 +881,14 @@ impl KdTree {
 
     /// The f64 walk both queries share, step for step the WGSL `kd_walk`; with `any_hit` it
     /// stops at the first hit.
-    fn walk(&self, ray: &Ray, t_max: f64, test: &mut PrimTest, any_hit: bool, steps: &mut usize) -> Option<(f64, u32)> {
+    fn walk(
+        &self,
+        ray: &Ray,
+        t_max: f64,
+        test: &mut PrimTest,
+        any_hit: bool,
+        steps: &mut usize,
+    ) -> Option<(f64, u32)> {
         let (mut t_min, mut t_far) = self.root_interval(ray, t_max)?;
         let mut hit_t = t_max;
         let mut best = None;
@@ -838,7 +919,11 @@ impl KdTree {
                 }
                 let t_plane = (split - o) * ray.inv_dir[axis];
                 let below_first = o < split || (o == split && d < 0.0);
-                let (near, far) = if below_first { (below, above) } else { (above, below) };
+                let (near, far) = if below_first {
+                    (below, above)
+                } else {
+                    (above, below)
+                };
                 if t_plane <= 0.0 || t_plane > t_far * F64_ROBUST {
                     index = near;
                 } else if t_plane * F64_ROBUST < t_min {
@@ -896,9 +981,15 @@ impl Accel for KdTree {
 
     fn gpu_buffers(&self) -> Vec<(AccelBuffer, Vec<u8>)> {
         vec![
-            (AccelBuffer::Nodes, bytemuck::cast_slice(&self.nodes).to_vec()),
+            (
+                AccelBuffer::Nodes,
+                bytemuck::cast_slice(&self.nodes).to_vec(),
+            ),
             (AccelBuffer::Refs, bytemuck::cast_slice(&self.refs).to_vec()),
-            (AccelBuffer::Header, bytemuck::bytes_of(&self.header()).to_vec()),
+            (
+                AccelBuffer::Header,
+                bytemuck::bytes_of(&self.header()).to_vec(),
+            ),
         ]
     }
 
@@ -1003,7 +1094,10 @@ mod tests {
         assert_eq!(seen, kd.nodes.len(), "every node reachable once");
         let d = kd.bounds.diagonal();
         let root = d.x * d.y * d.z;
-        assert!((volume - root).abs() <= 1e-9 * root.max(1e-300), "{volume} vs {root}");
+        assert!(
+            (volume - root).abs() <= 1e-9 * root.max(1e-300),
+            "{volume} vs {root}"
+        );
         assert!(kd.stats.depth <= kd.max_depth);
         assert!(kd.stack_size() >= 1 && kd.stack_size() as usize >= kd.stats.depth);
     }
@@ -1093,7 +1187,10 @@ mod tests {
         for i in 0..300 {
             let x = (i % 6) as f64 * 2.5;
             let y = (i / 6) as f64 * 0.4;
-            walls.push(Aabb::new(DVec3::new(x, y, 0.0), DVec3::new(x, y + 0.3, 5.0)));
+            walls.push(Aabb::new(
+                DVec3::new(x, y, 0.0),
+                DVec3::new(x, y + 0.3, 5.0),
+            ));
             let c = DVec3::new((i % 7) as f64, (i % 5) as f64, (i % 3) as f64) * 2.5;
             walls.push(Aabb::new(c, c + DVec3::splat(2.5)));
         }
@@ -1107,10 +1204,18 @@ mod tests {
         assert_eq!(kd.stack_size(), 1);
         assert!(kd.gpu_buffers().iter().all(|(_, b)| !b.is_empty()));
         let ray = Ray::new(DVec3::ZERO, DVec3::X);
-        assert!(kd.closest(&ray, f64::INFINITY, &mut |_, _| Some(1.0)).is_none());
+        assert!(
+            kd.closest(&ray, f64::INFINITY, &mut |_, _| Some(1.0))
+                .is_none()
+        );
         // Empty and NaN bounds are referenced nowhere and break nothing.
         let nan = Aabb::new(DVec3::splat(f64::NAN), DVec3::splat(f64::NAN));
-        let boxes = vec![Aabb::EMPTY, nan, Aabb::new(DVec3::ZERO, DVec3::ONE), Aabb::new(DVec3::splat(2.0), DVec3::splat(3.0))];
+        let boxes = vec![
+            Aabb::EMPTY,
+            nan,
+            Aabb::new(DVec3::ZERO, DVec3::ONE),
+            Aabb::new(DVec3::splat(2.0), DVec3::splat(3.0)),
+        ];
         let kd = build_boxes(&boxes, &BuildParams::default());
         assert!(kd.leaves().iter().all(|(_, s)| s.iter().all(|&p| p >= 2)));
         // Tiny and huge scenes: f32 planes at both ends of the range.
@@ -1125,7 +1230,10 @@ mod tests {
             assert!(kd.stats.leaves > 10, "{scale}: {:?}", kd.stats);
         }
         // Beyond the f32 range: one leaf and a warning, still correct.
-        let boxes = vec![Aabb::new(DVec3::ZERO, DVec3::ONE), Aabb::new(DVec3::splat(1e39), DVec3::splat(2e39))];
+        let boxes = vec![
+            Aabb::new(DVec3::ZERO, DVec3::ONE),
+            Aabb::new(DVec3::splat(1e39), DVec3::splat(2e39)),
+        ];
         let kd = build_boxes(&boxes, &BuildParams::default());
         assert_eq!(kd.nodes.len(), 1);
         assert!(kd.stats.capped && !kd.warnings().is_empty());
@@ -1153,12 +1261,22 @@ mod tests {
         assert!(free.stats.refs_per_prim > 1.5, "{:?}", free.stats);
         assert!(kd.stats.capped && kd.refs_capped > 0);
         assert!(kd.stats.refs as f64 <= 1.5 * boxes.len() as f64);
-        assert!(kd.warnings().iter().any(|w| w.contains("reference cap")), "{:?}", kd.warnings());
+        assert!(
+            kd.warnings().iter().any(|w| w.contains("reference cap")),
+            "{:?}",
+            kd.warnings()
+        );
         check_structure(&kd);
         check_references(&kd, &boxes, true);
         check_against_brute_force(&kd, &boxes, &random_rays(300, 9, 20.0));
         // A cap below one reference per primitive leaves the root whole.
-        let none = build_boxes(&boxes, &BuildParams { max_refs_per_prim: 0.5, ..Default::default() });
+        let none = build_boxes(
+            &boxes,
+            &BuildParams {
+                max_refs_per_prim: 0.5,
+                ..Default::default()
+            },
+        );
         assert_eq!(none.nodes.len(), 1);
         assert!(none.stats.capped);
     }
@@ -1192,11 +1310,15 @@ mod tests {
         let rods: Vec<(DVec3, DVec3)> = (0..500)
             .map(|_| {
                 let a = DVec3::new(rng.random(), rng.random(), rng.random()) * 20.0;
-                let d = DVec3::new(rng.random(), rng.random(), rng.random()) * 6.0 - DVec3::splat(3.0);
+                let d =
+                    DVec3::new(rng.random(), rng.random(), rng.random()) * 6.0 - DVec3::splat(3.0);
                 (a, a + d)
             })
             .collect();
-        let bounds: Vec<Aabb> = rods.iter().map(|&(a, b)| Aabb::from_points([a, b])).collect();
+        let bounds: Vec<Aabb> = rods
+            .iter()
+            .map(|&(a, b)| Aabb::from_points([a, b]))
+            .collect();
         // The rod's part inside the box, by clipping its parameter interval to the slabs.
         let seg = |i: usize, b: &Aabb| {
             let (a, e) = rods[i];
@@ -1239,7 +1361,10 @@ mod tests {
                     assert!(listed, "leaf {cell:?} misses rod {p}");
                 }
                 if listed {
-                    assert!(!seg(p, &grown).is_empty(), "leaf {cell:?} lists rod {p}, which misses it");
+                    assert!(
+                        !seg(p, &grown).is_empty(),
+                        "leaf {cell:?} lists rod {p}, which misses it"
+                    );
                 }
             }
         }
@@ -1296,7 +1421,9 @@ mod tests {
             bounded: 10,
             stack_size: 30,
         };
-        let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded).source().unwrap();
+        let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)
+            .source()
+            .unwrap();
         let module = validate(&src).unwrap_or_else(|e| panic!("{e}"));
         check_twin(
             &module,
@@ -1323,7 +1450,12 @@ mod tests {
         let sets: [&[Kind]; 4] = [
             &[Kind::Triangle],
             &[Kind::Sphere, Kind::Plane],
-            &[Kind::Triangle, Kind::Box, Kind::Polygon, Kind::ConvexPolygon],
+            &[
+                Kind::Triangle,
+                Kind::Box,
+                Kind::Polygon,
+                Kind::ConvexPolygon,
+            ],
             &Kind::ALL,
         ];
         for kinds in sets {
@@ -1334,7 +1466,9 @@ mod tests {
                     assert!(src.contains("fn kd_walk"));
                     validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
                     if shade == ShadeMode::Cost && entry == Entry::Cast {
-                        assert!(src.contains("cost_steps += 1u") && src.contains("cost_tests += 1u"));
+                        assert!(
+                            src.contains("cost_steps += 1u") && src.contains("cost_tests += 1u")
+                        );
                     }
                 }
             }
@@ -1345,7 +1479,10 @@ mod tests {
     fn scene_rays(bounds: &Aabb, n: usize, seed: u64) -> Vec<Ray> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let size = bounds.diagonal();
-        let mut point = |s: f64| bounds.min - size * (s - 1.0) * 0.5 + DVec3::new(rng.random(), rng.random(), rng.random()) * size * s;
+        let mut point = |s: f64| {
+            bounds.min - size * (s - 1.0) * 0.5
+                + DVec3::new(rng.random(), rng.random(), rng.random()) * size * s
+        };
         (0..n)
             .map(|i| {
                 let o = point(if i % 2 == 0 { 3.0 } else { 1.0 });
@@ -1355,12 +1492,36 @@ mod tests {
             .collect()
     }
 
+    /// Rays lying in the planes of the leaves' faces (split planes and the root's faces), with
+    /// that component +0 or −0.
+    fn leaf_plane_rays(accel: &dyn Accel, bounds: &Aabb, n: usize, seed: u64) -> Vec<Ray> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let leaves = accel.leaves();
+        (0..n)
+            .map(|i| {
+                let (cell, _) = &leaves[rng.random_range(0..leaves.len())];
+                let axis = i % 3;
+                let mut o = bounds.min
+                    + DVec3::new(rng.random(), rng.random(), rng.random()) * bounds.diagonal();
+                o[axis] = if i % 6 < 3 {
+                    cell.min[axis]
+                } else {
+                    cell.max[axis]
+                };
+                let mut d = DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
+                d[axis] = if i % 2 == 0 { 0.0 } else { -0.0 };
+                Ray::new(o, d.normalize_or(DVec3::X))
+            })
+            .collect()
+    }
+
     /// The kd-tree's f64 walk finds what the BVH's finds on real scenes (triangles clipped by
     /// Sutherland–Hodgman, spheres by their bounds), and its figures.
     fn check_scene(path: &str) -> (crate::accel::SceneAccel, crate::scene::Scene) {
         use crate::accel::{AccelChoice, SceneAccel};
         use crate::reference::Reference;
-        let scene = crate::scene::Scene::load(std::path::Path::new(path)).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let scene = crate::scene::Scene::load(std::path::Path::new(path))
+            .unwrap_or_else(|e| panic!("{path}: {e}"));
         let params = BuildParams::default();
         let kd = SceneAccel::build(&scene, AccelChoice::Kdtree, &params);
         let bvh = SceneAccel::build(&scene, AccelChoice::Bvh, &params);
@@ -1386,21 +1547,51 @@ mod tests {
         );
         assert!(kd.accel.warnings().is_empty(), "{:?}", kd.accel.warnings());
         let (rk, rb) = (Reference::new(&scene, &kd), Reference::new(&scene, &bvh));
-        let mut hits = 0;
-        for (i, ray) in scene_rays(&kd.bounds, 2000, 13).iter().enumerate() {
+        // Where the two walks disagree, brute force over every shape decides (the BVH's slab
+        // test misses boxes whose face holds a ray with a ±0 component).
+        let brute = |ray: &Ray, t_max: f64| {
+            scene
+                .shapes
+                .iter()
+                .filter_map(|sh| {
+                    sh.geometry
+                        .intersect(ray, crate::reference::REFERENCE_METHODS)
+                })
+                .filter(|&t| t < t_max)
+                .min_by(f64::total_cmp)
+        };
+        let (mut hits, mut bvh_wrong) = (0, 0);
+        let mut rays = scene_rays(&kd.bounds, 2000, 13);
+        rays.extend(leaf_plane_rays(kd.accel.as_ref(), &kd.bounds, 1000, 15));
+        for (i, ray) in rays.iter().enumerate() {
             let (a, b) = (rk.cast(ray, f64::INFINITY), rb.cast(ray, f64::INFINITY));
-            match (&a, &b) {
-                (None, None) => {}
-                (Some(a), Some(b)) => {
-                    assert!((a.t - b.t).abs() <= 1e-9 * b.t, "ray {i}: kd-tree t {} vs BVH {}", a.t, b.t);
-                    hits += 1;
-                }
-                _ => panic!("ray {i} {ray:?}: kd-tree {a:?} vs BVH {b:?}"),
+            let (ta, tb) = (a.as_ref().map(|h| h.t), b.as_ref().map(|h| h.t));
+            let same = |x: Option<f64>, y: Option<f64>| match (x, y) {
+                (None, None) => true,
+                (Some(x), Some(y)) => (x - y).abs() <= 1e-9 * y,
+                _ => false,
+            };
+            if !same(ta, tb) {
+                let want = brute(ray, f64::INFINITY);
+                assert!(
+                    same(ta, want),
+                    "ray {i} {ray:?}: kd-tree {a:?}, BVH {b:?}, brute force {want:?}"
+                );
+                bvh_wrong += 1;
             }
-            let t = b.as_ref().map_or(1e30, |h| h.t);
+            hits += ta.is_some() as usize;
+            let t = ta.unwrap_or(1e30);
             for t_max in [t * 0.5, t * 1.01] {
-                assert_eq!(rk.occluded(ray, t_max), rb.occluded(ray, t_max), "ray {i}, t_max {t_max}");
+                let got = rk.occluded(ray, t_max);
+                if got != rb.occluded(ray, t_max) {
+                    assert_eq!(got, brute(ray, t_max).is_some(), "ray {i}, t_max {t_max}");
+                }
             }
+        }
+        if bvh_wrong > 0 {
+            println!(
+                "  the BVH's walk disagreed with brute force on {bvh_wrong} rays (the kd-tree's did not)"
+            );
         }
         assert!(hits > 200, "{hits}");
         // Measured work of the f64 walks (closest hit, early termination included), over the
@@ -1410,21 +1601,48 @@ mod tests {
         let mut bounds: Vec<Aabb> = Vec::new();
         for (slot, _) in ids.iter().enumerate() {
             let b = geo(slot).bounds();
-            let flat = matches!(geo(slot).kind(), crate::scene::Kind::Triangle | crate::scene::Kind::ConvexPolygon | crate::scene::Kind::Polygon);
+            let flat = matches!(
+                geo(slot).kind(),
+                crate::scene::Kind::Triangle
+                    | crate::scene::Kind::ConvexPolygon
+                    | crate::scene::Kind::Polygon
+            );
             bounds.push(if flat { b } else { crate::accel::pad(b) });
         }
         let overlaps = |i: usize, b: &Aabb| geo(i).overlaps(&crate::accel::pad(*b));
-        let nopad = std::env::var("KD_NOPAD").is_ok();
-        let clip = |i: usize, b: &Aabb| if nopad { geo(i).clip_bounds(b).intersection(b) } else { crate::accel::pad(geo(i).clip_bounds(b)).intersection(b) };
-        let input = Input { bounds: &bounds, overlaps: &overlaps, clip: &clip };
+        let clip = |i: usize, b: &Aabb| crate::accel::pad(geo(i).clip_bounds(b)).intersection(b);
+        let input = Input {
+            bounds: &bounds,
+            overlaps: &overlaps,
+            clip: &clip,
+        };
+        let cpu = || {
+            let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+            unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+            (u.ru_utime.tv_sec + u.ru_stime.tv_sec) as f64
+                + (u.ru_utime.tv_usec + u.ru_stime.tv_usec) as f64 * 1e-6
+        };
+        let (c0, w0) = (cpu(), Instant::now());
         let tree = KdTree::build(&input, &params);
+        let (c1, w1) = (cpu(), w0.elapsed().as_secs_f64());
+        let _bvh = crate::accel::bvh::Bvh::build(&bounds);
+        let (c2, w2) = (cpu(), w0.elapsed().as_secs_f64() - w1);
+        println!(
+            "  own build: kd-tree {:.2} s wall, {:.2} s CPU; BVH {:.2} s wall, {:.2} s CPU",
+            w1,
+            c1 - c0,
+            w2,
+            c2 - c1
+        );
         let (mut steps, mut tests, mut btests) = (0usize, 0usize, 0usize);
         let rays = scene_rays(&kd.bounds, 2000, 14);
         for ray in &rays {
             let methods = crate::reference::REFERENCE_METHODS;
             let mut test = |slot: u32, t: f64| {
                 tests += 1;
-                geo(slot as usize).intersect(ray, methods).filter(|&x| x < t)
+                geo(slot as usize)
+                    .intersect(ray, methods)
+                    .filter(|&x| x < t)
             };
             tree.walk(ray, f64::INFINITY, &mut test, false, &mut steps);
             let mut btest = |slot: u32, t: f64| {
@@ -1434,7 +1652,10 @@ mod tests {
             };
             bvh.accel.closest(ray, f64::INFINITY, &mut btest);
         }
-        println!("  depth-capped leaves {} of {}; own input: {:?}", tree.depth_capped, tree.stats.leaves, tree.stats);
+        println!(
+            "  leaves stopped by the depth limit: {} of {}",
+            tree.depth_capped, tree.stats.leaves
+        );
         println!(
             "  measured per ray (f64 walk, closest): {:.1} nodes, {:.1} tests (BVH {:.1} tests)",
             steps as f64 / rays.len() as f64,
@@ -1447,7 +1668,11 @@ mod tests {
     #[test]
     fn scenes_agree_with_the_bvh() {
         let root = env!("CARGO_MANIFEST_DIR");
-        for f in ["scenes/meshes/spot.obj", "scenes/nff/balls.nff", "scenes/meshes/CornellBox-Original.obj"] {
+        for f in [
+            "scenes/meshes/spot.obj",
+            "scenes/nff/balls.nff",
+            "scenes/meshes/CornellBox-Original.obj",
+        ] {
             check_scene(&format!("{root}/{f}"));
         }
     }
@@ -1463,5 +1688,129 @@ mod tests {
             return;
         };
         check_scene(&path);
+    }
+
+    /// The kernel's walk on lavapipe (or whatever adapter there is) against the f64 reference
+    /// through the same tree: closest hits and any-hit answers, on rays at the scene, from
+    /// inside, and lying in the tree's planes with ±0 components.
+    #[test]
+    fn gpu_walk_agrees_with_the_reference() {
+        use crate::accel::AccelChoice;
+        use crate::gpu::layout::GpuRay;
+        use crate::reference::Reference;
+        let gpu = match crate::gpu::Gpu::new() {
+            Ok(g) => g,
+            Err(e) => {
+                eprintln!("SKIPPED: no GPU adapter ({e})");
+                return;
+            }
+        };
+        let root = env!("CARGO_MANIFEST_DIR");
+        for f in [
+            "scenes/meshes/spot.obj",
+            "scenes/nff/balls.nff",
+            "scenes/meshes/CornellBox-Original.obj",
+        ] {
+            let path = format!("{root}/{f}");
+            let scene = crate::scene::Scene::load(std::path::Path::new(&path))
+                .unwrap_or_else(|e| panic!("{path}: {e}"));
+            let prepared = crate::gpu::pack::Prepared::with_accel(
+                &scene,
+                AccelChoice::Kdtree,
+                &BuildParams::default(),
+            );
+            let bounds = prepared.accel.bounds;
+            let mut rays = scene_rays(&bounds, 3000, 21);
+            rays.extend(leaf_plane_rays(
+                prepared.accel.accel.as_ref(),
+                &bounds,
+                1000,
+                22,
+            ));
+            // The reference casts the f32-rounded ray the GPU sees.
+            let rays: Vec<Ray> = rays
+                .iter()
+                .map(|r| Ray::new(r.origin.as_vec3().as_dvec3(), r.dir.as_vec3().as_dvec3()))
+                .collect();
+            let mut caster =
+                crate::render::Caster::from_prepared(&gpu.device, &gpu.queue, prepared)
+                    .unwrap_or_else(|e| panic!("{e}"));
+            let reference = Reference::new(&scene, &caster.scene.prepared.accel);
+            let cpu: Vec<_> = rays
+                .iter()
+                .map(|r| reference.cast(r, f64::INFINITY))
+                .collect();
+            // Every other ray asks the any-hit query, with a limit past the closest hit or, for
+            // half of those, short of it.
+            let limit = |i: usize| match &cpu[i] {
+                Some(h) if i % 4 == 1 => h.t * 0.5,
+                Some(h) => h.t * 1.5,
+                None => 1e30,
+            };
+            let gpu_rays: Vec<GpuRay> = rays
+                .iter()
+                .enumerate()
+                .map(|(i, r)| GpuRay {
+                    origin: r.origin.as_vec3().to_array(),
+                    t_max: if i % 2 == 1 { limit(i) as f32 } else { 3e38 },
+                    dir: r.dir.as_vec3().to_array(),
+                    any_hit: (i % 2) as u32,
+                })
+                .collect();
+            let (aov, ids) = caster
+                .renderer
+                .probe(
+                    &gpu.device,
+                    &gpu.queue,
+                    &caster.scene,
+                    &gpu_rays,
+                    crate::Methods::default(),
+                )
+                .unwrap_or_else(|e| panic!("{e}"));
+            gpu.errors.check("probe").unwrap_or_else(|e| panic!("{e}"));
+            // A walk that skips a leaf loses hits (a miss or a farther one); a hit the f64
+            // routine does not see is the f32 routine's own (a ray in a triangle's plane).
+            let tol = |t: f64| 1e-4 * t + 1e-5 * bounds.diagonal().length();
+            let (mut lost, mut extra, mut hits) = (Vec::new(), 0, 0);
+            for (i, r) in rays.iter().enumerate() {
+                if i % 2 == 1 {
+                    let want = reference.occluded(r, gpu_rays[i].t_max as f64);
+                    match (ids[i] == 1, want) {
+                        (false, true) => lost.push(format!(
+                            "ray {i} any-hit: GPU none, CPU {:?}",
+                            cpu[i].as_ref().map(|c| (c.t, c.prim))
+                        )),
+                        (true, false) => extra += 1,
+                        _ => {}
+                    }
+                    continue;
+                }
+                let g = (ids[i] != u32::MAX).then(|| (aov[i].t as f64, ids[i]));
+                match (g, &cpu[i]) {
+                    (None, None) => {}
+                    (Some((tg, _)), Some(c)) if (tg - c.t).abs() <= tol(c.t) => hits += 1,
+                    (Some((tg, _)), Some(c)) if tg < c.t => extra += 1,
+                    (Some(_), None) => extra += 1,
+                    (g, c) => lost.push(format!(
+                        "ray {i} {r:?}: GPU {g:?}, CPU {:?}",
+                        c.as_ref().map(|c| (c.t, c.prim))
+                    )),
+                }
+            }
+            println!(
+                "{f}: {} rays, {hits} closest hits agree, {} lost, {extra} found only by the f32 routines",
+                rays.len(),
+                lost.len()
+            );
+            // f32 against f64 may differ on a grazing ray or two; a traversal bug loses many.
+            assert!(
+                lost.len() * 500 <= rays.len(),
+                "{f}: {} hits lost:\n{}",
+                lost.len(),
+                lost[..lost.len().min(20)].join("\n")
+            );
+            assert!(extra * 100 <= rays.len(), "{f}: {extra} extra hits");
+            assert!(hits > 300, "{f}: {hits}");
+        }
     }
 }

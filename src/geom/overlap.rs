@@ -301,32 +301,58 @@ mod tests {
     fn sutherland_hodgman_clips_polygons_to_the_box() {
         let b = unit();
         // A triangle in the plane y = 0.5 that covers the box's whole cross-section there.
-        let t = [DVec3::new(-1.0, 0.5, 0.5), DVec3::new(2.0, 0.5, -1.0), DVec3::new(2.0, 0.5, 2.0)];
+        let t = [
+            DVec3::new(-1.0, 0.5, 0.5),
+            DVec3::new(2.0, 0.5, -1.0),
+            DVec3::new(2.0, 0.5, 2.0),
+        ];
         let c = Aabb::from_points(clip_polygon_box(&t, &b));
-        assert_eq!(c, Aabb::new(DVec3::new(0.0, 0.5, 0.0), DVec3::new(1.0, 0.5, 1.0)));
+        assert_eq!(
+            c,
+            Aabb::new(DVec3::new(0.0, 0.5, 0.0), DVec3::new(1.0, 0.5, 1.0))
+        );
         assert_eq!(clip_polygon_bounds(&t, &b), c);
         // x + y ≤ 3 meets the box [1.5, 3]² × [−1, 1] in one corner point, where the triangle's
         // bounds clipped to the box would keep the whole box's xy extent.
-        let t = [DVec3::ZERO, DVec3::new(3.0, 0.0, 0.0), DVec3::new(0.0, 3.0, 0.0)];
+        let t = [
+            DVec3::ZERO,
+            DVec3::new(3.0, 0.0, 0.0),
+            DVec3::new(0.0, 3.0, 0.0),
+        ];
         let corner = Aabb::new(DVec3::new(1.5, 1.5, -1.0), DVec3::new(3.0, 3.0, 1.0));
         let c = Aabb::from_points(clip_polygon_box(&t, &corner));
-        assert!((c.min - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12, "{c:?}");
-        assert!((c.max - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12, "{c:?}");
+        assert!(
+            (c.min - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12,
+            "{c:?}"
+        );
+        assert!(
+            (c.max - DVec3::new(1.5, 1.5, 0.0)).abs().max_element() < 1e-12,
+            "{c:?}"
+        );
         // Missing the box: nothing left.
-        let far = [DVec3::splat(2.0), DVec3::splat(3.0), DVec3::new(2.0, 3.0, 2.5)];
+        let far = [
+            DVec3::splat(2.0),
+            DVec3::splat(3.0),
+            DVec3::new(2.0, 3.0, 2.5),
+        ];
         assert!(clip_polygon_box(&far, &b).is_empty());
         // Random triangles: every sample inside the box lies in the clipped bounds, which lie in
         // the triangle's bounds clipped to the box.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let mut tighter = 0;
         for _ in 0..2000 {
-            let r = |rng: &mut rand_chacha::ChaCha8Rng| DVec3::new(rng.random(), rng.random(), rng.random()) * 3.0 - DVec3::ONE;
+            let r = |rng: &mut rand_chacha::ChaCha8Rng| {
+                DVec3::new(rng.random(), rng.random(), rng.random()) * 3.0 - DVec3::ONE
+            };
             let tri = [r(&mut rng), r(&mut rng), r(&mut rng)];
             let pts = clip_polygon_box(&tri, &b);
             let c = Aabb::from_points(pts.iter().copied());
             assert_eq!(clip_polygon_bounds(&tri, &b), c);
             let loose = Aabb::from_points(tri).intersection(&b);
-            let grown_loose = Aabb::new(loose.min - DVec3::splat(1e-12), loose.max + DVec3::splat(1e-12));
+            let grown_loose = Aabb::new(
+                loose.min - DVec3::splat(1e-12),
+                loose.max + DVec3::splat(1e-12),
+            );
             assert!(grown_loose.contains(&c), "{tri:?}: {c:?} outside {loose:?}");
             assert_eq!(pts.is_empty(), !triangle_box(&tri, &b), "{tri:?}");
             if !c.is_empty() && (loose.diagonal() - c.diagonal()).max_element() > 1e-3 {
@@ -340,7 +366,10 @@ mod tests {
                 let p = tri[0] + (tri[1] - tri[0]) * u + (tri[2] - tri[0]) * v;
                 if p.cmpge(DVec3::ZERO).all() && p.cmple(DVec3::ONE).all() {
                     let grown = Aabb::new(c.min - DVec3::splat(1e-12), c.max + DVec3::splat(1e-12));
-                    assert!(grown.contains(&Aabb::new(p, p)), "{tri:?}: sample {p} outside {c:?}");
+                    assert!(
+                        grown.contains(&Aabb::new(p, p)),
+                        "{tri:?}: sample {p} outside {c:?}"
+                    );
                 }
             }
         }

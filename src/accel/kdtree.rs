@@ -19,6 +19,17 @@
 //! Positions are rounded outwards to f32 when events are made, so every split plane and every
 //! node box is an f32 value: the GPU's planes are the builder's exactly.
 //!
+//! Which leaves reference a primitive follows from `Input::clip` alone: a straddler whose
+//! clipped part in a child is empty stays out of it (for scenes, `Geometry::clip_bounds` runs
+//! the exact overlap test, and clips triangles and polygons with Sutherland–Hodgman). A
+//! primitive whose clipped part only touches the plane from one side (its bounds end there) goes
+//! to that side only; one lying in the plane goes to the side the SAH chose for planar ones.
+//!
+//! Two things keep the constant factor down (the 871k-triangle dragon builds in about 3 s on
+//! two cores): a split with one side empty (most splits of a big build: the SAH carving empty
+//! space) hands the node's events to the other child unchanged, and the per-split work arrays
+//! live per thread instead of being allocated by each of the millions of nodes.
+//!
 //! ## Cost model
 //!
 //! `C(split) = λ · (K_T + K_I · (A_L/A · N_L + A_R/A · N_R))` against `C(leaf) = K_I · N`, with
@@ -49,11 +60,22 @@
 //!
 //! pbrt's: the ray is clipped to the root box; at an interior node the child on the origin's
 //! side is near (a ray starting in the plane takes the side it moves into); the far child is
-//! pushed with `[t_split, t_max]` where the ray reaches it. A ray lying in a split plane
-//! (direction component ±0 and origin on the plane) visits both children with the same
-//! interval. A hit ends the walk once it lies inside the current leaf's interval (t ≤ the leaf's
-//! exit, widened by SLAB_ROBUST) and no pending node overlaps that interval; otherwise the
-//! closest so far is kept and pending nodes entered beyond it are dropped.
+//! pushed with `[t_split, t_max]` where the ray reaches it. The near-only / far-only decisions
+//! are widened by SLAB_ROBUST, so a crossing within rounding of the interval's end visits both.
+//! A ray parallel to the plane (direction component ±0; in WGSL |d| < 1e-20, where
+//! `safe_inverse` substitutes ±1e20) stays on its origin's side, and one lying in the plane
+//! visits both children over the same interval. A hit ends the walk once it lies inside the
+//! current leaf's interval (t ≤ the leaf's exit, widened by SLAB_ROBUST) and no in-plane node is
+//! pending (its interval overlaps everything after it); otherwise the closest so far is kept and
+//! pending nodes entered beyond it are dropped.
+//!
+//! # Figures
+//!
+//! `expected_steps` = Σ over nodes of area / root area and `expected_tests` = Σ over leaves of
+//! area × references / root area: a random line through the root box meets a convex cell with
+//! probability area / root area, and the walk (without early termination) visits every node
+//! whose cell the ray meets and tests every reference of those leaves, a primitive once per
+//! leaf it lies in.
 
 use super::{Accel, AccelBuffer, AccelKind, AccelStats, BuildParams, Input, PrimTest};
 use crate::geom::{Aabb, Ray};
@@ -711,12 +733,14 @@ fn finite_f32(b: &Aabb) -> bool {
 }
 
 impl KdTree {
-    /// Build over `input` with `params.max_refs_per_prim` as the reference cap.
+    /// Build over `input` with `params.max_refs_per_prim` as the reference cap; `order` is the
+    /// identity, slots are input indices.
     pub fn build(input: &Input, params: &BuildParams) -> KdTree {
         let n = input.bounds.len();
         let order: Vec<u32> = (0..n as u32).collect();
+        // Leaves address `refs` with u32 indices.
         let max_refs =
-            (params.max_refs_per_prim.max(0.0) * n as f64).min(usize::MAX as f64) as usize;
+            (params.max_refs_per_prim.max(0.0) * n as f64).min(u32::MAX as f64 / 2.0) as usize;
 
         // Primitives whose bounds hold no point (or are not numbers) can be hit nowhere.
         let usable = |b: &Aabb| !b.is_empty() && b.min.is_finite() && b.max.is_finite();

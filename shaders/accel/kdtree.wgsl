@@ -42,11 +42,30 @@ const KD_LEAF: u32 = 3u;
 // Marks an in-plane entry in the node stack (node indices fit in 30 bits).
 const KD_IN_PLANE: u32 = 0x80000000u;
 
+// The ray's interval in the root box, clipped to [0, t_max], the exit widened by SLAB_ROBUST
+// (empty where x > y). Like slab_interval, except that an axis the ray is parallel to (|d| <
+// 1e-20, as safe_inverse sees it) only asks whether the origin lies in the slab: slab_interval
+// gives a ray lying in the box's upper face an exit of 0 there and so loses what lies on it.
+fn kd_root_span(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> vec2<f32> {
+    let t0 = (accel.min - o) * inv_d;
+    let t1 = (accel.max - o) * inv_d;
+    let parallel = abs(d) < vec3<f32>(1e-20);
+    let inside = (o >= accel.min) & (o <= accel.max);
+    if any(parallel & !inside) {
+        return vec2<f32>(1.0, 0.0);
+    }
+    let near = select(min(t0, t1), vec3<f32>(-MISS), parallel);
+    let far = select(max(t0, t1), vec3<f32>(MISS), parallel);
+    let enter = max(max(near.x, near.y), max(near.z, 0.0));
+    let exit = min(min(far.x, far.y), min(far.z, t_max)) * SLAB_ROBUST;
+    return vec2<f32>(enter, exit);
+}
+
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than hit.t. The two queries share this one walk so that they cannot drift apart.
 fn kd_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool) -> Hit {
     var hit = hit_in;
-    let span = slab_interval(accel.min, accel.max, o, inv_d, hit.t);
+    let span = kd_root_span(o, d, inv_d, hit.t);
     if span.x > span.y {
         return hit;
     }

@@ -1745,6 +1745,7 @@ mod tests {
             );
             let bounds = prepared.accel.bounds;
             let mut rays = scene_rays(&bounds, 3000, 21);
+            let n_general = rays.len();
             rays.extend(leaf_plane_rays(
                 prepared.accel.accel.as_ref(),
                 &bounds,
@@ -1795,7 +1796,11 @@ mod tests {
             // A walk that skips a leaf loses hits (a miss or a farther one); a hit the f64
             // routine does not see is the f32 routine's own (a ray in a triangle's plane).
             let tol = |t: f64| 1e-4 * t + 1e-5 * bounds.diagonal().length();
-            let (mut lost, mut extra, mut hits) = (Vec::new(), 0, 0);
+            // Rays in the tree's planes lie, by construction, in planes through vertices (the
+            // planes are events): they graze edges and faces, where the f32 routines on f32
+            // vertices and the f64 ones on f64 vertices may each see a hit the other does not.
+            let general = n_general;
+            let (mut lost, mut extra, mut hits) = (Vec::new(), Vec::new(), 0);
             for (i, r) in rays.iter().enumerate() {
                 if i % 2 == 1 {
                     let want = reference.occluded(r, gpu_rays[i].t_max as f64);
@@ -1804,7 +1809,7 @@ mod tests {
                             "ray {i} any-hit: GPU none, CPU {:?}",
                             cpu[i].as_ref().map(|c| (c.t, c.prim))
                         )),
-                        (true, false) => extra += 1,
+                        (true, false) => extra.push(i),
                         _ => {}
                     }
                     continue;
@@ -1813,19 +1818,25 @@ mod tests {
                 match (g, &cpu[i]) {
                     (None, None) => {}
                     (Some((tg, _)), Some(c)) if (tg - c.t).abs() <= tol(c.t) => hits += 1,
-                    (Some((tg, _)), Some(c)) if tg < c.t => extra += 1,
-                    (Some(_), None) => extra += 1,
+                    (Some((tg, _)), Some(c)) if tg < c.t => extra.push(i),
+                    (Some(_), None) => extra.push(i),
                     (g, c) => lost.push(format!(
                         "ray {i} {r:?}: GPU {g:?}, CPU {:?}",
                         c.as_ref().map(|c| (c.t, c.prim))
                     )),
                 }
             }
+            let odd: Vec<usize> = extra.iter().copied().filter(|&i| i < general).collect();
             println!(
-                "{f}: {} rays, {hits} closest hits agree, {} lost, {extra} found only by the f32 routines",
+                "{f}: {} rays, {hits} closest hits agree, {} lost, {} found only by the f32 routines ({} of them not in the tree's planes)",
                 rays.len(),
-                lost.len()
+                lost.len(),
+                extra.len(),
+                odd.len()
             );
+            for l in &lost {
+                println!("  {l}");
+            }
             // f32 against f64 may differ on a grazing ray or two; a traversal bug loses many.
             assert!(
                 lost.len() * 500 <= rays.len(),
@@ -1833,7 +1844,11 @@ mod tests {
                 lost.len(),
                 lost[..lost.len().min(20)].join("\n")
             );
-            assert!(extra * 100 <= rays.len(), "{f}: {extra} extra hits");
+            // A walk cannot make hits up: an extra one off the tree's planes would be suspect.
+            assert!(
+                odd.len() * 500 <= rays.len(),
+                "{f}: extra hits on rays {odd:?}"
+            );
             assert!(hits > 300, "{f}: {hits}");
         }
     }

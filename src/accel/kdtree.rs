@@ -25,8 +25,8 @@
 //! primitive whose clipped part only touches the plane from one side (its bounds end there) goes
 //! to that side only; one lying in the plane goes to the side the SAH chose for planar ones.
 //!
-//! Two things keep the constant factor down (the 871k-triangle dragon builds in about 3 s on
-//! two cores): a split with one side empty (most splits of a big build: the SAH carving empty
+//! Two things keep the constant factor down (the 871k-triangle dragon builds in 3–4 s on two
+//! cores, 6 s of CPU, in the dev profile; about 4.5 times the BVH): a split with one side empty (most splits of a big build: the SAH carving empty
 //! space) hands the node's events to the other child unchanged, and the per-split work arrays
 //! live per thread instead of being allocated by each of the millions of nodes.
 //!

@@ -41,6 +41,7 @@
 
 pub mod bvh;
 pub mod grid;
+pub mod kdtree;
 pub mod octree;
 
 use crate::geom::{Aabb, Ray};
@@ -79,7 +80,12 @@ pub enum AccelKind {
 
 impl AccelKind {
     /// Every structure, in menu order.
-    pub const ALL: [AccelKind; 3] = [AccelKind::Bvh, AccelKind::Grid, AccelKind::Octree];
+    pub const ALL: [AccelKind; 4] = [
+        AccelKind::Bvh,
+        AccelKind::Grid,
+        AccelKind::Octree,
+        AccelKind::Kdtree,
+    ];
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -246,12 +252,11 @@ pub trait Accel: Send + Sync + fmt::Debug {
 
 /// Build the structure `kind` over `input`.
 pub fn build(kind: AccelKind, input: &Input, params: &BuildParams) -> Box<dyn Accel> {
-    let _ = params;
     match kind {
         AccelKind::Bvh => Box::new(bvh::Bvh::build(input.bounds)),
         AccelKind::Grid => Box::new(grid::Grid::build(input, params)),
         AccelKind::Octree => Box::new(octree::Octree::build(input, params)),
-        other => unimplemented!("{other} is not built yet"),
+        AccelKind::Kdtree => Box::new(kdtree::KdTree::build(input, params)),
     }
 }
 

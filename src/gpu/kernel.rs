@@ -32,6 +32,10 @@ pub const MODULES: &[(&str, &str)] = &[
         "accel/octree.wgsl",
         include_str!("../../shaders/accel/octree.wgsl"),
     ),
+    (
+        "accel/kdtree.wgsl",
+        include_str!("../../shaders/accel/kdtree.wgsl"),
+    ),
     ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
     ("quadric.wgsl", include_str!("../../shaders/quadric.wgsl")),
     ("disk.wgsl", include_str!("../../shaders/disk.wgsl")),

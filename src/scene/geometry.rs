@@ -315,8 +315,21 @@ impl Geometry {
     }
 
     /// Bounds of the part of the shape inside `b` (empty if none), for the kd-tree's perfect
-    /// splits. Conservative: the shape's bounds clipped to `b`.
+    /// splits. Triangles and polygons are clipped to the box (Sutherland–Hodgman,
+    /// [`crate::geom::overlap::clip_polygon_bounds`]) and give the bounds of what is left; the
+    /// other shapes give their bounds clipped to `b` where they overlap it, which is conservative.
     pub fn clip_bounds(&self, b: &Aabb) -> Aabb {
+        use crate::geom::overlap::clip_polygon_bounds;
+        let clipped = match self {
+            Geometry::Triangle { p, .. } => clip_polygon_bounds(p, b),
+            Geometry::Polygon { points, .. } => clip_polygon_bounds(points, b),
+            _ => Aabb::EMPTY,
+        };
+        if !clipped.is_empty() {
+            return clipped.intersection(b);
+        }
+        // Not flat, or a flat shape the clipper finds outside, where a touching shape may still
+        // pass the overlap test through rounding: the bounds are the safe answer.
         if !self.overlaps(b) {
             return Aabb::EMPTY;
         }

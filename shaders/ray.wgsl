@@ -16,11 +16,17 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
 
 // The parametric interval [enter, exit] of the ray inside the box [lo, hi], clipped to
 // [0, t_max]; the exit is widened by SLAB_ROBUST. The box is missed where enter > exit.
+//
+// A component that safe_inverse replaced (|inv_d| ≥ 1e19: the ray is parallel to that slab)
+// constrains nothing where the origin lies in the slab, boundary planes included: otherwise a
+// ray lying in the box's face would get an exit of exactly 0 there and lose the box (the f64
+// twin, src/geom/mod.rs Aabb::hit, decides such components apart in the same way).
 fn slab_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> vec2<f32> {
     let t0 = (lo - o) * inv_d;
     let t1 = (hi - o) * inv_d;
-    let near = min(t0, t1);
-    let far = max(t0, t1);
+    let free = (abs(inv_d) >= vec3<f32>(1e19)) & (o >= lo) & (o <= hi);
+    let near = select(min(t0, t1), vec3<f32>(-MISS), free);
+    let far = select(max(t0, t1), vec3<f32>(MISS), free);
     let enter = max(max(near.x, near.y), max(near.z, 0.0));
     let exit = min(min(far.x, far.y), min(far.z, t_max)) * SLAB_ROBUST;
     return vec2<f32>(enter, exit);

@@ -151,7 +151,16 @@ fn random_rays(scene: &Scene, cells: &[pinhole::geom::Aabb], n: usize, seed: u64
                 let mut o = c.min + unit(&mut rng) * c.diagonal();
                 let a = rng.random_range(0..3usize);
                 o[a] = if rng.random() { c.min[a] } else { c.max[a] };
-                (o, unit(&mut rng) * 2.0 - 1.0)
+                if rng.random() {
+                    (o, unit(&mut rng) * 2.0 - 1.0)
+                } else {
+                    // Lying in the face: along another axis, ±0 across the face.
+                    let s = |neg: bool| if neg { -0.0 } else { 0.0 };
+                    let mut d = DVec3::new(s(rng.random()), s(rng.random()), s(rng.random()));
+                    d[(a + rng.random_range(1..3usize)) % 3] =
+                        if rng.random() { 1.0 } else { -1.0 };
+                    (o, d)
+                }
             }
         };
         rays.push(Ray::new(origin, dir.normalize_or(DVec3::Z)));
@@ -218,9 +227,19 @@ fn check_random_rays(scene: &Scene, seed: u64) {
         let ((bvh_aov, bvh_ids), _) = probe(AccelKind::Bvh, &gpu_rays(&rays, &unbounded, false));
         let ((aov, ids), caster) = probe(kind, &gpu_rays(&rays, &unbounded, false));
         let reference = Reference::new(scene, &caster.scene.prepared.accel);
+        // A ray that starts within f32 rounding of a surface may meet it at a tiny t in f32
+        // (its "hit" is rounding, not the surface); whether a structure tests that surface at
+        // all depends on its cells (a BVH's flat leaf box below the ray is culled, a grid cell
+        // around it is not). Such rays say nothing about traversal: they are counted, not
+        // compared.
+        let near = scene.bounds().diagonal().length() * 1e-5;
+        let mut near_start = 0;
         let mut hits = 0;
         for i in 0..rays.len() {
-            if ids[i] != bvh_ids[i] {
+            let tiny = |id: u32, t: f32| id != u32::MAX && (t as f64) < near;
+            if tiny(ids[i], aov[i].t) || tiny(bvh_ids[i], bvh_aov[i].t) {
+                near_start += 1;
+            } else if ids[i] != bvh_ids[i] {
                 assert_eq!(
                     aov[i].t, bvh_aov[i].t,
                     "{kind}, ray {i} {:?}: primitive {} vs the BVH's {}",
@@ -261,6 +280,10 @@ fn check_random_rays(scene: &Scene, seed: u64) {
             hits > rays.len() / 10,
             "{kind}: only {hits} of {} rays hit",
             rays.len()
+        );
+        assert!(
+            near_start * 20 <= rays.len(),
+            "{kind}: {near_start} rays hit within f32 rounding of their origin"
         );
         // Any hit, at limits well short of and well past the closest hit: on the GPU against
         // the same kernel's closest hit (the same f32 arithmetic: a ray starting on a surface

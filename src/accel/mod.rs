@@ -406,9 +406,20 @@ impl SceneAccel {
         // reaches a hair past a cell boundary is still referenced there.
         let overlaps =
             |i: usize, b: &Aabb| scene.shapes[ids[i] as usize].geometry.overlaps(&pad(*b));
+        // Clipped bounds, for the kd-tree, whose split planes are f32 values: a flat shape's f32
+        // vertices round to the nearest f32 and so never cross a plane its f64 vertices do not
+        // (no pad, which would make every vertex shared with a neighbour straddle); a curved
+        // one is padded as its bounds are.
         let clip = |i: usize, b: &Aabb| {
             let shape = &scene.shapes[ids[i] as usize].geometry;
-            pad(shape.clip_bounds(b)).intersection(b)
+            if matches!(
+                shape.kind(),
+                Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon
+            ) {
+                shape.clip_bounds(b)
+            } else {
+                pad(shape.clip_bounds(&pad(*b))).intersection(b)
+            }
         };
         let input = Input {
             bounds: &bounds,

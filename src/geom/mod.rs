@@ -88,12 +88,20 @@ impl Aabb {
 
     /// The parametric entry distance of `ray` into the box, if it enters before `t_max`.
     ///
-    /// Slab test; `inv_dir` holds 1/d with ±∞ for zero components, and a ray lying exactly in a
-    /// slab plane counts as inside (NaNs from 0·∞ are kept out by the comparisons' order).
+    /// Slab test. A direction component of ±0 constrains nothing where the origin lies in that
+    /// slab (its boundary planes included) and misses otherwise: decided apart, because 0·∞
+    /// would be NaN (and a −0 component gives −∞, which no ordering of comparisons survives for
+    /// a ray lying in the box's upper face).
     pub fn hit(&self, ray: &Ray, t_max: f64) -> Option<f64> {
         let mut t0 = 0.0f64;
         let mut t1 = t_max;
         for a in 0..3 {
+            if ray.dir[a] == 0.0 {
+                if ray.origin[a] < self.min[a] || ray.origin[a] > self.max[a] {
+                    return None;
+                }
+                continue;
+            }
             let inv = ray.inv_dir[a];
             let mut near = (self.min[a] - ray.origin[a]) * inv;
             let mut far = (self.max[a] - ray.origin[a]) * inv;
@@ -163,9 +171,16 @@ mod tests {
         // Outside the y slab: miss.
         let r = Ray::new(DVec3::new(-1.0, 2.0, 0.5), DVec3::X);
         assert_eq!(b.hit(&r, f64::INFINITY), None);
-        // Origin exactly on a slab plane, parallel to it: 0·∞ is NaN and must not drop the box.
-        let r = Ray::new(DVec3::new(-1.0, 1.0, 0.5), DVec3::X);
-        assert_eq!(b.hit(&r, f64::INFINITY), Some(1.0));
+        // Origin exactly on a slab plane, parallel to it: 0·∞ is NaN and must not drop the box,
+        // with either sign of zero, on the lower and the upper face.
+        for (y, dir) in [
+            (1.0, DVec3::X),
+            (1.0, DVec3::new(1.0, -0.0, 0.0)),
+            (0.0, DVec3::new(1.0, -0.0, -0.0)),
+        ] {
+            let r = Ray::new(DVec3::new(-1.0, y, 0.5), dir);
+            assert_eq!(b.hit(&r, f64::INFINITY), Some(1.0), "{dir:?} at y = {y}");
+        }
         // Starting inside: entry at 0.
         let r = Ray::new(DVec3::splat(0.5), DVec3::NEG_Y);
         assert_eq!(b.hit(&r, f64::INFINITY), Some(0.0));

@@ -227,32 +227,16 @@ fn check_random_rays(scene: &Scene, seed: u64) {
         let ((bvh_aov, bvh_ids), _) = probe(AccelKind::Bvh, &gpu_rays(&rays, &unbounded, false));
         let ((aov, ids), caster) = probe(kind, &gpu_rays(&rays, &unbounded, false));
         let reference = Reference::new(scene, &caster.scene.prepared.accel);
-        // A ray that starts within f32 rounding of a surface may meet it at a tiny t in f32
-        // (its "hit" is rounding, not the surface); whether a structure tests that surface at
-        // all depends on its cells (a BVH's flat leaf box below the ray is culled, a grid cell
-        // around it is not). Such rays say nothing about traversal: they are counted, not
+        // A ray that starts within rounding of a surface may meet it at a tiny t (in f32 its
+        // "hit" is rounding, not the surface; in f64 a t of 1e-16); whether a structure tests
+        // that surface at all depends on its cells (a BVH's flat leaf box below the ray is
+        // culled, a grid cell around it is not; a kd-tree gives a primitive lying in its split
+        // plane to one side). Such rays say nothing about traversal: they are counted, not
         // compared.
         let near = scene.bounds().diagonal().length() * 1e-5;
         let mut near_start = 0;
         let mut hits = 0;
         for i in 0..rays.len() {
-            let tiny = |id: u32, t: f32| id != u32::MAX && (t as f64) < near;
-            if tiny(ids[i], aov[i].t) || tiny(bvh_ids[i], bvh_aov[i].t) {
-                near_start += 1;
-            } else if ids[i] != bvh_ids[i] {
-                assert_eq!(
-                    aov[i].t, bvh_aov[i].t,
-                    "{kind}, ray {i} {:?}: primitive {} vs the BVH's {}",
-                    rays[i], ids[i], bvh_ids[i]
-                );
-            } else if ids[i] != u32::MAX {
-                assert_eq!(
-                    aov[i].t.to_bits(),
-                    bvh_aov[i].t.to_bits(),
-                    "{kind}, ray {i}"
-                );
-                hits += 1;
-            }
             // f64: the structure's walk against brute force over every primitive.
             let walk = reference
                 .cast(&rays[i], f64::INFINITY)
@@ -267,6 +251,28 @@ fn check_random_rays(scene: &Scene, seed: u64) {
                         .map(|t| (t, p as u32))
                 })
                 .min_by(|a, b| a.0.total_cmp(&b.0));
+            let tiny = |id: u32, t: f32| id != u32::MAX && (t as f64) < near;
+            if tiny(ids[i], aov[i].t)
+                || tiny(bvh_ids[i], bvh_aov[i].t)
+                || brute.is_some_and(|b| b.0 < near)
+            {
+                near_start += 1;
+                continue;
+            }
+            if ids[i] != bvh_ids[i] {
+                assert_eq!(
+                    aov[i].t, bvh_aov[i].t,
+                    "{kind}, ray {i} {:?}: primitive {} vs the BVH's {}",
+                    rays[i], ids[i], bvh_ids[i]
+                );
+            } else if ids[i] != u32::MAX {
+                assert_eq!(
+                    aov[i].t.to_bits(),
+                    bvh_aov[i].t.to_bits(),
+                    "{kind}, ray {i}"
+                );
+                hits += 1;
+            }
             match (walk, brute) {
                 (None, None) => {}
                 (Some(w), Some(b)) => assert!(
@@ -281,8 +287,14 @@ fn check_random_rays(scene: &Scene, seed: u64) {
             "{kind}: only {hits} of {} rays hit",
             rays.len()
         );
+        eprintln!(
+            "{kind}: {hits} hits agree with the BVH kernel; {near_start} of {} rays start on a surface",
+            rays.len()
+        );
+        // A quarter of the rays start on cell faces, and the snowman's ground plane is also the
+        // kd-tree's favourite split plane: up to a tenth may start on a surface.
         assert!(
-            near_start * 20 <= rays.len(),
+            near_start * 10 <= rays.len(),
             "{kind}: {near_start} rays hit within f32 rounding of their origin"
         );
         // Any hit, at limits well short of and well past the closest hit: on the GPU against

@@ -125,9 +125,25 @@ fn check_accel(s: &Scene, kinds: &[AccelKind]) {
             let hair = cell.diagonal().max_element() * 1e-9;
             let inner = Aabb::new(cell.min + DVec3::splat(hair), cell.max - DVec3::splat(hair));
             for p in &prims {
+                let g = &s.shapes[*p as usize].geometry;
+                // The kd-tree sorts primitives into children by their clipped bounds (perfect
+                // splits); a curved shape's clip is its bounds ∩ the node, so a leaf may hold a
+                // curved shape whose bounds, not its oriented box, reach into it.
+                let curved = !matches!(
+                    g.kind(),
+                    Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon
+                );
+                let touches = if kind == AccelKind::Kdtree && curved {
+                    let b = pad(g.bounds());
+                    b.min.cmple(cell.max).all() && cell.min.cmple(b.max).all()
+                } else {
+                    g.overlaps(&pad(cell))
+                };
                 assert!(
-                    s.shapes[*p as usize].geometry.overlaps(&pad(cell)),
-                    "{kind}: cell {cell:?} references primitive {p}, which misses it"
+                    touches,
+                    "{} [{kind}]: cell {cell:?} references primitive {p} ({:?}), which misses it",
+                    s.path.display(),
+                    s.shapes[*p as usize].geometry
                 );
             }
             for (i, shape) in s.shapes.iter().enumerate() {
@@ -136,7 +152,8 @@ fn check_accel(s: &Scene, kinds: &[AccelKind]) {
                 if near && !inner.is_empty() && shape.geometry.overlaps(&inner) {
                     assert!(
                         prims.contains(&(i as u32)),
-                        "{kind}: cell {cell:?} misses primitive {i}, which meets it"
+                        "{} [{kind}]: cell {cell:?} misses primitive {i}, which meets it",
+                        s.path.display()
                     );
                 }
             }

@@ -418,7 +418,7 @@ impl SceneAccel {
             ) {
                 shape.clip_bounds(b)
             } else {
-                pad(shape.clip_bounds(&pad(*b))).intersection(b)
+                pad(shape.clip_bounds(b)).intersection(b)
             }
         };
         let input = Input {

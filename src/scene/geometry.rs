@@ -322,7 +322,17 @@ impl Geometry {
         use crate::geom::overlap::clip_polygon_bounds;
         let clipped = match self {
             Geometry::Triangle { p, .. } => clip_polygon_bounds(p, b),
-            Geometry::Polygon { points, .. } => clip_polygon_bounds(points, b),
+            Geometry::Polygon {
+                points,
+                convex: true,
+                ..
+            } => clip_polygon_bounds(points, b),
+            // Clipping a concave polygon leaves bridging edges along the box's faces, whose
+            // bounds can reach where the polygon does not; its fan triangles (the same superset
+            // the overlap test uses) clip exactly.
+            Geometry::Polygon { points, .. } => (1..points.len().saturating_sub(1))
+                .map(|i| clip_polygon_bounds(&[points[0], points[i], points[i + 1]], b))
+                .fold(Aabb::EMPTY, |acc, c| acc.union(&c)),
             _ => Aabb::EMPTY,
         };
         if !clipped.is_empty() {

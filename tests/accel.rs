@@ -21,14 +21,6 @@ use std::path::Path;
 const AGREE: f64 = 0.99999;
 const T_P50: f64 = 1e-6;
 
-fn opts(width: u32, height: u32) -> RenderOptions {
-    RenderOptions {
-        width,
-        height,
-        ..Default::default()
-    }
-}
-
 fn check_image(name: &str, scene: &Scene, o: &RenderOptions) {
     for (kind, a) in gpu_vs_cpu_every_accel(scene, o) {
         assert_agrees(&format!("{name} [{kind}]"), &a, AGREE, T_P50);

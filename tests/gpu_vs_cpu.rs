@@ -4,18 +4,9 @@
 mod common;
 
 use common::*;
-use pinhole::render::RenderOptions;
 
 const AGREE: f64 = 0.9999;
 const T_P50: f64 = 1e-6;
-
-fn opts(width: u32, height: u32) -> RenderOptions {
-    RenderOptions {
-        width,
-        height,
-        ..Default::default()
-    }
-}
 
 fn check(name: &str, path: &std::path::Path, width: u32, height: u32) {
     let scene = load(path);

@@ -1041,27 +1041,16 @@ mod tests {
 
     #[test]
     fn header_matches_its_wgsl_twin() {
-        use std::mem::{offset_of, size_of};
         let src = spec(Entry::Probe, &[Kind::Sphere], ShadeMode::Shaded)
             .source()
             .unwrap();
         let module = kernel::validate(&src).unwrap_or_else(|e| panic!("{e}"));
-        kernel::check_twin(
-            &module,
+        crate::gpu::kernel::twin!(
+            module,
             "GridHeader",
-            size_of::<GpuGridHeader>(),
-            &[
-                ("min", offset_of!(GpuGridHeader, min)),
-                ("nx", offset_of!(GpuGridHeader, nx)),
-                ("max", offset_of!(GpuGridHeader, max)),
-                ("ny", offset_of!(GpuGridHeader, ny)),
-                ("cell", offset_of!(GpuGridHeader, cell)),
-                ("nz", offset_of!(GpuGridHeader, nz)),
-                ("inv_cell", offset_of!(GpuGridHeader, inv_cell)),
-                ("cells", offset_of!(GpuGridHeader, cells)),
-            ],
-        )
-        .unwrap();
+            GpuGridHeader,
+            [min, nx, max, ny, cell, nz, inv_cell, cells]
+        );
     }
 
     #[test]

@@ -1425,7 +1425,6 @@ mod tests {
         use crate::geom::{SphereMethod, TriangleMethod};
         use crate::gpu::kernel::*;
         use crate::scene::Kind;
-        use std::mem::{offset_of, size_of};
         let spec = |kinds: &[Kind], entry: Entry, shade: ShadeMode| KernelSpec {
             entry,
             accel: AccelKind::Kdtree,
@@ -1449,28 +1448,8 @@ mod tests {
             .source()
             .unwrap();
         let module = validate(&src).unwrap_or_else(|e| panic!("{e}"));
-        check_twin(
-            &module,
-            "KdNode",
-            size_of::<KdNode>(),
-            &[
-                ("split_or_first", offset_of!(KdNode, split_or_first)),
-                ("info", offset_of!(KdNode, info)),
-            ],
-        )
-        .unwrap();
-        check_twin(
-            &module,
-            "KdHeader",
-            size_of::<KdHeader>(),
-            &[
-                ("min", offset_of!(KdHeader, min)),
-                ("node_count", offset_of!(KdHeader, node_count)),
-                ("max", offset_of!(KdHeader, max)),
-                ("depth", offset_of!(KdHeader, depth)),
-            ],
-        )
-        .unwrap();
+        crate::gpu::kernel::twin!(module, "KdNode", KdNode, [split_or_first, info]);
+        crate::gpu::kernel::twin!(module, "KdHeader", KdHeader, [min, node_count, max, depth]);
         let sets: [&[Kind]; 4] = [
             &[Kind::Triangle],
             &[Kind::Sphere, Kind::Plane],

@@ -1140,7 +1140,6 @@ mod tests {
         use crate::geom::{SphereMethod, TriangleMethod};
         use crate::gpu::kernel::*;
         use crate::scene::Kind;
-        use std::mem::{offset_of, size_of};
 
         fn spec(kinds: &[Kind], entry: Entry, shade: ShadeMode) -> KernelSpec {
             KernelSpec {
@@ -1170,30 +1169,13 @@ mod tests {
                 .source()
                 .unwrap();
             let module = validate(&src).unwrap_or_else(|e| panic!("{e}"));
-            check_twin(
-                &module,
+            crate::gpu::kernel::twin!(
+                module,
                 "OctreeNode",
-                size_of::<FlatNode>(),
-                &[
-                    ("lo", offset_of!(FlatNode, lo)),
-                    ("size", offset_of!(FlatNode, size)),
-                    ("first", offset_of!(FlatNode, first)),
-                    ("count", offset_of!(FlatNode, count)),
-                    ("mask", offset_of!(FlatNode, mask)),
-                    ("pad", offset_of!(FlatNode, pad)),
-                ],
-            )
-            .unwrap();
-            check_twin(
-                &module,
-                "OctreeHeader",
-                size_of::<Header>(),
-                &[
-                    ("lo", offset_of!(Header, lo)),
-                    ("size", offset_of!(Header, size)),
-                ],
-            )
-            .unwrap();
+                FlatNode,
+                [lo, size, first, count, mask, pad]
+            );
+            crate::gpu::kernel::twin!(module, "OctreeHeader", Header, [lo, size]);
         }
 
         #[test]

@@ -842,6 +842,23 @@ pub fn check_twin(
     Ok(())
 }
 
+/// In tests: `twin!(module, "WgslStruct", RustType, [field, ...])` checks `RustType` against
+/// its WGSL twin with [`check_twin`], member names being the same on both sides.
+#[cfg(test)]
+macro_rules! twin {
+    ($module:expr, $wgsl:literal, $ty:ty, [$($field:ident),* $(,)?]) => {
+        $crate::gpu::kernel::check_twin(
+            &$module,
+            $wgsl,
+            std::mem::size_of::<$ty>(),
+            &[$((stringify!($field), std::mem::offset_of!($ty, $field))),*],
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+    };
+}
+#[cfg(test)]
+pub(crate) use twin;
+
 /// Parse and validate WGSL with naga, as wgpu will; no GPU needed.
 pub fn validate(src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
@@ -956,12 +973,6 @@ mod tests {
         let cast = validate(&s.source().unwrap()).unwrap();
         s.entry = Entry::Probe;
         let probe = validate(&s.source().unwrap()).unwrap();
-        macro_rules! twin {
-            ($module:expr, $wgsl:literal, $ty:ty, [$($field:ident),*]) => {
-                check_twin(&$module, $wgsl, size_of::<$ty>(), &[$((stringify!($field), offset_of!($ty, $field))),*])
-                    .unwrap()
-            };
-        }
         twin!(
             cast,
             "Frame",

@@ -68,6 +68,15 @@ fn quiet_lavapipe() {
     }
 }
 
+/// Default render options at the given size.
+pub fn opts(width: u32, height: u32) -> RenderOptions {
+    RenderOptions {
+        width,
+        height,
+        ..Default::default()
+    }
+}
+
 /// Render `scene` on the GPU with AOVs and in f64 on the CPU with the same camera; compare.
 pub fn gpu_vs_cpu(scene: &Scene, opts: &RenderOptions) -> Agreement {
     let g = gpu();

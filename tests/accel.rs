@@ -86,8 +86,12 @@ fn every_structure_agrees_on_the_shared_meshes() {
         "spot.obj",
         "cube_no_bottom.obj",
         "odedstein-sphere.obj",
+        "cube.obj",
+        "odedstein-torus.obj",
         "cornell/CornellBox-Original.obj",
         "dragon/dragon_vrip_res4.ply.gz",
+        "dragon/dragon_vrip_res3.ply.gz",
+        "dragon/dragon_vrip_res2.ply.gz",
     ] {
         let Some(p) = shared(&format!("scenes/meshes/{f}")) else {
             return;

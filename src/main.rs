@@ -306,6 +306,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         shade: a.look.shade,
         methods: a.look.methods(),
         accel: a.accel.accel,
+        accel_params: a.accel.params()?,
         scale: a.scale,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {

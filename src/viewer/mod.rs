@@ -67,6 +67,8 @@ pub struct ViewOptions {
     pub methods: Methods,
     /// Acceleration structure to start with (the panel switches it).
     pub accel: AccelChoice,
+    /// Build parameters of every structure the window builds.
+    pub accel_params: BuildParams,
     /// Resolution scale: the image is cast at this fraction of the 3D area and scaled up.
     pub scale: f32,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
@@ -83,6 +85,7 @@ impl Default for ViewOptions {
             view_size: None,
             shade: ShadeMode::Shaded,
             accel: AccelChoice::default(),
+            accel_params: BuildParams::default(),
             methods: Methods::default(),
             scale: 1.0,
             print_frame_times: false,
@@ -131,7 +134,7 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
             &gpu.queue,
             &scene,
             opts.accel,
-            &BuildParams::default(),
+            &opts.accel_params,
         )?;
         gpu.errors.check("uploading the scene")?;
         let outcome: Outcome = Arc::default();
@@ -395,6 +398,7 @@ struct Viewer {
     methods: Methods,
     /// The structure selected in the panel; the scene on screen is rebuilt when it changes.
     accel: AccelChoice,
+    accel_params: BuildParams,
     cost_scale: f32,
     scale: f32,
     smooth_upscale: bool,
@@ -453,6 +457,7 @@ impl Viewer {
             shade: opts.shade,
             methods: opts.methods,
             accel: opts.accel,
+            accel_params: opts.accel_params,
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
@@ -716,13 +721,14 @@ impl Viewer {
         let (tx, rx) = mpsc::channel();
         let ctx = ctx.clone();
         let accel = self.accel;
+        let params = self.accel_params;
         // Reading and building the structure take a while for big meshes; the window stays
         // responsive and the old scene stays on screen meanwhile.
         let spawned = std::thread::Builder::new()
             .name("scene loader".into())
             .spawn(move || {
                 let result = scene().map(|scene| {
-                    let prepared = Prepared::with_accel(&scene, accel, &BuildParams::default());
+                    let prepared = Prepared::with_accel(&scene, accel, &params);
                     (scene, prepared)
                 });
                 let _ = tx.send(result);

@@ -7,8 +7,8 @@
 //   accel_trace(o, d, inv_d, hit: Hit) -> Hit      closest hit nearer than hit.t, else `hit`;
 //   accel_occluded(o, d, inv_d, t_max) -> bool      stops at the first hit nearer than t_max;
 // and reads its buffers (`nodes`, `refs`, `accel`) and STACK_SIZE from the generated prelude.
-// Both call `intersect_slot(slot, o, d, t_max)` from the generated dispatch, so primitive code
-// is shared by every structure. Needs ray.wgsl.
+// Both test primitives through `closer` below, which calls `intersect_slot(slot, o, d, t_max)`
+// from the generated dispatch, so primitive code is shared by every structure. Needs ray.wgsl.
 
 // #if COST
 // Traversal steps (nodes or cells visited) and primitive tests of the current ray, for the cost
@@ -16,6 +16,21 @@
 var<private> cost_steps: u32;
 var<private> cost_tests: u32;
 // #endif
+
+// Test the primitive in `slot` against the closest hit so far: where it is nearer, `hit` takes
+// it and the answer is true. Every structure's walk tests its primitives through this, so the
+// test, its count and the update are written once.
+fn closer(slot: u32, o: vec3<f32>, d: vec3<f32>, hit: ptr<function, Hit>) -> bool {
+    let t = intersect_slot(slot, o, d, (*hit).t);
+    // #if COST
+    cost_tests += 1u;
+    // #endif
+    if t < (*hit).t {
+        *hit = Hit(t, slot);
+        return true;
+    }
+    return false;
+}
 
 fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
     var hit = Hit(t_max, NO_HIT);

@@ -6,7 +6,7 @@
 // level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
 // tree within src/accel/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
-// Needs ray.wgsl, and from the prelude `nodes`, STACK_SIZE, `intersect_slot` (see trace.wgsl).
+// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes` and STACK_SIZE.
 
 // One node of the flattened BVH, kept in sync with src/accel/bvh.rs FlatNode.
 // Interior: `index` is the second child (the first is the next node), `count` is 0.
@@ -43,15 +43,8 @@ fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: 
         if node.count > 0u {
             for (var i = 0u; i < node.count; i++) {
                 let slot = node.index + i;
-                let t = intersect_slot(slot, o, d, hit.t);
-                // #if COST
-                cost_tests += 1u;
-                // #endif
-                if t < hit.t {
-                    hit = Hit(t, slot);
-                    if any_hit {
-                        return hit;
-                    }
+                if closer(slot, o, d, &hit) && any_hit {
+                    return hit;
                 }
             }
         } else {

@@ -14,7 +14,7 @@
 // so a ray crosses at most nx + ny + nz - 2 cells, and the loop runs at most nx + ny + nz times
 // (MAX_AXIS = 8192 per axis keeps this far below llvmpipe's ~65,535 iterations).
 //
-// Needs ray.wgsl, and from the prelude `nodes`, `refs`, `accel`, `intersect_slot` (see trace.wgsl).
+// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes`, `refs` and `accel`.
 
 // The grid's frame, kept in sync with src/accel/grid.rs GpuGridHeader. Boundary i along axis a
 // is min[a] + i * cell[a]; max is min + n * cell, rounded up.
@@ -69,15 +69,8 @@ fn grid_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit:
         let last = nodes[cell + 1u];
         for (var r = nodes[cell]; r < last; r++) {
             let slot = refs[r];
-            let t = intersect_slot(slot, o, d, hit.t);
-            // #if COST
-            cost_tests += 1u;
-            // #endif
-            if t < hit.t {
-                hit = Hit(t, slot);
-                if any_hit {
-                    return hit;
-                }
+            if closer(slot, o, d, &hit) && any_hit {
+                return hit;
             }
         }
         let t_exit = min(t_next.x, min(t_next.y, t_next.z));

@@ -14,7 +14,7 @@
 // depth within src/accel/kdtree.rs MAX_DEPTH = 64). Each node is entered at most once per walk,
 // so the loop is bounded by the node count.
 //
-// Needs ray.wgsl, and from the prelude `nodes`, `refs`, `accel`, STACK_SIZE, `intersect_slot`.
+// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes`, `refs`, `accel`, STACK_SIZE.
 
 // One node, kept in sync with src/accel/kdtree.rs KdNode (pbrt's 8-byte KdAccelNode).
 // Interior: `split_or_first` is the plane's position (f32 bits), `info` = upper child << 2 | axis
@@ -123,15 +123,8 @@ fn kd_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: b
         let count = node.info >> 2u;
         for (var i = 0u; i < count; i++) {
             let slot = refs[first + i];
-            let t = intersect_slot(slot, o, d, hit.t);
-            // #if COST
-            cost_tests += 1u;
-            // #endif
-            if t < hit.t {
-                hit = Hit(t, slot);
-                if any_hit {
-                    return hit;
-                }
+            if closer(slot, o, d, &hit) && any_hit {
+                return hit;
             }
         }
         // Every pending node other than an in-plane one starts at or beyond this leaf's exit.

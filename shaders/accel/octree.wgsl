@@ -15,8 +15,8 @@
 // numbers (the builder puts the root on an f32-exact grid), so the mid-planes lo + size / 2 are
 // the builder's own.
 //
-// Needs ray.wgsl, and from the prelude `nodes`, `refs`, `accel`, STACK_SIZE and `intersect_slot`
-// (see trace.wgsl).
+// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes`, `refs`, `accel` and
+// STACK_SIZE.
 
 // One node of the flattened octree, kept in sync with src/accel/octree.rs FlatNode.
 // Interior: `mask` has bit c set where octant c (bit 0: upper x half, 1: y, 2: z) is stored;
@@ -68,15 +68,8 @@ fn octree_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hi
         if node.mask == 0u {
             for (var i = 0u; i < node.count; i++) {
                 let slot = refs[node.first + i];
-                let t = intersect_slot(slot, o, d, hit.t);
-                // #if COST
-                cost_tests += 1u;
-                // #endif
-                if t < hit.t {
-                    hit = Hit(t, slot);
-                    if any_hit {
-                        return hit;
-                    }
+                if closer(slot, o, d, &hit) && any_hit {
+                    return hit;
                 }
             }
             if hit.t <= span.y * SLAB_ROBUST {

@@ -35,8 +35,9 @@
 //!
 //! `accel_trace` returns the closest hit nearer than `hit.t` (or `hit` itself), `accel_occluded`
 //! whether any primitive is hit nearer than `t_max`, stopping at the first. Both test primitives
-//! only through `intersect_slot(slot, o, d, t_max) -> f32` (MISS or a t < t_max) and count their
-//! work in `cost_steps` / `cost_tests` inside `// #if COST` blocks. `shaders/trace.wgsl` wraps
+//! only through `closer(slot, o, d, &hit) -> bool` (from `shaders/trace.wgsl`: it calls the
+//! generated `intersect_slot`, counts the test and keeps the nearer hit) and count their steps in
+//! `cost_steps` inside `// #if COST` blocks. `shaders/trace.wgsl` wraps
 //! them into the `trace` and `occluded` queries that entry points call.
 
 pub mod bvh;

@@ -186,15 +186,17 @@ fn gpu_rays(rays: &[Ray], t_max: &[f64], any_hit: bool) -> Vec<GpuRay> {
 /// equals brute force in f64.
 fn check_random_rays(scene: &Scene, seed: u64) {
     let g = gpu();
-    let probe = |kind: AccelKind, rays: &[GpuRay]| {
-        let mut caster = Caster::with_accel(
+    let upload = |kind: AccelKind| {
+        Caster::with_accel(
             &g.device,
             &g.queue,
             scene,
             kind.into(),
             &BuildParams::default(),
         )
-        .unwrap_or_else(|e| panic!("{kind}: {e}"));
+        .unwrap_or_else(|e| panic!("{kind}: {e}"))
+    };
+    let probe = |caster: &mut Caster, rays: &[GpuRay]| {
         let out = caster
             .renderer
             .probe(
@@ -204,14 +206,17 @@ fn check_random_rays(scene: &Scene, seed: u64) {
                 rays,
                 pinhole::Methods::default(),
             )
-            .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            .unwrap_or_else(|e| panic!("{}: {e}", caster.scene.prepared.accel.kind()));
         g.errors.check("probe").unwrap_or_else(|e| panic!("{e}"));
-        (out, caster)
+        out
     };
+    // Each structure is built and uploaded once; the BVH kernel is every structure's yardstick.
+    let mut bvh = upload(AccelKind::Bvh);
     for kind in AccelKind::ALL {
-        let prepared =
-            pinhole::gpu::pack::Prepared::with_accel(scene, kind.into(), &BuildParams::default());
-        let cells: Vec<_> = prepared
+        let mut caster = upload(kind);
+        let cells: Vec<_> = caster
+            .scene
+            .prepared
             .accel
             .accel
             .leaves()
@@ -220,8 +225,24 @@ fn check_random_rays(scene: &Scene, seed: u64) {
             .collect();
         let rays = random_rays(scene, &cells, 4000, seed);
         let unbounded = vec![f64::INFINITY; rays.len()];
-        let ((bvh_aov, bvh_ids), _) = probe(AccelKind::Bvh, &gpu_rays(&rays, &unbounded, false));
-        let ((aov, ids), caster) = probe(kind, &gpu_rays(&rays, &unbounded, false));
+        let (bvh_aov, bvh_ids) = probe(&mut bvh, &gpu_rays(&rays, &unbounded, false));
+        let (aov, ids) = probe(&mut caster, &gpu_rays(&rays, &unbounded, false));
+        // Any hit on the GPU, at limits well short of and well past the kernel's own closest
+        // hit (the same f32 arithmetic: a ray starting on a surface may meet it at a tiny t in
+        // f32 and not in f64); checked below.
+        const FACTORS: [(f64, &str); 2] = [(0.5, "short of"), (2.0, "past")];
+        let limit = |t: Option<f64>, factor: f64| t.map_or(1e30, |t| t * factor);
+        let blocked: Vec<Vec<u32>> = FACTORS
+            .iter()
+            .map(|&(factor, _)| {
+                let limits: Vec<f64> = ids
+                    .iter()
+                    .zip(&aov)
+                    .map(|(&id, a)| limit((id != u32::MAX).then_some(a.t as f64), factor))
+                    .collect();
+                probe(&mut caster, &gpu_rays(&rays, &limits, true)).1
+            })
+            .collect();
         let reference = Reference::new(scene, &caster.scene.prepared.accel);
         // A ray that starts within rounding of a surface may meet it at a tiny t (in f32 its
         // "hit" is rounding, not the surface; in f64 a t of 1e-16); whether a structure tests
@@ -230,13 +251,15 @@ fn check_random_rays(scene: &Scene, seed: u64) {
         // plane to one side). Such rays say nothing about traversal: they are counted, not
         // compared.
         let near = scene.bounds().diagonal().length() * 1e-5;
+        let walks: Vec<Option<(f64, u32)>> = rays
+            .iter()
+            .map(|r| reference.cast(r, f64::INFINITY).map(|h| (h.t, h.prim)))
+            .collect();
         let mut near_start = 0;
         let mut hits = 0;
         for i in 0..rays.len() {
             // f64: the structure's walk against brute force over every primitive.
-            let walk = reference
-                .cast(&rays[i], f64::INFINITY)
-                .map(|h| (h.t, h.prim));
+            let walk = walks[i];
             let brute = scene
                 .shapes
                 .iter()
@@ -293,21 +316,9 @@ fn check_random_rays(scene: &Scene, seed: u64) {
             near_start * 10 <= rays.len(),
             "{kind}: {near_start} rays hit within f32 rounding of their origin"
         );
-        // Any hit, at limits well short of and well past the closest hit: on the GPU against
-        // the same kernel's closest hit (the same f32 arithmetic: a ray starting on a surface
-        // may meet it at a tiny t in f32 and not in f64), in f64 against the f64 closest hit.
-        let closest: Vec<Option<f64>> = rays
-            .iter()
-            .map(|r| reference.cast(r, f64::INFINITY).map(|h| h.t))
-            .collect();
-        for (factor, label) in [(0.5, "short of"), (2.0, "past")] {
-            let limit = |t: Option<f64>| t.map_or(1e30, |t| t * factor);
-            let gpu_limits: Vec<f64> = ids
-                .iter()
-                .zip(&aov)
-                .map(|(&id, a)| limit((id != u32::MAX).then_some(a.t as f64)))
-                .collect();
-            let ((_, blocked), _) = probe(kind, &gpu_rays(&rays, &gpu_limits, true));
+        // The same limits in f64, against the f64 closest hit.
+        let closest: Vec<Option<f64>> = walks.iter().map(|w| w.map(|(t, _)| t)).collect();
+        for (&(factor, label), blocked) in FACTORS.iter().zip(&blocked) {
             for i in 0..rays.len() {
                 let want = ids[i] != u32::MAX && factor > 1.0;
                 assert_eq!(
@@ -318,7 +329,7 @@ fn check_random_rays(scene: &Scene, seed: u64) {
                 );
                 let want = closest[i].is_some() && factor > 1.0;
                 assert_eq!(
-                    reference.occluded(&rays[i], limit(closest[i])),
+                    reference.occluded(&rays[i], limit(closest[i], factor)),
                     want,
                     "{kind}, ray {i}: f64 occluded {label} its closest hit"
                 );

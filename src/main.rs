@@ -358,6 +358,9 @@ fn bench(a: &BenchArgs) -> Result<()> {
         }
     }
     let primary = choices.first().copied().unwrap_or_default();
+    if a.generic && primary != AccelChoice::Bvh {
+        bail!("--generic compares kernels on the BVH: put bvh first in --accel");
+    }
     let mut caster = Caster::with_accel(&gpu.device, &gpu.queue, &scene, primary, &params)?;
     let kind = caster.scene.prepared.accel.kind();
     let build = build_ms(&scene, kind, &params, a.repeat.min(5));
@@ -537,9 +540,6 @@ fn bench(a: &BenchArgs) -> Result<()> {
     report["kernels"] = serde_json::to_value(&timings)?;
     if a.generic {
         let generic = pinhole::gpu::pack::Prepared::generic(&scene);
-        if kind != AccelKind::Bvh {
-            bail!("--generic compares kernels on the BVH: put bvh first in --accel");
-        }
         let mut gcaster = Caster::from_prepared(&gpu.device, &gpu.queue, generic)?;
         let g = time_frames(
             &gpu.device,

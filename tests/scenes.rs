@@ -134,8 +134,7 @@ fn check_accel(s: &Scene, kinds: &[AccelKind]) {
                     Kind::Triangle | Kind::ConvexPolygon | Kind::Polygon
                 );
                 let touches = if kind == AccelKind::Kdtree && curved {
-                    let b = pad(g.bounds());
-                    b.min.cmple(cell.max).all() && cell.min.cmple(b.max).all()
+                    pad(g.bounds()).overlaps(&cell)
                 } else {
                     g.overlaps(&pad(cell))
                 };
@@ -148,7 +147,7 @@ fn check_accel(s: &Scene, kinds: &[AccelKind]) {
             }
             for (i, shape) in s.shapes.iter().enumerate() {
                 let b = shape.geometry.bounds();
-                let near = b.min.cmple(cell.max).all() && cell.min.cmple(b.max).all();
+                let near = b.overlaps(&cell);
                 if near && !inner.is_empty() && shape.geometry.overlaps(&inner) {
                     assert!(
                         prims.contains(&(i as u32)),

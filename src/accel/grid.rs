@@ -696,7 +696,7 @@ mod tests {
     /// The same with declared bounds that may be larger than the boxes (a shape thinner than
     /// its bounding box).
     fn build_with_bounds(bounds: &[Aabb], boxes: &[Aabb], params: &BuildParams) -> Grid {
-        let overlaps = |i: usize, c: &Aabb| box_overlap(&boxes[i], c);
+        let overlaps = |i: usize, c: &Aabb| boxes[i].overlaps(c);
         let clip = |i: usize, c: &Aabb| boxes[i].intersection(c);
         let input = Input {
             bounds,

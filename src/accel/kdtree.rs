@@ -1079,7 +1079,7 @@ mod tests {
 
     /// Boxes as primitives: overlap is box overlap, the clipped part is the box ∩ the node.
     fn build_boxes(boxes: &[Aabb], params: &BuildParams) -> KdTree {
-        let overlaps = |i: usize, b: &Aabb| box_overlap(&boxes[i], b);
+        let overlaps = |i: usize, b: &Aabb| boxes[i].overlaps(b);
         let clip = |i: usize, b: &Aabb| boxes[i].intersection(b);
         let input = Input {
             bounds: boxes,

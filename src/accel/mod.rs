@@ -502,11 +502,6 @@ pub(crate) mod testing {
             .collect()
     }
 
-    /// Closed boxes overlap.
-    pub fn box_overlap(a: &Aabb, b: &Aabb) -> bool {
-        a.min.cmple(b.max).all() && b.min.cmple(a.max).all()
-    }
-
     /// Box `a` meets the interior of `cell` (touching its boundary is not enough).
     pub fn box_overlap_open(a: &Aabb, cell: &Aabb) -> bool {
         a.min.cmplt(cell.max).all() && cell.min.cmplt(a.max).all()
@@ -644,7 +639,7 @@ pub(crate) mod testing {
             // only touch its boundary (a builder may give a primitive lying in a split plane to
             // either side).
             let inner = |p: &u32| box_overlap_open(&boxes[*p as usize], &cell);
-            let closed = |p: &u32| box_overlap(&boxes[*p as usize], &cell);
+            let closed = |p: &u32| boxes[*p as usize].overlaps(&cell);
             for p in (0..boxes.len() as u32).filter(inner) {
                 assert!(
                     got.binary_search(&p).is_ok(),

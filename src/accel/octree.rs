@@ -777,7 +777,7 @@ mod tests {
 
     /// Boxes as primitives: the exact overlap test is closed box overlap.
     fn build(boxes: &[Aabb], params: &OctreeParams) -> Octree {
-        let overlaps = |i: usize, b: &Aabb| box_overlap(&boxes[i], b);
+        let overlaps = |i: usize, b: &Aabb| boxes[i].overlaps(b);
         let clip = |i: usize, b: &Aabb| boxes[i].intersection(b);
         let input = Input {
             bounds: boxes,

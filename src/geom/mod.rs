@@ -81,6 +81,11 @@ impl Aabb {
         if b.is_empty() { Aabb::EMPTY } else { b }
     }
 
+    /// Whether the two closed boxes share a point (touching counts).
+    pub fn overlaps(&self, o: &Aabb) -> bool {
+        self.min.cmple(o.max).all() && o.min.cmple(self.max).all()
+    }
+
     /// Whether `o` lies inside this box (boundaries included).
     pub fn contains(&self, o: &Aabb) -> bool {
         o.is_empty() || (self.min.cmple(o.min).all() && self.max.cmpge(o.max).all())

@@ -53,7 +53,7 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     color = heat(f32(cost_steps + cost_tests) / frame.cost_scale);
     // #endif
     // #if COUNTERS
-    counters[px.y * frame.width + px.x] = vec2<u32>(cost_steps, cost_tests);
+    counters[px.y * frame.width + px.x] = vec4<u32>(cost_steps, cost_tests, cost_stack, cost_overflows);
     // #endif
     textureStore(color_out, vec2<i32>(px), vec4<f32>(clamp(color, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0));
     // #if AOV

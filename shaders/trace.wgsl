@@ -6,7 +6,9 @@
 // ones are found through the structure's module (shaders/accel/<name>.wgsl), which defines
 //   accel_trace(o, d, inv_d, hit: Hit) -> Hit      closest hit nearer than hit.t, else `hit`;
 //   accel_occluded(o, d, inv_d, t_max) -> bool      stops at the first hit nearer than t_max;
-// and reads its buffers (`nodes`, `refs`, `accel`) and STACK_SIZE from the generated prelude.
+// and reads its buffers (`nodes`, `refs`, `accel`) and STACK_SIZE from the generated prelude;
+// it guards every push with `sp < STACK_SIZE` and reports through stack_pushed /
+// stack_overflowed below.
 // Both test primitives through `closer` below, which calls `intersect_slot(slot, o, d, t_max)`
 // from the generated dispatch, so primitive code is shared by every structure. Needs ray.wgsl.
 
@@ -15,7 +17,27 @@
 // heat map and the per-ray counters.
 var<private> cost_steps: u32;
 var<private> cost_tests: u32;
+// The deepest the traversal stack got, and the pushes refused because it was full. Every
+// structure's builder derives STACK_SIZE from its tree, so the second must stay 0: the tests
+// assert it, and `--stats` reports it. A refused push drops a pending node (a ray may then
+// miss), but never writes outside the array.
+var<private> cost_stack: u32;
+var<private> cost_overflows: u32;
 // #endif
+
+// Called after every push with the new stack depth.
+fn stack_pushed(sp: u32) {
+    // #if COST
+    cost_stack = max(cost_stack, sp);
+    // #endif
+}
+
+// Called instead of a push when the stack is full.
+fn stack_overflowed() {
+    // #if COST
+    cost_overflows += 1u;
+    // #endif
+}
 
 // Test the primitive in `slot` against the closest hit so far: where it is nearer, `hit` takes
 // it and the answer is true. Every structure's walk tests its primitives through this, so the

@@ -22,6 +22,7 @@ pub mod error;
 pub mod geom;
 pub mod gpu;
 pub mod output;
+pub mod precision;
 pub mod reference;
 pub mod render;
 pub mod scene;

@@ -5,10 +5,12 @@ use clap::{Args, Parser, Subcommand};
 use glam::DVec3;
 use pinhole::Methods;
 use pinhole::accel::{AccelChoice, AccelKind, BuildParams};
+use pinhole::bench::Axis;
 use pinhole::geom::{SphereMethod, TriangleMethod};
 use pinhole::gpu::Gpu;
 use pinhole::gpu::kernel::{Entry, ShadeMode};
 use pinhole::gpu::renderer::DEFAULT_TILE;
+use pinhole::precision::Precision;
 use pinhole::render::{Caster, RenderOptions};
 use pinhole::scene::{Camera, FovSpan, Scene};
 use std::path::{Path, PathBuf};
@@ -128,12 +130,17 @@ struct CastArgs {
     tile: u32,
 }
 
-/// Which acceleration structure to build, with its tunables (render, info and view).
+/// How the scene is prepared for the GPU: which acceleration structure, with its tunables, and
+/// which precision strategy (render, info and view).
 #[derive(Args, Clone, Copy)]
 struct AccelArgs {
     /// Acceleration structure; `auto` picks the one with the lowest estimated cost.
     #[arg(long, value_enum, default_value_t = AccelChoice::Bvh)]
     accel: AccelChoice,
+    /// Where the GPU's f32 coordinates are measured from: the world origin, the scene's
+    /// centre, or the eye (see the README's "Precision").
+    #[arg(long, value_enum, default_value_t = Precision::default())]
+    precision: Precision,
     /// Uniform grid: cells per primitive (D in cells = D · N).
     #[arg(long, default_value_t = BuildParams::default().grid_density)]
     grid_density: f64,
@@ -154,21 +161,21 @@ impl AccelArgs {
     }
 }
 
-/// What `bench --accel` may name: one structure, `auto`, or `all` (every structure and auto).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum BenchAccel {
-    Bvh,
-    Grid,
-    Octree,
-    Kdtree,
-    Auto,
-    All,
+/// Moving a loaded scene (render, info, bench and view).
+#[derive(Args, Clone, Copy)]
+struct MoveArgs {
+    /// Move the scene and its camera by X,Y,Z (in f64, before anything else) to see how far
+    /// from the origin precision holds. `--eye` and `--look-at` are in the moved coordinates.
+    #[arg(long, value_parser = parse_v3, allow_hyphen_values = true)]
+    offset: Option<V3>,
 }
 
 #[derive(Args)]
 struct RenderArgs {
-    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb).
+    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb), or `gen:sphere` / `gen:quads`.
     scene: PathBuf,
+    #[command(flatten)]
+    moved: MoveArgs,
     /// Output PNG.
     #[arg(short, long, default_value = "out.png")]
     output: PathBuf,
@@ -188,6 +195,8 @@ struct RenderArgs {
 struct InfoArgs {
     /// Scene file.
     scene: PathBuf,
+    #[command(flatten)]
+    moved: MoveArgs,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -200,41 +209,49 @@ struct InfoArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// Scene file.
-    scene: PathBuf,
-    #[command(flatten)]
-    cast: CastArgs,
-    /// Acceleration structures to measure side by side (comma-separated; `all` for every
-    /// structure and `auto`). The first one is used for the other measurements.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "bvh")]
-    accel: Vec<BenchAccel>,
+    /// Scenes: PATH, or PATH@X,Y,Z to move it by X,Y,Z (`gen:sphere` and `gen:quads` are
+    /// generated). None: the default set (see the README).
+    scenes: Vec<String>,
+    /// Write report.md, results.csv, results.json and speed_vs_error.svg/.png here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// What to vary, one axis at a time, away from the base configuration.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = Axis::ALL)]
+    vary: Vec<Axis>,
+    /// Base configuration: acceleration structure.
+    #[arg(long, value_enum, default_value_t = AccelKind::Bvh)]
+    accel: AccelKind,
+    /// Base configuration: ray–triangle routine.
+    #[arg(long, value_enum, default_value_t = TriangleMethod::default())]
+    triangle: TriangleMethod,
+    /// Base configuration: ray–sphere routine.
+    #[arg(long, value_enum, default_value_t = SphereMethod::default())]
+    sphere: SphereMethod,
+    /// Base configuration: precision strategy.
+    #[arg(long, value_enum, default_value_t = Precision::default())]
+    precision: Precision,
+    /// Image size [default: the scene's own (NFF `resolution`), else 640x480].
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
     /// Uniform grid: cells per primitive (D in cells = D · N).
     #[arg(long, default_value_t = BuildParams::default().grid_density)]
     grid_density: f64,
-    /// Timed frames per kernel (the median is reported).
+    /// Timed frames per configuration (the median is reported; at least 5).
     #[arg(long, default_value_t = 7)]
     repeat: usize,
     /// Untimed frames before the timed ones.
     #[arg(long, default_value_t = 2)]
     warmup: usize,
-    /// Also time the generic kernel (every primitive kind compiled in).
-    #[arg(long)]
-    generic: bool,
-    /// Time every intersection method the scene can use, with its error against the f64 reference.
-    #[arg(long)]
-    methods: bool,
-    /// Measure the error against the f64 reference (also for the default method).
-    #[arg(long)]
-    accuracy: bool,
-    /// Path to a built `embree_cast` (../shared/tools/embree_cast.cpp): cast the same rays with it.
+    /// A smoke run of a few seconds: two scenes at 64x64, the precision strategies only.
+    #[arg(long, conflicts_with_all = ["scenes", "vary", "size"])]
+    quick: bool,
+    /// Path to a built `embree_cast` (../shared/tools/embree_cast.cpp): cast each unmoved OBJ
+    /// scene with it too, in the base configuration's run.
     #[arg(long)]
     embree: Option<PathBuf>,
     /// Threads for Embree.
     #[arg(long, default_value_t = 2)]
     embree_threads: usize,
-    /// Write all figures as JSON to this file.
-    #[arg(long)]
-    json: Option<PathBuf>,
 }
 
 #[cfg(feature = "viewer")]
@@ -242,6 +259,8 @@ struct BenchArgs {
 struct ViewArgs {
     /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb).
     scene: PathBuf,
+    #[command(flatten)]
+    moved: MoveArgs,
     #[command(flatten)]
     accel: AccelArgs,
     /// Inner window size in points.
@@ -292,7 +311,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         Some(p) => Some(CameraPath::load(p).map_err(|e| anyhow::anyhow!(e))?),
         None => None,
     };
-    let (scene, _) = load(&a.scene)?;
+    let (scene, _) = load(&a.scene, &a.moved)?;
     let camera = Some(camera_from(&scene, &a.camera)?);
     let window = match a.view_size {
         // A first guess: the side panel's default width beside the view; the script corrects it.
@@ -321,322 +340,102 @@ fn view(a: &ViewArgs) -> Result<()> {
 }
 
 fn bench(a: &BenchArgs) -> Result<()> {
-    use pinhole::bench::*;
-    let (scene, load_ms) = load(&a.scene)?;
-    let gpu = Gpu::new()?;
-    let opts = shaded(&options(&scene, &a.cast, false)?);
-    let (w, h) = (opts.width, opts.height);
-    println!("adapter   {}", gpu.adapter_name());
-    println!(
-        "scene     {} ({} primitives), {w}×{h}, load {load_ms:.1} ms",
-        a.scene.display(),
-        scene.shapes.len()
-    );
-    let params = AccelArgs {
+    use pinhole::bench::{self, Config, EmbreePlan, Plan, SceneSpec};
+    if a.repeat < 5 {
+        bail!("--repeat must be at least 5 (the median of fewer frames is noise)");
+    }
+    let mut plan = if a.quick {
+        Plan::quick()
+    } else {
+        let scenes = if a.scenes.is_empty() {
+            bench::default_scenes()
+        } else {
+            a.scenes
+                .iter()
+                .map(|s| SceneSpec::parse(s).map_err(|e| anyhow::anyhow!(e)))
+                .collect::<Result<_>>()?
+        };
+        Plan {
+            vary: a.vary.clone(),
+            size: a.size,
+            runs: bench::Runs {
+                warmup: a.warmup,
+                repeat: a.repeat,
+            },
+            ..Plan::new(scenes)
+        }
+    };
+    plan.base = Config {
+        accel: a.accel,
+        triangle: a.triangle,
+        sphere: a.sphere,
+        precision: a.precision,
+        ..Config::default()
+    };
+    plan.params = AccelArgs {
         accel: AccelChoice::Bvh,
+        precision: a.precision,
         grid_density: a.grid_density,
     }
     .params()?;
-    let mut choices: Vec<AccelChoice> = Vec::new();
-    for c in &a.accel {
-        let add: Vec<AccelChoice> = match c {
-            BenchAccel::Bvh => vec![AccelChoice::Bvh],
-            BenchAccel::Grid => vec![AccelChoice::Grid],
-            BenchAccel::Octree => vec![AccelChoice::Octree],
-            BenchAccel::Kdtree => vec![AccelChoice::Kdtree],
-            BenchAccel::Auto => vec![AccelChoice::Auto],
-            BenchAccel::All => AccelKind::ALL
-                .into_iter()
-                .map(AccelChoice::from)
-                .chain([AccelChoice::Auto])
-                .collect(),
-        };
-        for c in add {
-            if !choices.contains(&c) {
-                choices.push(c);
-            }
-        }
-    }
-    let primary = choices.first().copied().unwrap_or_default();
-    if a.generic && primary != AccelChoice::Bvh {
-        bail!("--generic compares kernels on the BVH: put bvh first in --accel");
-    }
-    let mut caster = Caster::with_accel(&gpu.device, &gpu.queue, &scene, primary, &params)?;
-    let kind = caster.scene.prepared.accel.kind();
-    let build = build_ms(&scene, kind, &params, a.repeat.min(5));
-    println!(
-        "{kind} build median {:.1} ms ({:.1} ms with packing the GPU arrays) over {} builds, {} threads",
-        build.build_ms,
-        build.prepare_ms,
-        build.runs,
-        rayon::current_num_threads()
-    );
-    for w in caster.scene.prepared.accel.accel.warnings() {
-        eprintln!("warning: {w}");
-    }
-    let mut report = serde_json::json!({
-        "adapter": gpu.adapter_name(), "scene": a.scene, "width": w, "height": h,
-        "primitives": scene.shapes.len(), "build": build, "threads": rayon::current_num_threads(),
-        "repeat": a.repeat, "warmup": a.warmup,
+    plan.embree = a.embree.clone().map(|binary| EmbreePlan {
+        binary,
+        threads: a.embree_threads,
     });
-    let runs = Runs {
-        warmup: a.warmup,
-        repeat: a.repeat,
-    };
-    let reference = if a.methods || a.accuracy || choices.len() > 1 {
-        let start = Instant::now();
-        let camera = opts.camera.unwrap_or(scene.camera).frame(w, h);
-        let r = pinhole::reference::Reference::new(&scene, &caster.scene.prepared.accel)
-            .render(&camera);
-        println!(
-            "reference f64 CPU cast {:.0} ms",
-            start.elapsed().as_secs_f64() * 1e3
-        );
-        Some(r)
-    } else {
-        None
-    };
-    if choices.len() > 1 {
-        let mut rows = Vec::new();
-        println!(
-            "{:<16} {:>9} {:>10} {:>9} {:>9} {:>10} {:>10} {:>9} {:>9}  agreement",
-            "structure",
-            "build ms",
-            "GPU bytes",
-            "refs/prim",
-            "Mrays/s",
-            "steps/ray",
-            "tests/ray",
-            "steps max",
-            "tests max"
-        );
-        for &c in &choices {
-            let r = accel_run(
-                &gpu.device,
-                &gpu.queue,
-                &scene,
-                c,
-                &params,
-                &opts,
-                runs,
-                reference.as_deref(),
-            )?;
-            let agree = r.timing.accuracy.as_ref().map_or(String::new(), |x| {
-                format!(
-                    "{:.5}% (hit {} prim {} ties {}) rel t p50 {:.1e}",
-                    x.agree_fraction * 100.0,
-                    x.hit_mismatches,
-                    x.prim_mismatches,
-                    x.ties,
-                    x.rel_t_p50
-                )
-            });
-            println!(
-                "{:<16} {:>9.1} {:>10} {:>9.2} {:>9.2} {:>10.1} {:>10.1} {:>9} {:>9}  {agree}",
-                r.timing.label,
-                r.build.build_ms,
-                r.stats.gpu_bytes,
-                r.stats.refs_per_prim,
-                r.timing.mrays_per_s,
-                r.counters.steps_mean,
-                r.counters.tests_mean,
-                r.counters.steps_max,
-                r.counters.tests_max,
-            );
-            if let Some(auto) = &r.auto {
-                println!("                 {}", auto.reason());
+    let gpu = Gpu::new()?;
+    let bar = indicatif::ProgressBar::new(plan.scenes.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} {wide_msg}")
+            .expect("constant template")
+            .progress_chars("=> "),
+    );
+    let report = bench::run(
+        &gpu.device,
+        &gpu.queue,
+        &gpu.adapter_name(),
+        &plan,
+        &mut |p| {
+            bar.set_length(p.total as u64);
+            bar.set_position(p.done as u64);
+            bar.set_message(p.what.clone());
+        },
+    );
+    bar.finish_and_clear();
+    let report = report?;
+    gpu.errors.check("benchmarking")?;
+    println!(
+        "adapter {}, {} CPU threads, {} untimed + median of {} timed frames\n",
+        report.adapter, report.threads, plan.runs.warmup, plan.runs.repeat
+    );
+    for s in &report.scenes {
+        println!("{}", bench::report::scene_table(s));
+        for r in &s.rows {
+            for w in &r.accel_warnings {
+                eprintln!("warning: {} ({}): {w}", s.label, r.label);
             }
-            for w in &r.warnings {
-                eprintln!("warning: {w}");
-            }
-            rows.push(r);
         }
-        if let Some(auto) = rows.iter().find(|r| r.auto.is_some()) {
-            let fastest = rows
-                .iter()
-                .filter(|r| r.auto.is_none())
-                .min_by(|x, y| x.timing.median_ms.total_cmp(&y.timing.median_ms));
-            if let Some(f) = fastest {
-                let same = rows
-                    .iter()
-                    .find(|r| r.auto.is_none() && r.accel == auto.accel)
-                    .map_or(auto.timing.median_ms, |r| r.timing.median_ms);
+        if let Some(e) = &s.embree {
+            for r in &e.runs {
                 println!(
-                    "auto picked {} ({:.2} ms; {:.2} ms in its own row); fastest {} ({:.2} ms): auto/fastest ×{:.3}",
-                    auto.accel,
-                    auto.timing.median_ms,
-                    same,
-                    f.accel,
-                    f.timing.median_ms,
-                    same / f.timing.median_ms
+                    "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
+                    r.mode,
+                    r.median_mrays_per_s,
+                    r.mrays_per_s.len(),
+                    r.threads,
+                    r.build_ms,
+                    e.pinhole_again.mrays_per_s / r.median_mrays_per_s
                 );
             }
-        }
-        report["accel"] = serde_json::to_value(&rows)?;
-    }
-    let show = |t: &KernelTiming| {
-        let acc = t.accuracy.as_ref().map_or(String::new(), |a| {
-            format!(
-                "  agree {:.5}% (hit {} prim {} ties {}), rel t p50 {:.2e} max {:.2e}",
-                a.agree_fraction * 100.0,
-                a.hit_mismatches,
-                a.prim_mismatches,
-                a.ties,
-                a.rel_t_p50,
-                a.rel_t_max
-            )
-        });
-        println!(
-            "{:<22} {:>8.2} ms {:>8.2} Mrays/s  compile {:>7.1} ms  [{}]{acc}",
-            t.label, t.median_ms, t.mrays_per_s, t.compile_ms, t.kernel
-        );
-    };
-    let variants = if a.methods {
-        method_variants(&caster.scene.prepared)
-    } else {
-        vec![opts.methods]
-    };
-    let mut timings = Vec::new();
-    for m in variants {
-        let o = RenderOptions {
-            methods: m,
-            ..opts.clone()
-        };
-        let p = &caster.scene.prepared;
-        let mut names = Vec::new();
-        if p.kinds.contains(&pinhole::scene::Kind::Triangle) {
-            names.push(m.triangle.name());
-        }
-        if p.kinds.contains(&pinhole::scene::Kind::Sphere) {
-            names.push(m.sphere.name());
-        }
-        let label = if names.is_empty() {
-            "specialised".to_string()
-        } else {
-            names.join("/")
-        };
-        let mut t = time_frames(
-            &gpu.device,
-            &gpu.queue,
-            &mut caster,
-            &scene,
-            &o,
-            runs,
-            &label,
-        )?;
-        if let Some(r) = &reference {
-            t.accuracy = Some(accuracy(
-                &gpu.device,
-                &gpu.queue,
-                &mut caster,
-                &scene,
-                &o,
-                r,
-            )?);
-        }
-        show(&t);
-        timings.push(t);
-    }
-    report["kernels"] = serde_json::to_value(&timings)?;
-    if a.generic {
-        let generic = pinhole::gpu::pack::Prepared::generic(&scene);
-        let mut gcaster = Caster::from_prepared(&gpu.device, &gpu.queue, generic)?;
-        let g = time_frames(
-            &gpu.device,
-            &gpu.queue,
-            &mut gcaster,
-            &scene,
-            &opts,
-            runs,
-            "generic",
-        )?;
-        // The specialised kernel again, right after, so that both see the same machine state.
-        let s = time_frames(
-            &gpu.device,
-            &gpu.queue,
-            &mut caster,
-            &scene,
-            &opts,
-            runs,
-            "specialised",
-        )?;
-        show(&g);
-        show(&s);
-        println!(
-            "specialised/generic   speed ×{:.3}, compile ×{:.3}",
-            s.mrays_per_s / g.mrays_per_s,
-            s.compile_ms / g.compile_ms
-        );
-        report["generic"] = serde_json::to_value(&g)?;
-        report["specialised"] = serde_json::to_value(&s)?;
-    }
-    if let Some(bin) = &a.embree {
-        if a.scene.extension().and_then(|e| e.to_str()) != Some("obj") {
-            bail!("--embree needs an OBJ scene (embree_cast reads OBJ only)");
-        }
-        let depth =
-            std::env::temp_dir().join(format!("pinhole-embree-depth-{}.f32", std::process::id()));
-        let embree_runs = embree(
-            bin,
-            &a.scene,
-            &scene,
-            &opts,
-            a.repeat,
-            a.embree_threads,
-            Some(&depth),
-        )
-        .map_err(|e| anyhow::anyhow!(e))?;
-        // Our own figure again, after Embree, in the same run.
-        let ours = time_frames(
-            &gpu.device,
-            &gpu.queue,
-            &mut caster,
-            &scene,
-            &opts,
-            runs,
-            "pinhole (again)",
-        )?;
-        show(&ours);
-        for r in &embree_runs {
             println!(
-                "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
-                r.mode,
-                r.median_mrays_per_s,
-                r.mrays_per_s.len(),
-                r.threads,
-                r.build_ms,
-                ours.mrays_per_s / r.median_mrays_per_s
+                "embree as oracle: hit/miss differ on {} pixels, rel t p50 {:.2e} max {:.2e}\n",
+                e.hit_miss_differ, e.rel_t_p50, e.rel_t_max
             );
         }
-        let bytes =
-            std::fs::read(&depth).with_context(|| format!("reading {}", depth.display()))?;
-        let _ = std::fs::remove_file(&depth);
-        let edepth: Vec<f32> = bytemuck::cast_slice(&bytes).to_vec();
-        let mut o = opts.clone();
-        o.aov = true;
-        let out = caster.render(&gpu.device, &gpu.queue, &scene, &o)?;
-        let gdepth: Vec<f32> = out
-            .readback
-            .aov
-            .as_ref()
-            .expect("aov")
-            .iter()
-            .map(|a| a.t)
-            .collect();
-        let (mismatch, p50, max) = compare_depth(&edepth, &gdepth);
-        println!(
-            "embree as oracle: hit/miss differ on {mismatch} of {} pixels, rel t p50 {p50:.2e} max {max:.2e}",
-            gdepth.len()
-        );
-        report["embree"] = serde_json::to_value(&embree_runs)?;
-        report["pinhole_again"] = serde_json::to_value(&ours)?;
-        report["embree_oracle"] =
-            serde_json::json!({"hit_miss_differ": mismatch, "rel_t_p50": p50, "rel_t_max": max});
     }
-    gpu.errors.check("benchmarking")?;
-    if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+    if let Some(dir) = &a.out {
+        for p in bench::report::write_all(&report, dir)? {
+            println!("wrote {}", p.display());
+        }
     }
     Ok(())
 }
@@ -664,9 +463,12 @@ fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
     Ok(camera)
 }
 
-fn load(path: &Path) -> Result<(Scene, f64)> {
+fn load(path: &Path, moved: &MoveArgs) -> Result<(Scene, f64)> {
     let start = Instant::now();
-    let scene = Scene::load(path)?;
+    let mut scene = Scene::load(path)?;
+    if let Some(V3(by)) = moved.offset {
+        scene.translate(by);
+    }
     Ok((scene, start.elapsed().as_secs_f64() * 1e3))
 }
 
@@ -685,16 +487,18 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
 }
 
 fn render(a: &RenderArgs) -> Result<()> {
-    let (scene, load_ms) = load(&a.scene)?;
+    let (scene, load_ms) = load(&a.scene, &a.moved)?;
     let gpu = Gpu::new()?;
     let opts = options(&scene, &a.cast, a.aov_dir.is_some() || a.stats.is_some())?;
-    let mut caster = Caster::with_accel(
-        &gpu.device,
-        &gpu.queue,
+    let eye = opts.camera.unwrap_or(scene.camera).eye;
+    let prepared = pinhole::gpu::pack::Prepared::with_precision(
         &scene,
         a.accel.accel,
         &a.accel.params()?,
-    )?;
+        a.accel.precision,
+        eye,
+    );
+    let mut caster = Caster::from_prepared(&gpu.device, &gpu.queue, prepared)?;
     for w in caster.scene.prepared.accel.accel.warnings() {
         eprintln!("warning: {w}");
     }
@@ -767,9 +571,14 @@ fn render(a: &RenderArgs) -> Result<()> {
 }
 
 fn info(a: &InfoArgs) -> Result<()> {
-    let (scene, load_ms) = load(&a.scene)?;
-    let prepared =
-        pinhole::gpu::pack::Prepared::with_accel(&scene, a.accel.accel, &a.accel.params()?);
+    let (scene, load_ms) = load(&a.scene, &a.moved)?;
+    let prepared = pinhole::gpu::pack::Prepared::with_precision(
+        &scene,
+        a.accel.accel,
+        &a.accel.params()?,
+        a.accel.precision,
+        scene.camera.eye,
+    );
     let accel = &prepared.accel;
     let s = accel.accel.stats();
     let b = scene.bounds();

@@ -123,7 +123,8 @@ pub struct Reference<'a> {
 }
 
 impl<'a> Reference<'a> {
-    /// A caster over `scene`, whose bounded primitives `accel` holds.
+    /// A caster over `scene` (in world coordinates, as loaded), whose bounded primitives
+    /// `accel` holds in its own frame (see [`SceneAccel::origin`]).
     pub fn new(scene: &'a Scene, accel: &'a SceneAccel) -> Self {
         Reference { scene, accel }
     }
@@ -147,7 +148,11 @@ impl<'a> Reference<'a> {
         }
         let prims = &self.accel.prims;
         let mut test = |slot: u32, t: f64| self.intersect(prims[slot as usize], ray, t);
-        if let Some((t, slot)) = self.accel.accel.closest(ray, t_limit, &mut test) {
+        if let Some((t, slot)) = self
+            .accel
+            .accel
+            .closest(&self.walk(ray), t_limit, &mut test)
+        {
             best = Some((t, prims[slot as usize]));
         }
         best.map(|(t, prim)| RefHit {
@@ -171,7 +176,17 @@ impl<'a> Reference<'a> {
         }
         let prims = &self.accel.prims;
         let mut test = |slot: u32, t: f64| self.intersect(prims[slot as usize], ray, t);
-        self.accel.accel.occluded(ray, t_max, &mut test)
+        self.accel.accel.occluded(&self.walk(ray), t_max, &mut test)
+    }
+
+    /// `ray` in the structure's frame: its boxes and cells are over the scene moved by
+    /// −origin, while the primitives are tested in world coordinates, in f64, as the file has
+    /// them (the direction, and so t, is the same in both).
+    fn walk(&self, ray: &Ray) -> Ray {
+        Ray {
+            origin: ray.origin - self.accel.origin,
+            ..*ray
+        }
     }
 
     /// Cast every pixel of `frame` (rows in parallel); row-major, top row first.
@@ -214,6 +229,8 @@ pub struct Agreement {
     pub rel_t_max: f64,
     /// Largest angle between GPU and reference normals, in degrees (same primitive).
     pub normal_max_deg: f64,
+    /// 99th percentile of the same angle.
+    pub normal_p99_deg: f64,
 }
 
 /// Relative difference of two f64 hit distances below which two primitives are a tie: ten times
@@ -237,6 +254,7 @@ pub fn compare(
         ..Default::default()
     };
     let mut errs = Vec::new();
+    let mut angles = Vec::new();
     for (i, ((aov, &id), r)) in gpu_aov.iter().zip(gpu_ids).zip(reference).enumerate() {
         let gpu_hit = id != u32::MAX;
         match r {
@@ -252,22 +270,25 @@ pub fn compare(
                 errs.push(((aov.t as f64 - r.t) / r.t).abs());
                 let n = DVec3::from_array(aov.normal.map(|x| x as f64));
                 let cos = n.normalize_or_zero().dot(r.normal).clamp(-1.0, 1.0);
-                a.normal_max_deg = a.normal_max_deg.max(cos.acos().to_degrees());
+                angles.push(cos.acos().to_degrees());
             }
             _ => a.hit_mismatches += 1,
         }
     }
     errs.sort_by(f64::total_cmp);
-    let q = |f: f64| -> f64 {
-        if errs.is_empty() {
+    angles.sort_by(f64::total_cmp);
+    let q = |v: &[f64], f: f64| -> f64 {
+        if v.is_empty() {
             0.0
         } else {
-            errs[((errs.len() - 1) as f64 * f).round() as usize]
+            v[((v.len() - 1) as f64 * f).round() as usize]
         }
     };
-    a.rel_t_p50 = q(0.5);
-    a.rel_t_p99 = q(0.99);
+    a.rel_t_p50 = q(&errs, 0.5);
+    a.rel_t_p99 = q(&errs, 0.99);
     a.rel_t_max = errs.last().copied().unwrap_or(0.0);
+    a.normal_p99_deg = q(&angles, 0.99);
+    a.normal_max_deg = angles.last().copied().unwrap_or(0.0);
     let bad = a.hit_mismatches + a.prim_mismatches;
     a.agree_fraction = if a.pixels == 0 {
         1.0

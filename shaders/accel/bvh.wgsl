@@ -57,9 +57,14 @@ fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: 
             let t_far = max(ta, tb);
             if t_near < MISS {
                 if t_far < MISS {
-                    stack_node[sp] = select(a, b, a_first);
-                    stack_t[sp] = t_far;
-                    sp += 1u;
+                    if sp < STACK_SIZE {
+                        stack_node[sp] = select(a, b, a_first);
+                        stack_t[sp] = t_far;
+                        sp += 1u;
+                        stack_pushed(sp);
+                    } else {
+                        stack_overflowed();
+                    }
                 }
                 index = select(b, a, a_first);
                 continue;

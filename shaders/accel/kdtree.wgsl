@@ -91,10 +91,15 @@ fn kd_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: b
             // Parallel to the plane, as safe_inverse sees it (|d| < 1e-20).
             if abs(da) < 1e-20 {
                 if oa == split {
-                    stack_node[sp] = above | KD_IN_PLANE;
-                    stack_span[sp] = vec2<f32>(t_min, t_max);
-                    sp += 1u;
-                    in_plane += 1u;
+                    if sp < STACK_SIZE {
+                        stack_node[sp] = above | KD_IN_PLANE;
+                        stack_span[sp] = vec2<f32>(t_min, t_max);
+                        sp += 1u;
+                        in_plane += 1u;
+                        stack_pushed(sp);
+                    } else {
+                        stack_overflowed();
+                    }
                     index = below;
                 } else {
                     index = select(above, below, oa < split);
@@ -111,9 +116,14 @@ fn kd_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: b
                 index = far;
             } else {
                 let ts = clamp(t_plane, t_min, t_max);
-                stack_node[sp] = far;
-                stack_span[sp] = vec2<f32>(ts, t_max);
-                sp += 1u;
+                if sp < STACK_SIZE {
+                    stack_node[sp] = far;
+                    stack_span[sp] = vec2<f32>(ts, t_max);
+                    sp += 1u;
+                    stack_pushed(sp);
+                } else {
+                    stack_overflowed();
+                }
                 index = near;
                 t_max = ts;
             }

@@ -111,9 +111,14 @@ fn octree_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hi
                 let c = kids[j - 1u];
                 if ((node.mask >> c) & 1u) != 0u && starts[j - 1u] < hit.t {
                     if next != NO_CHILD {
-                        stack_node[sp] = next;
-                        stack_span[sp] = next_span;
-                        sp += 1u;
+                        if sp < STACK_SIZE {
+                            stack_node[sp] = next;
+                            stack_span[sp] = next_span;
+                            sp += 1u;
+                            stack_pushed(sp);
+                        } else {
+                            stack_overflowed();
+                        }
                     }
                     next = node.first + countOneBits(node.mask & ((1u << c) - 1u));
                     next_span = vec2<f32>(starts[j - 1u], ends[j - 1u]);

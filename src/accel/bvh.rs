@@ -24,6 +24,7 @@ pub const TRAVERSAL_COST: f64 = 1.0;
 
 /// Leaves never hold more primitives than this unless no split can separate them (all centroids
 /// coincide) or the depth limit is reached.
+/// The default of [`crate::accel::BuildParams::bvh_max_leaf`].
 pub const MAX_LEAF_SIZE: usize = 8;
 
 /// Above this many primitives a node's children are built on two threads.
@@ -132,6 +133,13 @@ impl Bvh {
     /// With no primitives (a scene of planes only) the tree is one empty leaf, which kernels
     /// for such scenes never read.
     pub fn build(bounds: &[Aabb]) -> Bvh {
+        Self::build_with(bounds, MAX_LEAF_SIZE)
+    }
+
+    /// [`Bvh::build`] with leaves of at most `max_leaf` primitives (at least 1) where a split
+    /// can separate them; the SAH decides below that.
+    pub fn build_with(bounds: &[Aabb], max_leaf: usize) -> Bvh {
+        let max_leaf = max_leaf.max(1);
         assert!(bounds.len() < u32::MAX as usize);
         if bounds.is_empty() {
             let root = BuildNode {
@@ -158,7 +166,7 @@ impl Bvh {
                 prim: i as u32,
             })
             .collect();
-        let root = build_node(&mut items, 0, 0);
+        let root = build_node(&mut items, 0, 0, max_leaf);
         let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
         let mut nodes = Vec::new();
         let mut stats = BvhStats::default();
@@ -207,7 +215,7 @@ fn leaf(items: &[Item], offset: usize) -> BuildNode {
 }
 
 /// Build the subtree over `items`, which occupy slots `offset..offset + items.len()`.
-fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
+fn build_node(items: &mut [Item], offset: usize, depth: usize, max_leaf: usize) -> BuildNode {
     let n = items.len();
     if n == 1 || depth >= MAX_DEPTH {
         return leaf(items, offset);
@@ -261,7 +269,7 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
         (c, axis, bin)
     });
     let (axis, mid) = match split {
-        Some((cost, _, _)) if cost >= leaf_cost && n <= MAX_LEAF_SIZE => {
+        Some((cost, _, _)) if cost >= leaf_cost && n <= max_leaf => {
             return leaf(items, offset);
         }
         Some((_, axis, bin)) => {
@@ -272,7 +280,7 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
         None => {
             // All centroids coincide: no plane separates them. Split the list in half so that
             // leaves stay small (both halves have the same bounds, the cost is honest).
-            if n <= MAX_LEAF_SIZE {
+            if n <= max_leaf {
                 return leaf(items, offset);
             }
             (0, n / 2)
@@ -282,13 +290,13 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize) -> BuildNode {
     let (left, right) = items.split_at_mut(mid);
     let (a, b) = if n >= PARALLEL_THRESHOLD {
         rayon::join(
-            || build_node(left, offset, depth + 1),
-            || build_node(right, offset + mid, depth + 1),
+            || build_node(left, offset, depth + 1, max_leaf),
+            || build_node(right, offset + mid, depth + 1, max_leaf),
         )
     } else {
         (
-            build_node(left, offset, depth + 1),
-            build_node(right, offset + mid, depth + 1),
+            build_node(left, offset, depth + 1, max_leaf),
+            build_node(right, offset + mid, depth + 1, max_leaf),
         )
     };
     BuildNode {

@@ -850,6 +850,7 @@ mod tests {
         let params = BuildParams {
             grid_density: 8.0,
             max_refs_per_prim: 4.0,
+            ..BuildParams::default()
         };
         let grid = build(&boxes, &params);
         let s = grid.stats();

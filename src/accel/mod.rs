@@ -175,6 +175,9 @@ pub struct BuildParams {
     /// Cap on references per primitive for the spatial partitions: a build that would exceed
     /// `max_refs_per_prim · N` references stops refining and warns.
     pub max_refs_per_prim: f64,
+    /// BVH: most primitives in a leaf where a split can separate them (the SAH picks leaves
+    /// below that size).
+    pub bvh_max_leaf: usize,
 }
 
 impl Default for BuildParams {
@@ -182,6 +185,7 @@ impl Default for BuildParams {
         BuildParams {
             grid_density: grid::DEFAULT_DENSITY,
             max_refs_per_prim: 16.0,
+            bvh_max_leaf: bvh::MAX_LEAF_SIZE,
         }
     }
 }
@@ -254,7 +258,7 @@ pub trait Accel: Send + Sync + fmt::Debug {
 /// Build the structure `kind` over `input`.
 pub fn build(kind: AccelKind, input: &Input, params: &BuildParams) -> Box<dyn Accel> {
     match kind {
-        AccelKind::Bvh => Box::new(bvh::Bvh::build(input.bounds)),
+        AccelKind::Bvh => Box::new(bvh::Bvh::build_with(input.bounds, params.bvh_max_leaf)),
         AccelKind::Grid => Box::new(grid::Grid::build(input, params)),
         AccelKind::Octree => Box::new(octree::Octree::build(input, params)),
         AccelKind::Kdtree => Box::new(kdtree::KdTree::build(input, params)),
@@ -376,12 +380,15 @@ pub struct SceneAccel {
     pub prims: Vec<u32>,
     /// Scene indices of the unbounded primitives (planes), which take the slots after.
     pub unbounded: Vec<u32>,
-    /// Bounds of the bounded primitives.
+    /// Bounds of the bounded primitives, in the structure's frame (world − `origin`).
     pub bounds: Aabb,
     /// Wall time of the build (of the picked structure, for `auto`).
     pub build_ms: f64,
     /// What `auto` weighed, where it chose.
     pub auto: Option<AutoReport>,
+    /// The world point the structure's coordinates are measured from: it was built over the
+    /// scene moved by −`origin` ([`crate::precision`]), and rays walk it from `o − origin`.
+    pub origin: DVec3,
 }
 
 impl SceneAccel {
@@ -467,7 +474,26 @@ impl SceneAccel {
             bounds: bounds.iter().fold(Aabb::EMPTY, |a, b| a.union(b)),
             build_ms,
             auto,
+            origin: DVec3::ZERO,
         }
+    }
+
+    /// Build over `scene` moved by −`origin` (see [`crate::precision`]); also returns the moved
+    /// scene, which is what the GPU arrays are packed from.
+    pub fn build_at<'a>(
+        scene: &'a Scene,
+        choice: AccelChoice,
+        params: &BuildParams,
+        origin: DVec3,
+    ) -> (SceneAccel, std::borrow::Cow<'a, Scene>) {
+        let moved = if origin == DVec3::ZERO {
+            std::borrow::Cow::Borrowed(scene)
+        } else {
+            std::borrow::Cow::Owned(scene.translated(-origin))
+        };
+        let mut accel = SceneAccel::build(&moved, choice, params);
+        accel.origin = origin;
+        (accel, moved)
     }
 
     /// Slot → scene primitive index for every slot: the bounded ones, then the planes.

@@ -19,6 +19,13 @@ pub enum SphereMethod {
 }
 
 impl SphereMethod {
+    /// Every routine.
+    pub const ALL: [SphereMethod; 3] = [
+        SphereMethod::Algebraic,
+        SphereMethod::Geometric,
+        SphereMethod::Stable,
+    ];
+
     /// The name used on the command line and in kernel names.
     pub fn name(self) -> &'static str {
         match self {

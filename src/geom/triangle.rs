@@ -20,6 +20,13 @@ pub enum TriangleMethod {
 }
 
 impl TriangleMethod {
+    /// Every routine.
+    pub const ALL: [TriangleMethod; 3] = [
+        TriangleMethod::Lecture,
+        TriangleMethod::Mt,
+        TriangleMethod::Watertight,
+    ];
+
     /// The name used on the command line and in kernel names.
     pub fn name(self) -> &'static str {
         match self {

@@ -386,7 +386,7 @@ pub const BINDINGS: &[Binding] = &[
         15,
         Resource::Counters,
         "counters",
-        "array<vec2<u32>>",
+        "array<vec4<u32>>",
         WRITE,
     ),
     b(

@@ -13,6 +13,7 @@ use crate::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
 use crate::geom::Aabb;
 use crate::gpu::kernel::{Entry, KIND_SHIFT, KernelSpec, LightSet, Resource, ShadeMode, kind_code};
 use crate::gpu::layout::*;
+use crate::precision::Precision;
 use crate::scene::{Geometry, Kind, Light, Scene, dominant_axis, project};
 use bytemuck::Pod;
 use glam::DVec3;
@@ -39,7 +40,7 @@ pub struct Prepared {
     pub planes: u32,
     /// Which light kinds there are.
     pub light_set: LightSet,
-    /// Bounds of the bounded primitives.
+    /// Bounds of the bounded primitives, in the structure's frame (world − [`Prepared::origin`]).
     pub bounds: Aabb,
     /// Traversal stack entries the kernel needs: what the structure asks for, or for the
     /// generic kernel the most any BVH may need.
@@ -77,20 +78,62 @@ impl Prepared {
         Self::with_accel(scene, AccelChoice::Bvh, &BuildParams::default())
     }
 
-    /// Build the chosen structure and pack, for a kernel specialised to the scene.
+    /// Build the chosen structure and pack, for a kernel specialised to the scene, with the
+    /// default precision strategy ([`Precision::Scene`], which does not depend on the eye).
     pub fn with_accel(scene: &Scene, choice: AccelChoice, params: &BuildParams) -> Prepared {
-        Self::pack(scene, SceneAccel::build(scene, choice, params), false)
+        Self::with_precision(
+            scene,
+            choice,
+            params,
+            Precision::default(),
+            scene.camera.eye,
+        )
+    }
+
+    /// Build and pack with the given precision strategy, for an eye at `eye` (which only
+    /// [`Precision::Local`] reads).
+    pub fn with_precision(
+        scene: &Scene,
+        choice: AccelChoice,
+        params: &BuildParams,
+        precision: Precision,
+        eye: DVec3,
+    ) -> Prepared {
+        Self::at_origin(scene, choice, params, precision.origin(scene, eye))
+    }
+
+    /// Build and pack with the GPU's coordinates measured from `origin` (world − origin).
+    pub fn at_origin(
+        scene: &Scene,
+        choice: AccelChoice,
+        params: &BuildParams,
+        origin: DVec3,
+    ) -> Prepared {
+        let (accel, moved) = SceneAccel::build_at(scene, choice, params, origin);
+        Self::pack(&moved, accel, false)
     }
 
     /// Pack for the generic kernel, which has every primitive kind compiled in: primitive
     /// references and vertex-normal slots for every scene, and a placeholder element in the
     /// array of each absent kind. Only for measuring what specialisation buys.
     pub fn generic(scene: &Scene) -> Prepared {
-        let accel = SceneAccel::build(scene, AccelChoice::Bvh, &BuildParams::default());
-        Self::pack(scene, accel, true)
+        Self::generic_at(scene, Precision::default().origin(scene, scene.camera.eye))
     }
 
-    /// Pack `scene` for the GPU around an already built structure.
+    /// [`Prepared::generic`] with the GPU's coordinates measured from `origin`.
+    pub fn generic_at(scene: &Scene, origin: DVec3) -> Prepared {
+        let (accel, moved) =
+            SceneAccel::build_at(scene, AccelChoice::Bvh, &BuildParams::default(), origin);
+        Self::pack(&moved, accel, true)
+    }
+
+    /// The world point the GPU's coordinates are measured from ([`crate::precision`]).
+    pub fn origin(&self) -> DVec3 {
+        self.accel.origin
+    }
+
+    /// Pack `scene` for the GPU around an already built structure. `scene` must be in the
+    /// structure's frame: moved by −`accel.origin`, as [`SceneAccel::build_at`] returns it.
     pub fn pack(scene: &Scene, accel: SceneAccel, generic: bool) -> Prepared {
         let kinds: BTreeSet<Kind> = if generic {
             Kind::ALL.into_iter().collect()

@@ -213,7 +213,7 @@ impl Target {
     /// This target with a buffer for per-pixel traversal counters (steps and primitive tests):
     /// frames cast into it use a kernel that counts, so time them into a target without.
     pub fn with_counters(mut self, device: &wgpu::Device) -> Result<Target, GpuError> {
-        let size = self.width as u64 * self.height as u64 * 8;
+        let size = self.width as u64 * self.height as u64 * 16;
         check_size(device, "counter image", size)?;
         self.counters = Some(scoped(device, "allocating the counter image", || {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -304,8 +304,9 @@ pub struct Readback {
     pub aov: Option<Vec<GpuAov>>,
     /// Per pixel scene primitive index (u32::MAX for a miss), if the frame had AOVs.
     pub prim_ids: Option<Vec<u32>>,
-    /// Per pixel traversal steps and primitive tests, if the target had counters.
-    pub counters: Option<Vec<[u32; 2]>>,
+    /// Per pixel: traversal steps, primitive tests, deepest stack, refused pushes (stack
+    /// overflows), if the target had counters.
+    pub counters: Option<Vec<[u32; 4]>>,
 }
 
 struct Timestamps {
@@ -601,10 +602,12 @@ impl Renderer {
         spec.counters = target.has_counters();
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
-        let (near, far) = depth_range(&scene.prepared, cam.eye);
+        // The eye in the frame the scene was packed in, subtracted in f64 before rounding.
+        let eye = cam.eye - scene.prepared.origin();
+        let (near, far) = depth_range(&scene.prepared, eye);
         let f = |v: DVec3| v.as_vec3().to_array();
         let frame = GpuFrame {
-            eye: f(cam.eye),
+            eye: f(eye),
             width: target.width,
             towards: f(cam.towards),
             height: target.height,

@@ -5,6 +5,7 @@
 //! tests report. Coordinates stay f64 here so that the CPU reference can cast against exactly what
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
+pub mod generated;
 mod geometry;
 pub mod gltf;
 pub mod nff;
@@ -234,6 +235,16 @@ pub enum Light {
     },
 }
 
+impl Light {
+    /// Move a positioned light by `by` (directions do not move).
+    pub fn translate(&mut self, by: DVec3) {
+        match self {
+            Light::Point { position, .. } | Light::Spot { position, .. } => *position += by,
+            Light::Directional { .. } => {}
+        }
+    }
+}
+
 /// A reader: parses a file's bytes into a scene (before [`Scene::finish`]'s defaults).
 type Reader = fn(&Path, &[u8]) -> Result<Scene, SceneError>;
 
@@ -304,8 +315,12 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// Read a scene, choosing the reader by the file extension.
+    /// Read a scene, choosing the reader by the file extension; `gen:NAME` is a scene made by
+    /// code ([`generated`]).
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        if let Some(generated) = generated::scene(path) {
+            return generated;
+        }
         let reader = reader_for(path)?;
         let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
         let mut scene = reader(path, &bytes)?;
@@ -406,6 +421,25 @@ impl Scene {
             );
         }
         Ok(())
+    }
+
+    /// The scene moved by `by` in f64: shapes, lights and the camera, so that every image is
+    /// the same (`--offset`; the precision strategies rebase with it).
+    pub fn translate(&mut self, by: DVec3) {
+        for s in &mut self.shapes {
+            s.geometry = s.geometry.translated(by);
+        }
+        for l in &mut self.lights {
+            l.translate(by);
+        }
+        self.camera.eye += by;
+    }
+
+    /// A copy moved by `by` (see [`Scene::translate`]).
+    pub fn translated(&self, by: DVec3) -> Scene {
+        let mut s = self.clone();
+        s.translate(by);
+        s
     }
 
     /// The bounds of all bounded shapes (planes are infinite and left out).

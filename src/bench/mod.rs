@@ -1,0 +1,919 @@
+//! Benchmarks, run by `pinhole bench`: for each scene of a [`Plan`] and each configuration
+//! (acceleration structure, ray–triangle and ray–sphere routine, precision strategy, specialised
+//! or generic kernel, BVH leaf size), the throughput (median of timed frames after a warm-up,
+//! with min and max) and the error against the f64 reference, gathered into a typed
+//! [`BenchReport`] that [`report`] writes as Markdown, CSV, JSON and a speed-against-error plot.
+//! Embree (`../shared/tools/embree_cast.cpp`) can cast the same rays for comparison.
+//!
+//! Everything reported is measured in the same process run, side by side, so that ratios hold
+//! on a noisy shared machine.
+
+pub mod report;
+
+use crate::Methods;
+use crate::accel::{AccelChoice, AccelKind, AccelStats, BuildParams, SceneAccel};
+use crate::error::Error;
+use crate::geom::{SphereMethod, TriangleMethod};
+use crate::gpu::GpuError;
+use crate::gpu::kernel::Entry;
+use crate::gpu::pack::Prepared;
+use crate::gpu::renderer::TimeSource;
+use crate::precision::Precision;
+use crate::reference::{self, Agreement, RefHit};
+use crate::render::{Caster, RenderOptions};
+use crate::scene::{Kind, Scene};
+use glam::DVec3;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+/// The median of `v` (mean of the middle two for even lengths); NaN for none.
+pub fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        (s[n / 2 - 1] + s[n / 2]) * 0.5
+    }
+}
+
+/// GPU timings of one kernel on one scene.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelTiming {
+    /// The kernel's name.
+    pub kernel: String,
+    /// Shader module + pipeline creation + first dispatch.
+    pub compile_ms: f64,
+    /// How the GPU time was measured (timestamp queries where the adapter has them).
+    pub source: TimeSource,
+    /// GPU time of each timed frame.
+    pub frames_ms: Vec<f64>,
+    /// Their median.
+    pub median_ms: f64,
+    /// The fastest frame.
+    pub min_ms: f64,
+    /// The slowest frame.
+    pub max_ms: f64,
+    /// Million rays per second at the median frame.
+    pub mrays_per_s: f64,
+    /// At the slowest frame.
+    pub mrays_min: f64,
+    /// At the fastest frame.
+    pub mrays_max: f64,
+}
+
+/// How many frames to run: `warmup` untimed, then `repeat` timed.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct Runs {
+    /// Untimed frames first (drivers compile lazily, caches warm up).
+    pub warmup: usize,
+    /// Timed frames; the median is reported.
+    pub repeat: usize,
+}
+
+/// Time `runs.repeat` frames after `runs.warmup` untimed ones.
+pub fn time_frames(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+    runs: Runs,
+) -> Result<KernelTiming, GpuError> {
+    let Runs { warmup, repeat } = runs;
+    let target = crate::gpu::renderer::Target::new(device, opts.width, opts.height, opts.aov)?;
+    let params = caster.params(scene, opts);
+    let spec = caster
+        .scene
+        .prepared
+        .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+    for _ in 0..warmup {
+        caster
+            .renderer
+            .cast(device, queue, &caster.scene, &target, &params)?;
+    }
+    let mut frames = Vec::with_capacity(repeat);
+    let mut source = TimeSource::Timestamps;
+    for _ in 0..repeat.max(1) {
+        let t = caster
+            .renderer
+            .cast(device, queue, &caster.scene, &target, &params)?;
+        source = t.source;
+        frames.push(t.gpu_ms);
+    }
+    let kernel = caster.renderer.kernel(device, &spec)?;
+    let median_ms = median(&frames);
+    let min_ms = frames.iter().copied().fold(f64::INFINITY, f64::min);
+    let max_ms = frames.iter().copied().fold(0.0, f64::max);
+    let mrays = |ms: f64| opts.width as f64 * opts.height as f64 / (ms * 1e-3) / 1e6;
+    Ok(KernelTiming {
+        kernel: kernel.name.clone(),
+        compile_ms: *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
+        source,
+        mrays_per_s: mrays(median_ms),
+        mrays_min: mrays(max_ms),
+        mrays_max: mrays(min_ms),
+        frames_ms: frames,
+        median_ms,
+        min_ms,
+        max_ms,
+    })
+}
+
+/// The GPU image with AOVs against the f64 reference for the same camera.
+pub fn accuracy(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+    reference: &[Option<RefHit>],
+) -> Result<Agreement, GpuError> {
+    let mut o = opts.clone();
+    o.aov = true;
+    let out = caster.render(device, queue, scene, &o)?;
+    let rb = out.readback;
+    let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
+    Ok(reference::compare_image(
+        scene,
+        &frame,
+        rb.aov.as_deref().expect("aov requested"),
+        rb.prim_ids.as_deref().expect("aov requested"),
+        reference,
+    ))
+}
+
+/// Traversal work per ray over a frame: steps (nodes or cells visited), primitive tests, and
+/// the traversal stack against its bound.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Counters {
+    /// Mean steps per ray.
+    pub steps_mean: f64,
+    /// Most steps of any ray.
+    pub steps_max: u32,
+    /// Mean primitive tests per ray.
+    pub tests_mean: f64,
+    /// Most primitive tests of any ray.
+    pub tests_max: u32,
+    /// The deepest any ray's traversal stack got.
+    pub stack_max: u32,
+    /// The stack's size in the kernel, derived from the structure by its builder.
+    pub stack_bound: u32,
+    /// Pushes refused because the stack was full, over all rays: 0 unless a bound is wrong.
+    pub stack_overflows: u64,
+}
+
+impl Counters {
+    /// Summarise per-pixel (steps, tests, deepest stack, overflows) counts.
+    pub fn of(per_ray: &[[u32; 4]], stack_bound: u32) -> Counters {
+        let n = per_ray.len().max(1) as f64;
+        let sum = |i: usize| per_ray.iter().map(|c| c[i] as f64).sum::<f64>() / n;
+        let max = |i: usize| per_ray.iter().map(|c| c[i]).max().unwrap_or(0);
+        Counters {
+            steps_mean: sum(0),
+            steps_max: max(0),
+            tests_mean: sum(1),
+            tests_max: max(1),
+            stack_max: max(2),
+            stack_bound,
+            stack_overflows: per_ray.iter().map(|c| c[3] as u64).sum(),
+        }
+    }
+}
+
+/// Cast one frame with a counting kernel (untimed: counting costs time) and summarise.
+pub fn counters(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+) -> Result<Counters, GpuError> {
+    let o = RenderOptions {
+        counters: true,
+        ..opts.clone()
+    };
+    let out = caster.render(device, queue, scene, &o)?;
+    Ok(Counters::of(
+        out.readback.counters.as_deref().unwrap_or_default(),
+        caster.scene.prepared.stack_size,
+    ))
+}
+
+/// One configuration: every choice that changes what the kernel computes or how fast.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct Config {
+    /// Acceleration structure.
+    pub accel: AccelKind,
+    /// Ray–triangle routine.
+    pub triangle: TriangleMethod,
+    /// Ray–sphere routine.
+    pub sphere: SphereMethod,
+    /// Where the GPU's coordinates are measured from.
+    pub precision: Precision,
+    /// The generic kernel (every primitive kind compiled in) instead of the scene's own.
+    pub generic: bool,
+    /// BVH leaves of at most this many primitives ([`BuildParams::bvh_max_leaf`]).
+    pub bvh_max_leaf: usize,
+}
+
+impl Default for Config {
+    /// What `pinhole render` does by default.
+    fn default() -> Self {
+        Config {
+            accel: AccelKind::Bvh,
+            triangle: TriangleMethod::default(),
+            sphere: SphereMethod::default(),
+            precision: Precision::default(),
+            generic: false,
+            bvh_max_leaf: BuildParams::default().bvh_max_leaf,
+        }
+    }
+}
+
+impl Config {
+    /// How this configuration differs from `base`, in words: `default`, or `grid`,
+    /// `triangle mt`, `precision world`, `generic kernel`, `leaf ≤ 2`, joined by `, `.
+    pub fn label(&self, base: &Config) -> String {
+        let mut v = Vec::new();
+        if self.accel != base.accel {
+            v.push(self.accel.name().to_string());
+        }
+        if self.triangle != base.triangle {
+            v.push(format!("triangle {}", self.triangle.name()));
+        }
+        if self.sphere != base.sphere {
+            v.push(format!("sphere {}", self.sphere.name()));
+        }
+        if self.precision != base.precision {
+            v.push(format!("precision {}", self.precision));
+        }
+        if self.generic != base.generic {
+            v.push(
+                if self.generic {
+                    "generic kernel"
+                } else {
+                    "specialised kernel"
+                }
+                .into(),
+            );
+        }
+        if self.bvh_max_leaf != base.bvh_max_leaf {
+            v.push(format!("leaf ≤ {}", self.bvh_max_leaf));
+        }
+        if v.is_empty() {
+            "default".into()
+        } else {
+            v.join(", ")
+        }
+    }
+
+    fn methods(&self) -> Methods {
+        Methods {
+            triangle: self.triangle,
+            sphere: self.sphere,
+        }
+    }
+
+    /// What the CPU side of this configuration depends on (the kernel's routines do not).
+    fn build_key(&self) -> BuildKey {
+        (self.accel, self.precision, self.generic, self.bvh_max_leaf)
+    }
+}
+
+/// What a configuration's CPU side (build and upload) depends on.
+type BuildKey = (AccelKind, Precision, bool, usize);
+
+/// What a [`Plan`] varies, one at a time, away from its base configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// Every acceleration structure.
+    Accel,
+    /// Every ray–triangle routine (scenes with triangles).
+    Triangle,
+    /// Every ray–sphere routine (scenes with spheres).
+    Sphere,
+    /// Every precision strategy.
+    Precision,
+    /// The generic kernel against the specialised one (on the BVH).
+    Kernel,
+    /// BVH leaf sizes ([`LEAF_SIZES`]).
+    Leaf,
+}
+
+impl Axis {
+    /// Every axis.
+    pub const ALL: [Axis; 6] = [
+        Axis::Accel,
+        Axis::Triangle,
+        Axis::Sphere,
+        Axis::Precision,
+        Axis::Kernel,
+        Axis::Leaf,
+    ];
+}
+
+/// The BVH leaf sizes [`Axis::Leaf`] measures.
+pub const LEAF_SIZES: [usize; 4] = [1, 2, 4, 16];
+
+/// The configurations to measure on a scene with `kinds`: `base` first, then each axis's other
+/// values one at a time (an axis that cannot matter for the scene is left out: triangle routines
+/// without triangles, leaf sizes away from the BVH).
+pub fn configs(base: Config, vary: &[Axis], kinds: &[Kind]) -> Vec<Config> {
+    let mut v = vec![base];
+    let mut add = |c: Config| {
+        if !v.contains(&c) {
+            v.push(c);
+        }
+    };
+    for axis in vary {
+        match axis {
+            Axis::Accel => AccelKind::ALL
+                .into_iter()
+                .for_each(|accel| add(Config { accel, ..base })),
+            Axis::Triangle if kinds.contains(&Kind::Triangle) => TriangleMethod::ALL
+                .into_iter()
+                .for_each(|triangle| add(Config { triangle, ..base })),
+            Axis::Sphere if kinds.contains(&Kind::Sphere) => SphereMethod::ALL
+                .into_iter()
+                .for_each(|sphere| add(Config { sphere, ..base })),
+            Axis::Precision => Precision::ALL
+                .into_iter()
+                .for_each(|precision| add(Config { precision, ..base })),
+            Axis::Kernel if base.accel == AccelKind::Bvh => add(Config {
+                generic: true,
+                ..base
+            }),
+            Axis::Leaf if base.accel == AccelKind::Bvh => {
+                LEAF_SIZES.into_iter().for_each(|bvh_max_leaf| {
+                    add(Config {
+                        bvh_max_leaf,
+                        ..base
+                    })
+                })
+            }
+            _ => {}
+        }
+    }
+    v
+}
+
+/// A scene to measure: a file (or `gen:NAME`), moved by `offset`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SceneSpec {
+    /// The file, or a generated scene's name.
+    pub path: PathBuf,
+    /// Where to move it (in f64, scene and camera, after loading).
+    pub offset: [f64; 3],
+}
+
+impl SceneSpec {
+    /// Parse `PATH` or `PATH@X,Y,Z` (moved by X,Y,Z).
+    pub fn parse(s: &str) -> Result<SceneSpec, String> {
+        let (path, offset) = match s.rsplit_once('@') {
+            Some((p, o)) => {
+                let v: Vec<f64> = o
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+                    .collect::<Option<_>>()
+                    .filter(|v: &Vec<f64>| v.len() == 3)
+                    .ok_or_else(|| {
+                        format!("`{s}`: expected PATH@X,Y,Z with three finite numbers")
+                    })?;
+                (p, [v[0], v[1], v[2]])
+            }
+            None => (s, [0.0; 3]),
+        };
+        Ok(SceneSpec {
+            path: PathBuf::from(path),
+            offset,
+        })
+    }
+
+    /// `PATH` or `PATH@X,Y,Z`, as parsed.
+    pub fn label(&self) -> String {
+        if self.offset == [0.0; 3] {
+            self.path.display().to_string()
+        } else {
+            let [x, y, z] = self.offset;
+            format!("{}@{x},{y},{z}", self.path.display())
+        }
+    }
+
+    /// Load and move the scene.
+    pub fn load(&self) -> Result<Scene, Error> {
+        let mut scene = Scene::load(&self.path)?;
+        scene.translate(DVec3::from_array(self.offset));
+        Ok(scene)
+    }
+}
+
+/// The scenes `pinhole bench` measures when given none: from `scenes/`, one of each kind of
+/// input (meshes, NFF, `.ray`), and the hard cases far from the origin.
+pub fn default_scenes() -> Vec<SceneSpec> {
+    [
+        "scenes/meshes/spot.obj",
+        "scenes/nff/balls.nff",
+        "scenes/nff/gears.nff",
+        "scenes/ray/snowman.ray",
+        "gen:sphere@148376,1234,-223423",
+        "scenes/meshes/spot.obj@1000000,-1000000,1000000",
+    ]
+    .into_iter()
+    .map(|s| SceneSpec::parse(s).expect("constant scene list parses"))
+    .collect()
+}
+
+/// Everything `pinhole bench` is to measure.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Plan {
+    /// The scenes.
+    pub scenes: Vec<SceneSpec>,
+    /// The configuration the others vary from.
+    pub base: Config,
+    /// What to vary, one axis at a time.
+    pub vary: Vec<Axis>,
+    /// Image size; `None`: the scene's own (NFF `resolution`), else [`DEFAULT_SIZE`].
+    pub size: Option<(u32, u32)>,
+    /// Frames per configuration.
+    pub runs: Runs,
+    /// Build parameters other than the leaf size (which [`Config`] sets).
+    pub params: BuildParams,
+    /// Also cast each OBJ scene (unmoved) with Embree, in the base configuration's run.
+    pub embree: Option<EmbreePlan>,
+}
+
+/// Running `embree_cast` beside pinhole.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EmbreePlan {
+    /// A built `embree_cast` (`../shared/tools/embree_cast.cpp`).
+    pub binary: PathBuf,
+    /// Threads it may use.
+    pub threads: usize,
+}
+
+/// Embree on the same rays as the base configuration, measured between two runs of it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EmbreeComparison {
+    /// Embree's runs, per mode.
+    pub runs: Vec<EmbreeRun>,
+    /// pinhole's base configuration timed again right after Embree.
+    pub pinhole_again: KernelTiming,
+    /// Pixels where Embree and pinhole disagree on hit or miss.
+    pub hit_miss_differ: usize,
+    /// Median relative difference of t where both hit.
+    pub rel_t_p50: f64,
+    /// Largest relative difference of t where both hit.
+    pub rel_t_max: f64,
+}
+
+/// The image size of a bench frame when neither the plan nor the scene says.
+pub const DEFAULT_SIZE: (u32, u32) = (640, 480);
+
+impl Plan {
+    /// The default plan over `scenes`: every axis, 7 frames after 2.
+    pub fn new(scenes: Vec<SceneSpec>) -> Plan {
+        Plan {
+            scenes,
+            base: Config::default(),
+            vary: Axis::ALL.to_vec(),
+            size: None,
+            runs: Runs {
+                warmup: 2,
+                repeat: 7,
+            },
+            params: BuildParams::default(),
+            embree: None,
+        }
+    }
+
+    /// A smoke run of a few seconds: two scenes (a mesh and the far sphere) at 64×64, the
+    /// precision strategies only, 5 frames after 1.
+    pub fn quick() -> Plan {
+        let d = default_scenes();
+        Plan {
+            scenes: vec![d[0].clone(), d[4].clone()],
+            vary: vec![Axis::Precision],
+            size: Some((64, 64)),
+            runs: Runs {
+                warmup: 1,
+                repeat: 5,
+            },
+            ..Plan::new(Vec::new())
+        }
+    }
+}
+
+/// One configuration measured on one scene.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    /// How it differs from the plan's base configuration.
+    pub label: String,
+    /// The configuration.
+    pub config: Config,
+    /// The structure's build, in ms (one build).
+    pub build_ms: f64,
+    /// The structure's figures.
+    pub accel_stats: AccelStats,
+    /// What the build gave up.
+    pub accel_warnings: Vec<String>,
+    /// Bytes of all the scene's buffers on the GPU.
+    pub gpu_bytes: u64,
+    /// GPU time per frame.
+    pub timing: KernelTiming,
+    /// Traversal work per ray and the stack against its bound.
+    pub counters: Counters,
+    /// Error against the f64 reference.
+    pub error: Agreement,
+    /// The single error figure plotted: the larger of the fraction of pixels that disagree and
+    /// the 99th-percentile relative t error.
+    pub error_score: f64,
+    /// Whether no other configuration of this scene is both faster and at most as wrong.
+    pub pareto: bool,
+}
+
+/// One scene measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SceneReport {
+    /// What was asked for.
+    pub spec: SceneSpec,
+    /// Its label in tables and the plot (`PATH` or `PATH@X,Y,Z`).
+    pub label: String,
+    /// Primitives.
+    pub primitives: usize,
+    /// Primitives per kind.
+    pub kinds: BTreeMap<String, usize>,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Loading the file, in ms.
+    pub load_ms: f64,
+    /// The f64 CPU reference cast, in ms.
+    pub reference_ms: f64,
+    /// One row per configuration, the base first.
+    pub rows: Vec<Row>,
+    /// Embree on the same rays, if the plan asked and the scene is an unmoved OBJ file.
+    pub embree: Option<EmbreeComparison>,
+}
+
+/// Everything `pinhole bench` measured: what [`report`] writes.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchReport {
+    /// The GPU adapter.
+    pub adapter: String,
+    /// CPU threads for builds and the reference.
+    pub threads: usize,
+    /// What was asked for.
+    pub plan: Plan,
+    /// Per scene.
+    pub scenes: Vec<SceneReport>,
+}
+
+/// Progress of [`run`], for a progress bar.
+#[derive(Clone, Debug)]
+pub struct Progress {
+    /// Configurations measured so far, over all scenes.
+    pub done: usize,
+    /// Configurations in all (grows as scenes are loaded and their kinds are known).
+    pub total: usize,
+    /// What is being measured now.
+    pub what: String,
+}
+
+/// The error figure that [`Row::error_score`] and the plot use.
+pub fn error_score(a: &Agreement) -> f64 {
+    (1.0 - a.agree_fraction).max(a.rel_t_p99)
+}
+
+/// Mark the rows on the Pareto front of (higher throughput, lower error score).
+pub fn mark_pareto(rows: &mut [Row]) {
+    let points: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.timing.mrays_per_s, r.error_score))
+        .collect();
+    for (i, r) in rows.iter_mut().enumerate() {
+        let (s, e) = points[i];
+        r.pareto = !points
+            .iter()
+            .enumerate()
+            .any(|(j, &(s2, e2))| j != i && s2 >= s && e2 <= e && (s2 > s || e2 < e));
+    }
+}
+
+/// Measure every configuration of `plan` on every scene, side by side in this one process.
+///
+/// The reference for each scene is cast once, in f64 on the CPU through a BVH built in the
+/// scene strategy's frame (whose boxes stay tight far from the origin), and every configuration
+/// is compared with it.
+pub fn run(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    adapter: &str,
+    plan: &Plan,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<BenchReport, Error> {
+    let mut scenes = Vec::new();
+    let mut p = Progress {
+        done: 0,
+        total: plan.scenes.len(),
+        what: String::new(),
+    };
+    for spec in &plan.scenes {
+        let label = spec.label();
+        p.what = format!("{label}: loading");
+        progress(&p);
+        let start = Instant::now();
+        let scene = spec.load()?;
+        let load_ms = ms_since(start);
+        let kinds: Vec<Kind> = scene.kind_counts().iter().map(|(k, _)| *k).collect();
+        let configs = configs(plan.base, &plan.vary, &kinds);
+        // This scene's one placeholder becomes its configurations.
+        p.total += configs.len() - 1;
+        let (width, height) = plan.size.or(scene.resolution).unwrap_or(DEFAULT_SIZE);
+        let opts = RenderOptions {
+            width,
+            height,
+            camera: Some(scene.camera),
+            ..Default::default()
+        };
+        p.what = format!("{label}: f64 reference");
+        progress(&p);
+        let start = Instant::now();
+        let frame = scene.camera.frame(width, height);
+        let ref_accel = SceneAccel::build_at(
+            &scene,
+            AccelChoice::Bvh,
+            &BuildParams::default(),
+            Precision::Scene.origin(&scene, scene.camera.eye),
+        )
+        .0;
+        let reference = reference::Reference::new(&scene, &ref_accel).render(&frame);
+        let reference_ms = ms_since(start);
+        let mut rows = Vec::new();
+        // Consecutive configurations that share the CPU side share one build and upload.
+        let mut order: Vec<usize> = (0..configs.len()).collect();
+        order.sort_by_key(|&k| configs[k].build_key());
+        order.sort_by_key(|&k| k != 0);
+        let mut built: Option<(BuildKey, Caster, f64)> = None;
+        let mut measured: Vec<Option<Row>> = vec![None; configs.len()];
+        let mut embree_cmp = None;
+        for k in order {
+            let c = configs[k];
+            let label = c.label(&plan.base);
+            p.what = format!("{}: {label}", spec.label());
+            progress(&p);
+            if built.as_ref().is_none_or(|b| b.0 != c.build_key()) {
+                let params = BuildParams {
+                    bvh_max_leaf: c.bvh_max_leaf,
+                    ..plan.params
+                };
+                let origin = c.precision.origin(&scene, scene.camera.eye);
+                let prepared = if c.generic {
+                    Prepared::generic_at(&scene, origin)
+                } else {
+                    Prepared::at_origin(&scene, c.accel.into(), &params, origin)
+                };
+                let build_ms = prepared.accel.build_ms;
+                let caster = Caster::from_prepared(device, queue, prepared)?;
+                built = Some((c.build_key(), caster, build_ms));
+            }
+            let (_, caster, build_ms) = built.as_mut().expect("built above");
+            let o = RenderOptions {
+                methods: c.methods(),
+                ..opts.clone()
+            };
+            let timing = time_frames(device, queue, caster, &scene, &o, plan.runs)?;
+            let counters = counters(device, queue, caster, &scene, &o)?;
+            let error = accuracy(device, queue, caster, &scene, &o, &reference)?;
+            let accel = &caster.scene.prepared.accel;
+            measured[k] = Some(Row {
+                label,
+                config: c,
+                build_ms: *build_ms,
+                accel_stats: accel.accel.stats(),
+                accel_warnings: accel.accel.warnings(),
+                gpu_bytes: caster.scene.bytes,
+                timing,
+                counters,
+                error_score: error_score(&error),
+                error,
+                pareto: false,
+            });
+            p.done += 1;
+            if k == 0
+                && let Some(e) = &plan.embree
+                && spec.offset == [0.0; 3]
+                && spec
+                    .path
+                    .extension()
+                    .is_some_and(|x| x.eq_ignore_ascii_case("obj"))
+            {
+                p.what = format!("{}: Embree", spec.label());
+                progress(&p);
+                embree_cmp = Some(compare_embree(
+                    device, queue, caster, &scene, &o, plan.runs, e,
+                )?);
+            }
+        }
+        rows.extend(measured.into_iter().flatten());
+        mark_pareto(&mut rows);
+        scenes.push(SceneReport {
+            spec: spec.clone(),
+            label,
+            primitives: scene.shapes.len(),
+            kinds: scene
+                .kind_counts()
+                .iter()
+                .map(|(k, n)| (k.name().to_string(), *n))
+                .collect(),
+            width,
+            height,
+            load_ms,
+            reference_ms,
+            rows,
+            embree: embree_cmp,
+        });
+    }
+    p.what = "done".into();
+    progress(&p);
+    Ok(BenchReport {
+        adapter: adapter.to_string(),
+        threads: rayon::current_num_threads(),
+        plan: plan.clone(),
+        scenes,
+    })
+}
+
+/// Cast the frame of `opts` with Embree, then with `caster` again, and compare their depths.
+fn compare_embree(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+    runs: Runs,
+    plan: &EmbreePlan,
+) -> Result<EmbreeComparison, Error> {
+    let depth =
+        std::env::temp_dir().join(format!("pinhole-embree-depth-{}.f32", std::process::id()));
+    let output = |m: String| Error::Output {
+        path: plan.binary.clone(),
+        message: m,
+    };
+    let runs_e = embree(
+        &plan.binary,
+        &scene.path,
+        scene,
+        opts,
+        runs.repeat,
+        plan.threads,
+        Some(&depth),
+    )
+    .map_err(output)?;
+    let pinhole_again = time_frames(device, queue, caster, scene, opts, runs)?;
+    let bytes =
+        std::fs::read(&depth).map_err(|e| output(format!("reading {}: {e}", depth.display())))?;
+    let _ = std::fs::remove_file(&depth);
+    let edepth: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+    let o = RenderOptions {
+        aov: true,
+        ..opts.clone()
+    };
+    let out = caster.render(device, queue, scene, &o)?;
+    let gdepth: Vec<f32> = out
+        .readback
+        .aov
+        .as_ref()
+        .map(|a| a.iter().map(|a| a.t).collect())
+        .unwrap_or_default();
+    let (hit_miss_differ, rel_t_p50, rel_t_max) = compare_depth(&edepth, &gdepth);
+    Ok(EmbreeComparison {
+        runs: runs_e,
+        pinhole_again,
+        hit_miss_differ,
+        rel_t_p50,
+        rel_t_max,
+    })
+}
+
+fn ms_since(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}
+
+/// One Embree run's figures, from `embree_cast`'s output line.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EmbreeRun {
+    /// `single` or `packet8`.
+    pub mode: String,
+    /// Rays per second (one repeat per process; the median is over processes).
+    pub mrays_per_s: Vec<f64>,
+    /// Their median.
+    pub median_mrays_per_s: f64,
+    /// Embree's build time (median).
+    pub build_ms: f64,
+    /// Threads it ran on.
+    pub threads: usize,
+}
+
+/// Run `embree_cast` on `mesh` with the camera of `opts`, `repeat` times per mode.
+///
+/// The camera is passed as eye, look-at (eye + towards), up, and the vertical half angle θ with
+/// tan θ the film's half height at distance 1: the same pixel-centre rays as the kernel's.
+pub fn embree(
+    binary: &Path,
+    mesh: &Path,
+    scene: &Scene,
+    opts: &RenderOptions,
+    repeat: usize,
+    threads: usize,
+    depth_out: Option<&Path>,
+) -> Result<Vec<EmbreeRun>, String> {
+    let cam = opts.camera.unwrap_or(scene.camera);
+    let half_fov = cam.tan_half_fov(opts.height).atan().to_degrees();
+    let at = cam.eye + cam.towards;
+    let v = |x: glam::DVec3| [x.x, x.y, x.z].map(|c| format!("{c:.17e}"));
+    let mut runs = Vec::new();
+    for packet in [false, true] {
+        let mut mrays = Vec::new();
+        let mut builds = Vec::new();
+        for i in 0..repeat.max(1) {
+            let mut cmd = Command::new(binary);
+            cmd.arg(mesh)
+                .arg("--eye")
+                .args(v(cam.eye))
+                .arg("--at")
+                .args(v(at))
+                .arg("--up")
+                .args(v(cam.up));
+            cmd.arg("--half-fov").arg(format!("{half_fov:.17e}"));
+            cmd.arg("--size")
+                .arg(opts.width.to_string())
+                .arg(opts.height.to_string());
+            cmd.arg("--threads")
+                .arg(threads.to_string())
+                .arg("--repeat")
+                .arg("1");
+            if packet {
+                cmd.arg("--packet");
+            }
+            if let (Some(d), false, 0) = (depth_out, packet, i) {
+                cmd.arg("--depth").arg(d);
+            }
+            let out = cmd
+                .output()
+                .map_err(|e| format!("running {}: {e}", binary.display()))?;
+            if !out.status.success() {
+                return Err(format!(
+                    "{} failed: {}",
+                    binary.display(),
+                    String::from_utf8_lossy(&out.stderr)
+                ));
+            }
+            let line = String::from_utf8_lossy(&out.stdout).to_string();
+            let field = |name: &str| -> Result<f64, String> {
+                line.split_whitespace()
+                    .find_map(|w| w.strip_prefix(name).and_then(|v| v.strip_prefix('=')))
+                    .and_then(|v| v.parse().ok())
+                    .ok_or_else(|| format!("no {name}= in embree output `{}`", line.trim()))
+            };
+            mrays.push(field("mrays_per_s")?);
+            builds.push(field("build_s")? * 1e3);
+        }
+        runs.push(EmbreeRun {
+            mode: if packet {
+                "packet8".into()
+            } else {
+                "single".into()
+            },
+            median_mrays_per_s: median(&mrays),
+            mrays_per_s: mrays,
+            build_ms: median(&builds),
+            threads,
+        });
+    }
+    Ok(runs)
+}
+
+/// Compare a depth image from Embree (f32 per pixel, +∞ for a miss) with GPU AOV depths:
+/// (pixels where hit/miss differ, median relative t difference where both hit).
+pub fn compare_depth(embree: &[f32], gpu: &[f32]) -> (usize, f64, f64) {
+    let mut mismatch = 0;
+    let mut rel = Vec::new();
+    for (&e, &g) in embree.iter().zip(gpu) {
+        match (e.is_finite(), g.is_finite()) {
+            (true, true) => rel.push(((g as f64 - e as f64) / e as f64).abs()),
+            (false, false) => {}
+            _ => mismatch += 1,
+        }
+    }
+    let p50 = if rel.is_empty() { 0.0 } else { median(&rel) };
+    let max = rel.iter().copied().fold(0.0, f64::max);
+    (mismatch, p50, max)
+}

@@ -1,0 +1,299 @@
+//! Writing a [`BenchReport`]: `report.md` (a table per scene), `results.csv` (a row per scene
+//! and configuration), `results.json` (everything), and `speed_vs_error.svg` / `.png`
+//! (throughput against error on log axes, one series per scene, the Pareto front joined).
+
+use super::{BenchReport, Row, SceneReport};
+use crate::error::Error;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Error scores below this are drawn at it (log axes have no 0).
+pub const PLOT_FLOOR: f64 = 1e-9;
+
+/// The files [`write_all`] writes into its directory.
+pub const FILES: [&str; 5] = [
+    "report.md",
+    "results.csv",
+    "results.json",
+    "speed_vs_error.svg",
+    "speed_vs_error.png",
+];
+
+fn output_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn write(path: &Path, text: &str) -> Result<(), Error> {
+    std::fs::write(path, text).map_err(|e| output_error(path, e))
+}
+
+/// Write every file of [`FILES`] into `dir` (created if need be); returns their paths.
+pub fn write_all(report: &BenchReport, dir: &Path) -> Result<Vec<PathBuf>, Error> {
+    std::fs::create_dir_all(dir).map_err(|e| output_error(dir, e))?;
+    let paths: Vec<PathBuf> = FILES.iter().map(|f| dir.join(f)).collect();
+    write(&paths[0], &markdown(report))?;
+    write(&paths[1], &csv(report))?;
+    let json = serde_json::to_string_pretty(report).map_err(|e| output_error(&paths[2], e))?;
+    write(&paths[2], &(json + "\n"))?;
+    write(
+        &paths[3],
+        &svg(report).map_err(|e| output_error(&paths[3], e))?,
+    )?;
+    let (w, h) = PLOT_SIZE;
+    let rgb = png_pixels(report).map_err(|e| output_error(&paths[4], e))?;
+    image::save_buffer(&paths[4], &rgb, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| output_error(&paths[4], e))?;
+    Ok(paths)
+}
+
+fn sci(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else {
+        format!("{x:.1e}")
+    }
+}
+
+/// The table of one scene, in Markdown (also what `pinhole bench` prints).
+pub fn scene_table(s: &SceneReport) -> String {
+    let mut t = String::new();
+    let kinds: Vec<String> = s.kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    let _ = writeln!(
+        t,
+        "### {}\n\n{} primitives ({}), {}×{}; f64 reference {:.0} ms. ★: on the Pareto front.\n",
+        s.label,
+        s.primitives,
+        kinds.join(", "),
+        s.width,
+        s.height,
+        s.reference_ms
+    );
+    t.push_str(
+        "| configuration | Mrays/s (min–max) | build ms | steps/ray | tests/ray | stack (bound) | overflows | agree % | hit≠ | prim≠ | ties | rel t p50 | p99 | max | normal p99 ° | |\n",
+    );
+    t.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in &s.rows {
+        let _ = writeln!(t, "{}", row_cells(r));
+    }
+    t
+}
+
+fn row_cells(r: &Row) -> String {
+    let (tm, c, e) = (&r.timing, &r.counters, &r.error);
+    format!(
+        "| {} | {:.2} ({:.2}–{:.2}) | {:.1} | {:.1} | {:.1} | {} ({}) | {} | {:.5} | {} | {} | {} | {} | {} | {} | {:.3} | {} |",
+        r.label,
+        tm.mrays_per_s,
+        tm.mrays_min,
+        tm.mrays_max,
+        r.build_ms,
+        c.steps_mean,
+        c.tests_mean,
+        c.stack_max,
+        c.stack_bound,
+        c.stack_overflows,
+        e.agree_fraction * 100.0,
+        e.hit_mismatches,
+        e.prim_mismatches,
+        e.ties,
+        sci(e.rel_t_p50),
+        sci(e.rel_t_p99),
+        sci(e.rel_t_max),
+        e.normal_p99_deg,
+        if r.pareto { "★" } else { "" }
+    )
+}
+
+/// `report.md`: how it was measured, then a table per scene.
+pub fn markdown(r: &BenchReport) -> String {
+    let mut t = String::new();
+    let runs = r.plan.runs;
+    let source = r
+        .scenes
+        .iter()
+        .flat_map(|s| &s.rows)
+        .map(|row| format!("{:?}", row.timing.source))
+        .next()
+        .unwrap_or_default();
+    let _ = writeln!(
+        t,
+        "# pinhole bench\n\nAdapter: {}; {} CPU threads. Each configuration: {} untimed frames, then the median of {} timed ones (GPU time: {source}). \
+         Error against the f64 reference: hit≠ where one hits and the other misses, prim≠ where they hit different primitives (ties apart: \
+         the same distance within 1e-5), relative t error where both hit the same one. The error score plotted is the larger of the \
+         fraction of pixels that disagree and the p99 relative t error.\n",
+        r.adapter, r.threads, runs.warmup, runs.repeat
+    );
+    for s in &r.scenes {
+        t.push_str(&scene_table(s));
+        t.push('\n');
+    }
+    t
+}
+
+/// `results.csv`: one line per scene and configuration.
+pub fn csv(r: &BenchReport) -> String {
+    let mut t = String::from(
+        "scene,configuration,accel,triangle,sphere,precision,generic,bvh_max_leaf,width,height,build_ms,compile_ms,time_source,median_ms,min_ms,max_ms,mrays_median,mrays_min,mrays_max,steps_mean,tests_mean,stack_max,stack_bound,stack_overflows,pixels,agree_fraction,hit_mismatches,prim_mismatches,ties,rel_t_p50,rel_t_p99,rel_t_max,normal_p99_deg,error_score,pareto\n",
+    );
+    let q = |s: &str| format!("\"{}\"", s.replace('"', "\"\""));
+    for s in &r.scenes {
+        for row in &s.rows {
+            let (c, tm, k, e) = (&row.config, &row.timing, &row.counters, &row.error);
+            let _ = writeln!(
+                t,
+                "{},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:?},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{},{},{},{},{:.9},{},{},{},{:e},{:e},{:e},{:.4},{:e},{}",
+                q(&s.label),
+                q(&row.label),
+                c.accel.name(),
+                c.triangle.name(),
+                c.sphere.name(),
+                c.precision,
+                c.generic,
+                c.bvh_max_leaf,
+                s.width,
+                s.height,
+                row.build_ms,
+                tm.compile_ms,
+                tm.source,
+                tm.median_ms,
+                tm.min_ms,
+                tm.max_ms,
+                tm.mrays_per_s,
+                tm.mrays_min,
+                tm.mrays_max,
+                k.steps_mean,
+                k.tests_mean,
+                k.stack_max,
+                k.stack_bound,
+                k.stack_overflows,
+                e.pixels,
+                e.agree_fraction,
+                e.hit_mismatches,
+                e.prim_mismatches,
+                e.ties,
+                e.rel_t_p50,
+                e.rel_t_p99,
+                e.rel_t_max,
+                e.normal_p99_deg,
+                row.error_score,
+                row.pareto
+            );
+        }
+    }
+    t
+}
+
+/// Pixel size of the plot.
+pub const PLOT_SIZE: (u32, u32) = (1100, 700);
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // Text is laid out (both files) and drawn (the PNG) with ab_glyph from this font,
+        // egui's (Ubuntu Font Licence), so that no system font is needed.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            epaint_default_fonts::UBUNTU_LIGHT,
+        );
+    });
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, r: &BenchReport) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let points = || {
+        r.scenes
+            .iter()
+            .flat_map(|s| &s.rows)
+            .map(|row| (row.error_score.max(PLOT_FLOOR), row.timing.mrays_per_s))
+    };
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
+    for (x, y) in points() {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !(x0.is_finite() && y0.is_finite() && y0 > 0.0) {
+        (x0, x1, y0, y1) = (PLOT_FLOOR, 1.0, 0.1, 10.0);
+    }
+    let x_range = (x0 / 3.0).max(PLOT_FLOOR * 0.5)..(x1 * 3.0).min(2.0);
+    let y_range = y0 / 1.5..y1 * 1.5;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "pinhole: throughput against error (filled: Pareto front)",
+            ("sans-serif", 22),
+        )
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range.log_scale(), y_range.log_scale())
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("error: max(fraction of pixels that disagree, p99 relative t error)")
+        .y_desc("Mrays/s (median frame)")
+        .x_label_formatter(&|x| format!("{x:.0e}"))
+        .y_label_formatter(&|y| format!("{y:.3}"))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for (i, s) in r.scenes.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let at = |row: &Row| (row.error_score.max(PLOT_FLOOR), row.timing.mrays_per_s);
+        chart
+            .draw_series(s.rows.iter().map(|row| {
+                if row.pareto {
+                    Circle::new(at(row), 5, color.filled())
+                } else {
+                    Circle::new(at(row), 4, color.stroke_width(1))
+                }
+            }))
+            .map_err(e)?
+            .label(s.label.clone())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
+        let mut front: Vec<(f64, f64)> = s.rows.iter().filter(|r| r.pareto).map(at).collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0));
+        chart
+            .draw_series(LineSeries::new(front, color.stroke_width(2)))
+            .map_err(e)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)
+}
+
+/// The plot as SVG text.
+pub fn svg(r: &BenchReport) -> Result<String, String> {
+    register_font();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, PLOT_SIZE).into_drawing_area();
+        draw(root, r)?;
+    }
+    Ok(out)
+}
+
+/// The plot as RGB8 pixels of [`PLOT_SIZE`].
+pub fn png_pixels(r: &BenchReport) -> Result<Vec<u8>, String> {
+    register_font();
+    let (w, h) = PLOT_SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        draw(root, r)?;
+    }
+    Ok(buf)
+}

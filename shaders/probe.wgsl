@@ -9,7 +9,9 @@ fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     if i >= arrayLength(&rays) {
         return;
     }
-    let r = rays[i];
+    var r = rays[i];
+    // A limit beyond MISS would count MISS itself as a hit.
+    r.t_max = min(r.t_max, MISS);
     if r.any_hit != 0u {
         aov[i] = vec4<f32>(0.0);
         prim_ids[i] = select(0u, 1u, occluded(r.origin, r.dir, r.t_max));

@@ -26,6 +26,7 @@ pub mod precision;
 pub mod reference;
 pub mod render;
 pub mod scene;
+pub mod stats;
 #[cfg(feature = "viewer")]
 pub mod viewer;
 

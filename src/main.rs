@@ -326,6 +326,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         methods: a.look.methods(),
         accel: a.accel.accel,
         accel_params: a.accel.params()?,
+        precision: a.accel.precision,
         scale: a.scale,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
@@ -529,41 +530,29 @@ fn render(a: &RenderArgs) -> Result<()> {
         let counters =
             pinhole::bench::counters(&gpu.device, &gpu.queue, &mut caster, &scene, &opts)?;
         gpu.errors.check("counting")?;
-        let p = &caster.scene.prepared;
         let hits = rb
             .prim_ids
             .as_ref()
             .map(|ids| ids.iter().filter(|&&i| i != u32::MAX).count());
-        let stats = serde_json::json!({
-            "scene": a.scene,
-            "width": rb.width,
-            "height": rb.height,
-            "rays": rays,
-            "hits": hits,
-            "primitives": scene.shapes.len(),
-            "kinds": scene.kind_counts().iter().map(|(k, n)| (k.name(), *n)).collect::<std::collections::BTreeMap<_, _>>(),
-            "accel": p.accel.kind(),
-            "accel_stats": p.accel.accel.stats(),
-            "accel_build_ms": p.accel.build_ms,
-            "accel_auto": p.accel.auto.as_ref().map(|r| serde_json::json!({"reason": r.reason(), "candidates": r.candidates})),
-            "accel_warnings": p.accel.accel.warnings(),
-            "steps_per_ray_mean": counters.steps_mean,
-            "steps_per_ray_max": counters.steps_max,
-            "tests_per_ray_mean": counters.tests_mean,
-            "tests_per_ray_max": counters.tests_max,
-            "gpu_bytes": caster.scene.bytes,
-            "load_ms": load_ms,
-            "gpu_ms": out.timing.gpu_ms,
-            "gpu_time_source": out.timing.source,
-            "wall_ms": out.timing.wall_ms,
-            "mrays_per_s": mrays,
-            "tiles": out.timing.tiles,
-            "tile_size": opts.tile,
-            "kernel": out.kernel,
-            "kernel_compile_ms": out.compile_ms,
-            "adapter": gpu.adapter_name(),
-            "warnings": scene.warnings.len(),
-        });
+        let stats = pinhole::stats::RenderStats {
+            scene: pinhole::stats::SceneSummary::of(&scene),
+            accel: pinhole::stats::AccelSummary::of(&caster.scene.prepared, a.accel.precision),
+            width: rb.width,
+            height: rb.height,
+            rays,
+            hits,
+            counters,
+            load_ms,
+            gpu_ms: out.timing.gpu_ms,
+            gpu_time_source: out.timing.source,
+            wall_ms: out.timing.wall_ms,
+            mrays_per_s: mrays,
+            tiles: out.timing.tiles,
+            tile_size: opts.tile,
+            kernel: out.kernel.clone(),
+            kernel_compile_ms: out.compile_ms,
+            adapter: gpu.adapter_name(),
+        };
         std::fs::write(path, serde_json::to_string_pretty(&stats)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -590,26 +579,19 @@ fn info(a: &InfoArgs) -> Result<()> {
     let kernel = spec.name();
     let c = scene.camera;
     if a.json {
-        let v = serde_json::json!({
-            "scene": a.scene,
-            "primitives": scene.shapes.len(),
-            "kinds": scene.kind_counts().iter().map(|(k, n)| (k.name(), *n)).collect::<std::collections::BTreeMap<_, _>>(),
-            "materials": scene.materials.len(),
-            "lights": scene.lights.len(),
-            "bounds_min": b.min.to_array(),
-            "bounds_max": b.max.to_array(),
-            "camera": {"eye": c.eye.to_array(), "towards": c.towards.to_array(), "up": c.up.to_array(),
-                       "fov_deg": c.fov_y.to_degrees(), "from_file": scene.camera_from_file},
-            "accel": accel.kind(),
-            "accel_stats": s,
-            "accel_auto": accel.auto.as_ref().map(|r| serde_json::json!({"reason": r.reason(), "candidates": r.candidates})),
-            "accel_warnings": accel.accel.warnings(),
-            "scene_gpu_bytes": prepared.gpu_bytes(),
-            "load_ms": load_ms,
-            "accel_build_ms": accel.build_ms,
-            "kernel": kernel,
-            "warnings": scene.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
-        });
+        let v = pinhole::stats::SceneInfo {
+            scene: pinhole::stats::SceneSummary::of(&scene),
+            camera: pinhole::stats::CameraSummary {
+                eye: c.eye.to_array(),
+                towards: c.towards.to_array(),
+                up: c.up.to_array(),
+                fov_deg: c.fov_y.to_degrees(),
+                from_file: scene.camera_from_file,
+            },
+            accel: pinhole::stats::AccelSummary::of(&prepared, a.accel.precision),
+            load_ms,
+            kernel,
+        };
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }

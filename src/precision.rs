@@ -12,8 +12,10 @@
 //!
 //! - [`Precision::World`]: origin 0, the coordinates of the file. Error ∝ distance from the
 //!   world origin. Kept for measuring what the others buy.
-//! - [`Precision::Scene`] (the default): origin at the centre of the scene's bounds. Error ∝ the
-//!   scene's extent, wherever it sits in the world. Free at run time; fixed per build.
+//! - [`Precision::Scene`] (the default): origin at the centre of the scene's bounds, where the
+//!   scene lies farther from the world origin than its own size (nearer, the error is ∝ its
+//!   size already and the file's coordinates are kept). Error ∝ the scene's extent, wherever
+//!   it sits in the world. Free at run time; fixed per build.
 //! - [`Precision::Local`]: origin at the eye. The ray origin is then (near) 0 exactly and every
 //!   coordinate the kernel sees is a distance from the eye, so its error is ∝ that distance:
 //!   the relative error of t stays near 2⁻²⁴ however large the scene is and wherever the eye is
@@ -75,11 +77,14 @@ impl Precision {
             Precision::World => DVec3::ZERO,
             Precision::Scene => {
                 let b = scene.bounds();
-                // Only planes: nothing bounded to centre on.
-                if b.is_empty() {
+                let c = b.center();
+                // A scene no farther from the world origin than its own size already has errors
+                // ∝ its size; it keeps the file's coordinates, so that its f32 numbers are the
+                // file's own. (Only planes: nothing bounded to centre on.)
+                if b.is_empty() || c.length() <= b.diagonal().length() {
                     DVec3::ZERO
                 } else {
-                    b.center()
+                    c
                 }
             }
             Precision::Local => eye,

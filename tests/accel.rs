@@ -167,15 +167,12 @@ fn random_rays(scene: &Scene, cells: &[pinhole::geom::Aabb], n: usize, seed: u64
         .collect()
 }
 
-fn gpu_rays(rays: &[Ray], t_max: &[f64], any_hit: bool) -> Vec<GpuRay> {
+/// The rays in the GPU frame of `caster`'s scene (its precision strategy's origin).
+fn gpu_rays(caster: &Caster, rays: &[Ray], t_max: &[f64], any_hit: bool) -> Vec<GpuRay> {
+    let p = &caster.scene.prepared;
     rays.iter()
         .zip(t_max)
-        .map(|(r, &t)| GpuRay {
-            origin: r.origin.as_vec3().to_array(),
-            t_max: t.min(3.0e38) as f32,
-            dir: r.dir.as_vec3().to_array(),
-            any_hit: any_hit as u32,
-        })
+        .map(|(r, &t)| p.gpu_ray(r.origin, r.dir, t, any_hit))
         .collect()
 }
 
@@ -225,8 +222,10 @@ fn check_random_rays(scene: &Scene, seed: u64) {
             .collect();
         let rays = random_rays(scene, &cells, 4000, seed);
         let unbounded = vec![f64::INFINITY; rays.len()];
-        let (bvh_aov, bvh_ids) = probe(&mut bvh, &gpu_rays(&rays, &unbounded, false));
-        let (aov, ids) = probe(&mut caster, &gpu_rays(&rays, &unbounded, false));
+        let first = gpu_rays(&bvh, &rays, &unbounded, false);
+        let (bvh_aov, bvh_ids) = probe(&mut bvh, &first);
+        let first = gpu_rays(&caster, &rays, &unbounded, false);
+        let (aov, ids) = probe(&mut caster, &first);
         // Any hit on the GPU, at limits well short of and well past the kernel's own closest
         // hit (the same f32 arithmetic: a ray starting on a surface may meet it at a tiny t in
         // f32 and not in f64); checked below.
@@ -240,7 +239,8 @@ fn check_random_rays(scene: &Scene, seed: u64) {
                     .zip(&aov)
                     .map(|(&id, a)| limit((id != u32::MAX).then_some(a.t as f64), factor))
                     .collect();
-                probe(&mut caster, &gpu_rays(&rays, &limits, true)).1
+                let limited = gpu_rays(&caster, &rays, &limits, true);
+                probe(&mut caster, &limited).1
             })
             .collect();
         let reference = Reference::new(scene, &caster.scene.prepared.accel);

@@ -62,10 +62,10 @@ fn render_writes_png_aovs_and_stats() {
         "accel",
         "accel_stats",
         "accel_build_ms",
-        "steps_per_ray_mean",
-        "steps_per_ray_max",
-        "tests_per_ray_mean",
-        "tests_per_ray_max",
+        "counters",
+        "precision",
+        "origin",
+        "scene_gpu_bytes",
         "gpu_ms",
         "gpu_time_source",
         "mrays_per_s",
@@ -82,6 +82,14 @@ fn render_writes_png_aovs_and_stats() {
     let hits = stats["hits"].as_u64().unwrap();
     assert!(hits > 0 && hits < 160 * 120, "some pixels show sky: {hits}");
     assert!(stats["gpu_ms"].as_f64().unwrap() > 0.0);
+    let c = &stats["counters"];
+    assert!(c["steps_mean"].as_f64().unwrap() > 0.0, "{c}");
+    assert!(c["stack_bound"].as_u64().unwrap() >= c["stack_max"].as_u64().unwrap());
+    assert_eq!(
+        c["stack_overflows"], 0,
+        "no ray overflowed its traversal stack"
+    );
+    assert_eq!(stats["precision"], "scene");
 
     let (w, h, depth) = pinhole::output::read_exr_channel(&dir.join("aov/depth.exr"), "Z").unwrap();
     assert_eq!((w, h), (160, 120));
@@ -228,4 +236,104 @@ fn info_describes_the_scene() {
         text.contains("references per primitive") && text.contains("gpu bytes"),
         "{text}"
     );
+}
+
+#[test]
+fn bench_quick_writes_its_report() {
+    let dir = outdir("bench");
+    let out = pinhole()
+        .args(["bench", "--quick", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in pinhole::bench::report::FILES {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "bench --quick wrote no {f}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
+    let scenes = v["scenes"].as_array().unwrap();
+    assert_eq!(scenes.len(), 2);
+    // The far sphere: the default strategy agrees everywhere, world coordinates do not.
+    let far = &scenes[1];
+    assert!(far["label"].as_str().unwrap().starts_with("gen:sphere@"));
+    let row = |p: &str| {
+        far["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["config"]["precision"] == p)
+            .unwrap_or_else(|| panic!("no {p} row"))
+            .clone()
+    };
+    assert_eq!(row("scene")["error"]["agree_fraction"], 1.0);
+    assert!(row("world")["error"]["agree_fraction"].as_f64().unwrap() < 0.999);
+    for r in far["rows"].as_array().unwrap() {
+        assert_eq!(r["counters"]["stack_overflows"], 0);
+        assert!(r["timing"]["frames_ms"].as_array().unwrap().len() >= 5);
+    }
+    let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 6,
+        "a header and a line per scene and configuration"
+    );
+    let png = image::open(dir.join("speed_vs_error.png")).unwrap();
+    assert_eq!(
+        (png.width(), png.height()),
+        pinhole::bench::report::PLOT_SIZE
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("### gen:sphere@") && md.contains("| precision world |"));
+}
+
+#[test]
+fn offset_and_precision_flags_reach_the_render() {
+    let dir = outdir("precision");
+    let stats = dir.join("stats.json");
+    let out = pinhole()
+        .args([
+            "render",
+            "gen:sphere",
+            "--offset=148376,1234,-223423",
+            "--size",
+            "64x64",
+            "--precision",
+            "local",
+            "-o",
+        ])
+        .arg(dir.join("far.png"))
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(v["precision"], "local");
+    // Local: measured from the eye, the sphere's centre.
+    assert_eq!(
+        v["origin"],
+        serde_json::json!([148376.0, 1234.0, -223423.0])
+    );
+    assert_eq!(
+        v["hits"],
+        64 * 64,
+        "from inside a closed sphere every ray hits"
+    );
+    let bad = pinhole()
+        .args(["render", "gen:cube", "-o"])
+        .arg(dir.join("x.png"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("gen:sphere"));
 }

@@ -8,8 +8,11 @@ mod common;
 use common::*;
 use glam::{DAffine3, DQuat, DVec3};
 use pinhole::Methods;
+use pinhole::accel::{AccelChoice, BuildParams};
 use pinhole::geom::{Ray, SphereMethod, TriangleMethod};
 use pinhole::gpu::layout::GpuRay;
+use pinhole::gpu::pack::Prepared;
+use pinhole::precision::Precision;
 use pinhole::reference::REFERENCE_METHODS;
 use pinhole::render::Caster;
 use pinhole::scene::{Geometry, Kind, Material, Scene, Shape};
@@ -37,7 +40,17 @@ type Pair = (Option<(f64, u32)>, Option<(f64, u32)>);
 
 fn cast_both(scene: &Scene, rays: &[Ray], methods: Methods) -> Vec<Pair> {
     let g = gpu();
-    let mut caster = Caster::new(&g.device, &g.queue, scene).unwrap_or_else(|e| panic!("{e}"));
+    // World coordinates, so that the GPU sees exactly the f32-rounded rays the reference casts
+    // below (the precision strategies have their own tests, in tests/precision.rs).
+    let prepared = Prepared::with_precision(
+        scene,
+        AccelChoice::Bvh,
+        &BuildParams::default(),
+        Precision::World,
+        scene.camera.eye,
+    );
+    let mut caster =
+        Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"));
     let gpu_rays: Vec<GpuRay> = rays
         .iter()
         .map(|r| GpuRay {

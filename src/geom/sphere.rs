@@ -80,8 +80,15 @@ fn stable(ray: &Ray, center: DVec3, radius: f64) -> Option<f64> {
     let c = f.dot(f) - radius * radius;
     // h² − ac = a(r² − |f − (h/a) d|²): the squared distance from the centre to the line,
     // computed from a vector difference instead of a difference of large squares.
+    // Where a·c is small against h² (a huge sphere seen from near its surface), h² − ac has no
+    // cancellation while r² − |perp|² would subtract two squares of the radius: use it there
+    // (as shaders/sphere_stable.wgsl does).
     let perp = f - ray.dir * (h / a);
-    let disc = a * (radius * radius - perp.dot(perp));
+    let disc = if (a * c).abs() < 0.5 * h * h {
+        h * h - a * c
+    } else {
+        a * (radius * radius - perp.dot(perp))
+    };
     let (t0, t1) = quadric::roots(a, h, c, disc)?;
     first_positive(t0, t1)
 }

@@ -132,6 +132,18 @@ impl Prepared {
         self.accel.origin
     }
 
+    /// A probe ray from world `origin` along `dir`, in the GPU's frame: the origin moved in
+    /// f64 before it is rounded to f32. `t_max` of 3e38 or more (the kernel's MISS) means no
+    /// limit.
+    pub fn gpu_ray(&self, origin: DVec3, dir: DVec3, t_max: f64, any_hit: bool) -> GpuRay {
+        GpuRay {
+            origin: f3(origin - self.origin()),
+            t_max: t_max.min(3.0e38) as f32,
+            dir: f3(dir),
+            any_hit: any_hit as u32,
+        }
+    }
+
     /// Pack `scene` for the GPU around an already built structure. `scene` must be in the
     /// structure's frame: moved by −`accel.origin`, as [`SceneAccel::build_at`] returns it.
     pub fn pack(scene: &Scene, accel: SceneAccel, generic: bool) -> Prepared {

@@ -26,6 +26,7 @@ use crate::gpu::kernel::ShadeMode;
 use crate::gpu::pack::Prepared;
 use crate::gpu::renderer::{DEFAULT_TILE, FrameTiming, Target};
 use crate::gpu::{Gpu, GpuError};
+use crate::precision::Precision;
 use crate::render::{Caster, RenderOptions};
 use crate::scene::{Camera, Kind, Scene};
 use anyhow::{Context as _, anyhow, bail};
@@ -69,6 +70,9 @@ pub struct ViewOptions {
     pub accel: AccelChoice,
     /// Build parameters of every structure the window builds.
     pub accel_params: BuildParams,
+    /// Precision strategy to start with (the panel switches it); with `local` the scene is
+    /// rebuilt around the eye whenever it has flown away from where the build put it.
+    pub precision: Precision,
     /// Resolution scale: the image is cast at this fraction of the 3D area and scaled up.
     pub scale: f32,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
@@ -86,6 +90,7 @@ impl Default for ViewOptions {
             shade: ShadeMode::Shaded,
             accel: AccelChoice::default(),
             accel_params: BuildParams::default(),
+            precision: Precision::default(),
             methods: Methods::default(),
             scale: 1.0,
             print_frame_times: false,
@@ -111,6 +116,10 @@ pub struct Script {
     pub open: Option<PathBuf>,
 }
 
+/// How far (as a fraction of its distance to the scene) the eye may fly from the origin of a
+/// `local` build before the scene is rebuilt around it.
+pub const LOCAL_REBUILD_FRACTION: f64 = 0.25;
+
 /// How many times a lost device is replaced before the viewer gives up.
 const MAX_DEVICE_LOSSES: u32 = 2;
 
@@ -129,12 +138,14 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
     loop {
         let gpu = Gpu::new()?;
         log::info!("viewer on {}", gpu.adapter_name());
-        let caster = Caster::with_accel(
+        let eye = restart
+            .fly
+            .as_ref()
+            .map_or(opts.camera.unwrap_or(scene.camera).eye, |f| f.camera().eye);
+        let caster = Caster::from_prepared(
             &gpu.device,
             &gpu.queue,
-            &scene,
-            opts.accel,
-            &opts.accel_params,
+            Prepared::with_precision(&scene, opts.accel, &opts.accel_params, opts.precision, eye),
         )?;
         gpu.errors.check("uploading the scene")?;
         let outcome: Outcome = Arc::default();
@@ -399,6 +410,8 @@ struct Viewer {
     /// The structure selected in the panel; the scene on screen is rebuilt when it changes.
     accel: AccelChoice,
     accel_params: BuildParams,
+    /// The precision strategy selected in the panel (a change rebuilds, as `accel` does).
+    precision: Precision,
     cost_scale: f32,
     scale: f32,
     smooth_upscale: bool,
@@ -458,6 +471,7 @@ impl Viewer {
             methods: opts.methods,
             accel: opts.accel,
             accel_params: opts.accel_params,
+            precision: opts.precision,
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
@@ -704,6 +718,29 @@ impl Viewer {
         });
     }
 
+    /// With `local` precision, rebuild around the eye once it has moved more than
+    /// [`LOCAL_REBUILD_FRACTION`] of its distance to the scene away from where the build put
+    /// the origin (errors grow with that distance, so they stay within a factor 1.25 of the
+    /// eye-local bound); the old build stays on screen meanwhile.
+    fn follow_eye(&mut self, ctx: &egui::Context) {
+        if self.loading.is_some() || self.precision != Precision::Local {
+            return;
+        }
+        let prepared = &self.loaded.caster.scene.prepared;
+        let eye = self.fly.camera().eye;
+        let b = prepared.bounds;
+        let local = eye - prepared.origin();
+        let reach = (local.clamp(b.min, b.max) - local)
+            .length()
+            .max(b.diagonal().length() * 1e-3);
+        if !self
+            .precision
+            .still_serves(prepared.origin(), eye, reach, LOCAL_REBUILD_FRACTION)
+        {
+            self.start_rebuild(ctx);
+        }
+    }
+
     /// Rebuild the scene on screen with the selected structure, in the background.
     fn start_rebuild(&mut self, ctx: &egui::Context) {
         let scene = self.loaded.scene.clone();
@@ -722,13 +759,15 @@ impl Viewer {
         let ctx = ctx.clone();
         let accel = self.accel;
         let params = self.accel_params;
+        let precision = self.precision;
+        let eye = self.fly.camera().eye;
         // Reading and building the structure take a while for big meshes; the window stays
         // responsive and the old scene stays on screen meanwhile.
         let spawned = std::thread::Builder::new()
             .name("scene loader".into())
             .spawn(move || {
                 let result = scene().map(|scene| {
-                    let prepared = Prepared::with_accel(&scene, accel, &params);
+                    let prepared = Prepared::with_precision(&scene, accel, &params, precision, eye);
                     (scene, prepared)
                 });
                 let _ = tx.send(result);
@@ -1452,7 +1491,22 @@ impl Viewer {
                     "auto (lowest estimated cost)",
                 );
             });
-        if self.accel != before {
+        let precision_before = self.precision;
+        egui::ComboBox::from_label("precision")
+            .selected_text(self.precision.name())
+            .show_ui(ui, |ui| {
+                for (p, what) in [
+                    (Precision::World, "world: the file's coordinates"),
+                    (Precision::Scene, "scene: from the scene's centre"),
+                    (
+                        Precision::Local,
+                        "local: from the eye (rebuilt as it flies)",
+                    ),
+                ] {
+                    ui.selectable_value(&mut self.precision, p, what);
+                }
+            });
+        if self.accel != before || self.precision != precision_before {
             self.start_rebuild(ui.ctx());
         }
         let prepared = &self.loaded.caster.scene.prepared;
@@ -1577,6 +1631,7 @@ impl eframe::App for Viewer {
         }
         self.take_screenshot(&ctx);
         self.poll_loading(&ctx);
+        self.follow_eye(&ctx);
         self.handle_drops(&ctx);
         egui::Panel::left("controls")
             .resizable(true)

@@ -119,6 +119,14 @@ pub fn gpu_vs_cpu_every_accel(scene: &Scene, opts: &RenderOptions) -> Vec<(Accel
             let a =
                 pinhole::bench::accuracy(&g.device, &g.queue, &mut caster, scene, opts, &reference)
                     .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            // The counting kernel proves the builder's stack bound: no push was refused.
+            let c = pinhole::bench::counters(&g.device, &g.queue, &mut caster, scene, opts)
+                .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            assert_eq!(
+                c.stack_overflows, 0,
+                "{kind}: a traversal stack overflowed: {c:?}"
+            );
+            assert!(c.stack_max <= c.stack_bound, "{kind}: {c:?}");
             g.errors
                 .check("test render")
                 .unwrap_or_else(|e| panic!("{kind}: {e}"));

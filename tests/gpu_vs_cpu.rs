@@ -178,3 +178,30 @@ fn full_stanford_dragon() {
     let a = gpu_vs_cpu(&scene, &opts(640, 480));
     assert_agrees("dragon", &a, AGREE, T_P50);
 }
+
+/// The generic kernel (every kind compiled in, placeholder buffers for absent kinds) draws
+/// what the scene's own kernel draws. Regression: its placeholder for polygon points once cut
+/// a scene's own points to one, and polygon scenes agreed on 44 % of pixels.
+#[test]
+fn generic_kernel_agrees_on_every_kind() {
+    let g = gpu();
+    for name in [
+        "spheres.ray",
+        "cones.ray",
+        "rotated-boxes.ray",
+        "planes.ray",
+        "hexagons.nff",
+        "stars.nff",
+    ] {
+        let scene = load(&scene_file(&format!("primitives/{name}")));
+        let o = opts(120, 90);
+        let prepared = pinhole::gpu::pack::Prepared::generic(&scene);
+        let camera = scene.camera.frame(o.width, o.height);
+        let reference = pinhole::reference::Reference::new(&scene, &prepared.accel).render(&camera);
+        let mut caster = pinhole::render::Caster::from_prepared(&g.device, &g.queue, prepared)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let a = pinhole::bench::accuracy(&g.device, &g.queue, &mut caster, &scene, &o, &reference)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_agrees(&format!("{name} (generic kernel)"), &a, AGREE, T_P50);
+    }
+}

@@ -347,15 +347,16 @@ impl Prepared {
                         .resize(element_size(k), 0);
                 }
             }
+            // Placeholders only grow a buffer: a scene's own polygon points must survive (they
+            // were once cut to one point, and the generic kernel drew polygons wrong).
+            let grow = |b: &mut Vec<u8>, need: usize| {
+                if b.len() < need {
+                    b.resize(need, 0);
+                }
+            };
             let need = (slots.len() * std::mem::size_of::<GpuTriangleNormals>()).max(48);
-            buffers
-                .entry(Resource::TriangleNormals)
-                .or_default()
-                .resize(need, 0);
-            buffers
-                .entry(Resource::PolygonPoints)
-                .or_default()
-                .resize(8, 0);
+            grow(buffers.entry(Resource::TriangleNormals).or_default(), need);
+            grow(buffers.entry(Resource::PolygonPoints).or_default(), 8);
         }
         for (r, data) in accel.accel.gpu_buffers() {
             buffers.insert(Resource::Accel(r), data);

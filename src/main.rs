@@ -236,9 +236,14 @@ struct BenchArgs {
     /// Uniform grid: cells per primitive (D in cells = D · N).
     #[arg(long, default_value_t = BuildParams::default().grid_density)]
     grid_density: f64,
-    /// Timed frames per configuration (the median is reported; at least 5).
-    #[arg(long, default_value_t = 7)]
+    /// Timed frames per configuration and round (the median over all rounds is reported;
+    /// rounds × repeat must be at least 5).
+    #[arg(long, default_value_t = 3)]
     repeat: usize,
+    /// Rounds: every configuration of a scene is timed this many times in turn, so that the
+    /// machine's slow drifts are shared by all of them.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Untimed frames before the timed ones.
     #[arg(long, default_value_t = 2)]
     warmup: usize,
@@ -327,6 +332,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         accel: a.accel.accel,
         accel_params: a.accel.params()?,
         precision: a.accel.precision,
+        offset: a.moved.offset.map(|V3(v)| v),
         scale: a.scale,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
@@ -342,8 +348,8 @@ fn view(a: &ViewArgs) -> Result<()> {
 
 fn bench(a: &BenchArgs) -> Result<()> {
     use pinhole::bench::{self, Config, EmbreePlan, Plan, SceneSpec};
-    if a.repeat < 5 {
-        bail!("--repeat must be at least 5 (the median of fewer frames is noise)");
+    if a.repeat * a.rounds.max(1) < 5 {
+        bail!("--repeat × --rounds must be at least 5 (the median of fewer frames is noise)");
     }
     let mut plan = if a.quick {
         Plan::quick()
@@ -362,6 +368,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
             runs: bench::Runs {
                 warmup: a.warmup,
                 repeat: a.repeat,
+                rounds: a.rounds.max(1),
             },
             ..Plan::new(scenes)
         }
@@ -405,8 +412,8 @@ fn bench(a: &BenchArgs) -> Result<()> {
     let report = report?;
     gpu.errors.check("benchmarking")?;
     println!(
-        "adapter {}, {} CPU threads, {} untimed + median of {} timed frames\n",
-        report.adapter, report.threads, plan.runs.warmup, plan.runs.repeat
+        "adapter {}, {} CPU threads; per configuration {} untimed frames, then the median of {} rounds × {} timed frames\n",
+        report.adapter, report.threads, plan.runs.warmup, plan.runs.rounds, plan.runs.repeat
     );
     for s in &report.scenes {
         println!("{}", bench::report::scene_table(s));

@@ -313,6 +313,68 @@ fn scripted_screenshot_matches_the_headless_render() {
     );
 }
 
+/// Flying inside the far sphere (`gen:sphere` moved to 1.5·10⁵, where world f32 coordinates
+/// agree with f64 on 88.5 % of pixels): the window casts with the same precision strategy as the
+/// headless render its copied command makes, so the two agree to the byte along the flight.
+#[test]
+fn flying_far_from_the_origin_matches_the_headless_render() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("far");
+    let scene = Path::new("gen:sphere");
+    let path = dir.join("path.json");
+    std::fs::write(
+        &path,
+        r#"[
+            {"eye": [148376, 1234, -223423], "look_at": [148400, 1234, -223423], "up": [0, 1, 0], "fov": 90},
+            {"eye": [148376.75, 1234.5, -223422.5], "look_at": [148376.75, 1230, -223440], "up": [0, 1, 0], "fov": 70}
+        ]"#,
+    )
+    .unwrap();
+    let shot = dir.join("window.png");
+    let layout = dir.join("layout.json");
+    let out = view(
+        &x.display,
+        scene,
+        &[
+            "--offset=148376,1234,-223423",
+            "--view-size",
+            "200x150",
+            "--frames",
+            "3",
+            "--camera-path",
+            path.to_str().unwrap(),
+            "--screenshot",
+            shot.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+    );
+    succeed("pinhole view", &out);
+    let l = read_json(&layout);
+    let args: Vec<&str> = l["render_args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    assert!(
+        args.contains(&"--precision") && args.contains(&"--offset=148376,1234,-223423"),
+        "the copied command keeps the precision strategy and the offset: {args:?}"
+    );
+    let (window, w, h) = crop(&rgba(&shot), &l);
+    let expected = headless(scene, &l, &dir.join("headless.png"));
+    assert_images_close(
+        "viewer-vs-headless-far",
+        &window,
+        expected.as_raw(),
+        w,
+        h,
+        1,
+        0.001,
+    );
+}
+
 #[test]
 fn a_scene_that_fails_to_load_keeps_the_old_one() {
     let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());

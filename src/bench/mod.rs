@@ -67,13 +67,16 @@ pub struct KernelTiming {
     pub mrays_max: f64,
 }
 
-/// How many frames to run: `warmup` untimed, then `repeat` timed.
+/// How many frames to run: `warmup` untimed, then `repeat` timed, in each of `rounds`.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct Runs {
     /// Untimed frames first (drivers compile lazily, caches warm up).
     pub warmup: usize,
-    /// Timed frames; the median is reported.
+    /// Timed frames per round; the median over all rounds is reported.
     pub repeat: usize,
+    /// [`run`] times every configuration of a scene this many times in turn (1 for one
+    /// measurement each), so that slow drifts of the machine are shared by all of them.
+    pub rounds: usize,
 }
 
 /// Time `runs.repeat` frames after `runs.warmup` untimed ones.
@@ -85,7 +88,7 @@ pub fn time_frames(
     opts: &RenderOptions,
     runs: Runs,
 ) -> Result<KernelTiming, GpuError> {
-    let Runs { warmup, repeat } = runs;
+    let Runs { warmup, repeat, .. } = runs;
     let target = crate::gpu::renderer::Target::new(device, opts.width, opts.height, opts.aov)?;
     let params = caster.params(scene, opts);
     let spec = caster
@@ -107,22 +110,19 @@ pub fn time_frames(
         frames.push(t.gpu_ms);
     }
     let kernel = caster.renderer.kernel(device, &spec)?;
-    let median_ms = median(&frames);
-    let min_ms = frames.iter().copied().fold(f64::INFINITY, f64::min);
-    let max_ms = frames.iter().copied().fold(0.0, f64::max);
-    let mrays = |ms: f64| opts.width as f64 * opts.height as f64 / (ms * 1e-3) / 1e6;
-    Ok(KernelTiming {
+    let t = KernelTiming {
         kernel: kernel.name.clone(),
         compile_ms: *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
         source,
-        mrays_per_s: mrays(median_ms),
-        mrays_min: mrays(max_ms),
-        mrays_max: mrays(min_ms),
-        frames_ms: frames,
-        median_ms,
-        min_ms,
-        max_ms,
-    })
+        frames_ms: Vec::new(),
+        median_ms: 0.0,
+        min_ms: 0.0,
+        max_ms: 0.0,
+        mrays_per_s: 0.0,
+        mrays_min: 0.0,
+        mrays_max: 0.0,
+    };
+    Ok(t.with_frames(frames, opts.width as f64 * opts.height as f64))
 }
 
 /// The GPU image with AOVs against the f64 reference for the same camera.
@@ -166,6 +166,28 @@ pub struct Counters {
     pub stack_bound: u32,
     /// Pushes refused because the stack was full, over all rays: 0 unless a bound is wrong.
     pub stack_overflows: u64,
+}
+
+impl KernelTiming {
+    /// The same kernel's figures over `frames` (ms each) of `rays` rays.
+    pub fn with_frames(&self, frames: Vec<f64>, rays: f64) -> KernelTiming {
+        let median_ms = median(&frames);
+        let min_ms = frames.iter().copied().fold(f64::INFINITY, f64::min);
+        let max_ms = frames.iter().copied().fold(0.0, f64::max);
+        let mrays = |ms: f64| rays / (ms * 1e-3) / 1e6;
+        KernelTiming {
+            kernel: self.kernel.clone(),
+            compile_ms: self.compile_ms,
+            source: self.source,
+            mrays_per_s: mrays(median_ms),
+            mrays_min: mrays(max_ms),
+            mrays_max: mrays(min_ms),
+            frames_ms: frames,
+            median_ms,
+            min_ms,
+            max_ms,
+        }
+    }
 }
 
 impl Counters {
@@ -477,7 +499,8 @@ pub struct EmbreeComparison {
 pub const DEFAULT_SIZE: (u32, u32) = (640, 480);
 
 impl Plan {
-    /// The default plan over `scenes`: every axis, 7 frames after 2.
+    /// The default plan over `scenes`: every axis; per configuration 2 warm-up frames, then
+    /// 3 rounds of 3 timed frames (the median of 9).
     pub fn new(scenes: Vec<SceneSpec>) -> Plan {
         Plan {
             scenes,
@@ -486,7 +509,8 @@ impl Plan {
             size: None,
             runs: Runs {
                 warmup: 2,
-                repeat: 7,
+                repeat: 3,
+                rounds: 3,
             },
             params: BuildParams::default(),
             embree: None,
@@ -494,7 +518,7 @@ impl Plan {
     }
 
     /// A smoke run of a few seconds: two scenes (a mesh and the far sphere) at 64×64, the
-    /// precision strategies only, 5 frames after 1.
+    /// precision strategies only, 5 frames after 1 in one round.
     pub fn quick() -> Plan {
         let d = default_scenes();
         Plan {
@@ -504,6 +528,7 @@ impl Plan {
             runs: Runs {
                 warmup: 1,
                 repeat: 5,
+                rounds: 1,
             },
             ..Plan::new(Vec::new())
         }
@@ -656,46 +681,54 @@ pub fn run(
         .0;
         let reference = reference::Reference::new(&scene, &ref_accel).render(&frame);
         let reference_ms = ms_since(start);
-        let mut rows = Vec::new();
-        // Consecutive configurations that share the CPU side share one build and upload.
-        let mut order: Vec<usize> = (0..configs.len()).collect();
-        order.sort_by_key(|&k| configs[k].build_key());
-        order.sort_by_key(|&k| k != 0);
-        let mut built: Option<(BuildKey, Caster, f64)> = None;
-        let mut measured: Vec<Option<Row>> = vec![None; configs.len()];
+        // Every distinct CPU side (structure, precision, kernel kind, leaf size) is built and
+        // uploaded once and kept, so that the timing rounds below can visit every
+        // configuration in turn.
+        let mut built: Vec<(BuildKey, Caster, f64)> = Vec::new();
         let mut embree_cmp = None;
-        for k in order {
-            let c = configs[k];
+        let mut rows: Vec<Row> = Vec::with_capacity(configs.len());
+        let mut frames: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
+        let options = |c: &Config| RenderOptions {
+            methods: c.methods(),
+            ..opts.clone()
+        };
+        for (k, c) in configs.iter().enumerate() {
             let label = c.label(&plan.base);
             p.what = format!("{}: {label}", spec.label());
             progress(&p);
-            if built.as_ref().is_none_or(|b| b.0 != c.build_key()) {
-                let params = BuildParams {
-                    bvh_max_leaf: c.bvh_max_leaf,
-                    ..plan.params
-                };
-                let origin = c.precision.origin(&scene, scene.camera.eye);
-                let prepared = if c.generic {
-                    Prepared::generic_at(&scene, origin)
-                } else {
-                    Prepared::at_origin(&scene, c.accel.into(), &params, origin)
-                };
-                let build_ms = prepared.accel.build_ms;
-                let caster = Caster::from_prepared(device, queue, prepared)?;
-                built = Some((c.build_key(), caster, build_ms));
-            }
-            let (_, caster, build_ms) = built.as_mut().expect("built above");
-            let o = RenderOptions {
-                methods: c.methods(),
-                ..opts.clone()
+            let b = match built.iter().position(|b| b.0 == c.build_key()) {
+                Some(b) => b,
+                None => {
+                    let params = BuildParams {
+                        bvh_max_leaf: c.bvh_max_leaf,
+                        ..plan.params
+                    };
+                    let origin = c.precision.origin(&scene, scene.camera.eye);
+                    let prepared = if c.generic {
+                        Prepared::generic_at(&scene, origin)
+                    } else {
+                        Prepared::at_origin(&scene, c.accel.into(), &params, origin)
+                    };
+                    let build_ms = prepared.accel.build_ms;
+                    built.push((
+                        c.build_key(),
+                        Caster::from_prepared(device, queue, prepared)?,
+                        build_ms,
+                    ));
+                    built.len() - 1
+                }
             };
+            let (_, caster, build_ms) = &mut built[b];
+            let o = options(c);
+            // The first round: compile, warm up, time; then count and compare (untimed).
             let timing = time_frames(device, queue, caster, &scene, &o, plan.runs)?;
+            frames[k] = timing.frames_ms.clone();
             let counters = counters(device, queue, caster, &scene, &o)?;
             let error = accuracy(device, queue, caster, &scene, &o, &reference)?;
             let accel = &caster.scene.prepared.accel;
-            measured[k] = Some(Row {
+            rows.push(Row {
                 label,
-                config: c,
+                config: *c,
                 build_ms: *build_ms,
                 accel_stats: accel.accel.stats(),
                 accel_warnings: accel.accel.warnings(),
@@ -722,7 +755,28 @@ pub fn run(
                 )?);
             }
         }
-        rows.extend(measured.into_iter().flatten());
+        // Further rounds visit every configuration in turn, so that a machine that slows down
+        // or speeds up for a while (other load, clocks) moves every row alike, not one.
+        for round in 1..plan.runs.rounds.max(1) {
+            p.what = format!("{}: timing round {}", spec.label(), round + 1);
+            progress(&p);
+            for (k, c) in configs.iter().enumerate() {
+                let b = built
+                    .iter()
+                    .position(|b| b.0 == c.build_key())
+                    .expect("built in the first round");
+                let again = Runs {
+                    warmup: 1,
+                    ..plan.runs
+                };
+                let t = time_frames(device, queue, &mut built[b].1, &scene, &options(c), again)?;
+                frames[k].extend(t.frames_ms);
+            }
+        }
+        for (row, f) in rows.iter_mut().zip(frames) {
+            row.timing = row.timing.with_frames(f, width as f64 * height as f64);
+        }
+        drop(built);
         mark_pareto(&mut rows);
         scenes.push(SceneReport {
             spec: spec.clone(),

@@ -122,11 +122,11 @@ pub fn markdown(r: &BenchReport) -> String {
         .unwrap_or_default();
     let _ = writeln!(
         t,
-        "# pinhole bench\n\nAdapter: {}; {} CPU threads. Each configuration: {} untimed frames, then the median of {} timed ones (GPU time: {source}). \
+        "# pinhole bench\n\nAdapter: {}; {} CPU threads. Each configuration: {} untimed frames, then {} timed ones in each of {} rounds that visit every configuration of the scene in turn; the median over all is reported, with the fastest and slowest frame (GPU time: {source}). \
          Error against the f64 reference: hit≠ where one hits and the other misses, prim≠ where they hit different primitives (ties apart: \
          the same distance within 1e-5), relative t error where both hit the same one. The error score plotted is the larger of the \
          fraction of pixels that disagree and the p99 relative t error.\n",
-        r.adapter, r.threads, runs.warmup, runs.repeat
+        r.adapter, r.threads, runs.warmup, runs.repeat, runs.rounds
     );
     for s in &r.scenes {
         t.push_str(&scene_table(s));
@@ -262,6 +262,16 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, r: &BenchReport) -> Re
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         chart
             .draw_series(LineSeries::new(front, color.stroke_width(2)))
+            .map_err(e)?;
+        // Name the configurations on the front, so that the plot says what to pick.
+        chart
+            .draw_series(s.rows.iter().filter(|r| r.pareto).map(|row| {
+                Text::new(
+                    format!(" {}", row.label),
+                    at(row),
+                    ("sans-serif", 12).into_font().color(&color),
+                )
+            }))
             .map_err(e)?;
     }
     chart

@@ -73,6 +73,9 @@ pub struct ViewOptions {
     /// Precision strategy to start with (the panel switches it); with `local` the scene is
     /// rebuilt around the eye whenever it has flown away from where the build put it.
     pub precision: Precision,
+    /// How far the scene was moved after loading (`--offset`), for the `pinhole render`
+    /// command the window copies.
+    pub offset: Option<glam::DVec3>,
     /// Resolution scale: the image is cast at this fraction of the 3D area and scaled up.
     pub scale: f32,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
@@ -91,6 +94,7 @@ impl Default for ViewOptions {
             accel: AccelChoice::default(),
             accel_params: BuildParams::default(),
             precision: Precision::default(),
+            offset: None,
             methods: Methods::default(),
             scale: 1.0,
             print_frame_times: false,
@@ -412,6 +416,7 @@ struct Viewer {
     accel_params: BuildParams,
     /// The precision strategy selected in the panel (a change rebuilds, as `accel` does).
     precision: Precision,
+    offset: Option<glam::DVec3>,
     cost_scale: f32,
     scale: f32,
     smooth_upscale: bool,
@@ -472,6 +477,7 @@ impl Viewer {
             accel: opts.accel,
             accel_params: opts.accel_params,
             precision: opts.precision,
+            offset: opts.offset,
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
@@ -958,6 +964,10 @@ impl Viewer {
         }
         if kinds.contains(&Kind::Sphere) {
             a.extend(["--sphere".into(), key.methods.sphere.name().into()]);
+        }
+        a.extend(["--precision".into(), self.precision.name().into()]);
+        if let Some(o) = self.offset {
+            a.push(format!("--offset={},{},{}", o.x, o.y, o.z));
         }
         a
     }

@@ -39,11 +39,7 @@ impl SceneSummary {
         SceneSummary {
             scene: scene.path.clone(),
             primitives: scene.shapes.len(),
-            kinds: scene
-                .kind_counts()
-                .iter()
-                .map(|(k, n)| (k.name().to_string(), *n))
-                .collect(),
+            kinds: scene.kinds_by_name(),
             materials: scene.materials.len(),
             lights: scene.lights.len(),
             bounds_min: b.min.to_array(),

@@ -18,7 +18,7 @@ use pinhole::gpu::pack::Prepared;
 use pinhole::precision::Precision;
 use pinhole::reference::{Agreement, REFERENCE_METHODS, RefHit, Reference};
 use pinhole::render::{Caster, RenderOptions};
-use pinhole::scene::{Geometry, Material, Scene, Shape, generated};
+use pinhole::scene::{Geometry, Scene, generated};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -255,19 +255,6 @@ fn watertight_far_from_the_origin_for_every_structure() {
             assert_eq!(misses, 0, "{name}, {kind}: rays slip through shared edges");
         }
     }
-}
-
-fn scene_of(shapes: Vec<Geometry>) -> Scene {
-    let mut s = Scene::empty(Path::new("probe"));
-    s.materials.push(Material::default());
-    s.shapes = shapes
-        .into_iter()
-        .map(|geometry| Shape {
-            geometry,
-            material: 0,
-        })
-        .collect();
-    s
 }
 
 /// GPU (t, primitive) per ray (None for a miss), cast with `methods` on `accel`.

@@ -15,22 +15,9 @@ use pinhole::gpu::pack::Prepared;
 use pinhole::precision::Precision;
 use pinhole::reference::REFERENCE_METHODS;
 use pinhole::render::Caster;
-use pinhole::scene::{Geometry, Kind, Material, Scene, Shape};
+use pinhole::scene::{Geometry, Kind, Scene};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn scene_of(shapes: Vec<Geometry>) -> Scene {
-    let mut s = Scene::empty(std::path::Path::new("probe"));
-    s.materials.push(Material::default());
-    s.shapes = shapes
-        .into_iter()
-        .map(|geometry| Shape {
-            geometry,
-            material: 0,
-        })
-        .collect();
-    s
-}
 
 /// Per ray: GPU (t, primitive) and f64 reference (t, primitive); misses as None. Where the two
 /// hit different primitives that the ray meets at the same f64 distance (coincident surfaces:

@@ -782,11 +782,7 @@ pub fn run(
             spec: spec.clone(),
             label,
             primitives: scene.shapes.len(),
-            kinds: scene
-                .kind_counts()
-                .iter()
-                .map(|(k, n)| (k.name().to_string(), *n))
-                .collect(),
+            kinds: scene.kinds_by_name(),
             width,
             height,
             load_ms,

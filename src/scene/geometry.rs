@@ -146,56 +146,6 @@ fn basis(w: DVec3) -> (DVec3, DVec3) {
 }
 
 impl Geometry {
-    /// The same shape moved by `by`, in f64 (exact up to f64 rounding of each coordinate).
-    pub fn translated(&self, by: DVec3) -> Geometry {
-        let moved = |m: &DAffine3| DAffine3 {
-            matrix3: m.matrix3,
-            translation: m.translation + by,
-        };
-        match self {
-            Geometry::Sphere { center, radius } => Geometry::Sphere {
-                center: *center + by,
-                radius: *radius,
-            },
-            Geometry::Triangle { p, n } => Geometry::Triangle {
-                p: p.map(|v| v + by),
-                n: *n,
-            },
-            Geometry::Ellipsoid { to_world } => Geometry::Ellipsoid {
-                to_world: moved(to_world),
-            },
-            Geometry::Cylinder { to_world, caps } => Geometry::Cylinder {
-                to_world: moved(to_world),
-                caps: *caps,
-            },
-            Geometry::Cone {
-                to_world,
-                ratio,
-                caps,
-            } => Geometry::Cone {
-                to_world: moved(to_world),
-                ratio: *ratio,
-                caps: *caps,
-            },
-            Geometry::Box { to_world } => Geometry::Box {
-                to_world: moved(to_world),
-            },
-            Geometry::Polygon {
-                points,
-                normal,
-                convex,
-            } => Geometry::Polygon {
-                points: points.iter().map(|p| *p + by).collect(),
-                normal: *normal,
-                convex: *convex,
-            },
-            Geometry::Plane { normal, offset } => Geometry::Plane {
-                normal: *normal,
-                offset: offset + normal.dot(by),
-            },
-        }
-    }
-
     /// Which kind of primitive this is.
     pub fn kind(&self) -> Kind {
         match self {

@@ -426,8 +426,9 @@ impl Scene {
     /// The scene moved by `by` in f64: shapes, lights and the camera, so that every image is
     /// the same (`--offset`; the precision strategies rebase with it).
     pub fn translate(&mut self, by: DVec3) {
+        let m = glam::DAffine3::from_translation(by);
         for s in &mut self.shapes {
-            s.geometry = s.geometry.translated(by);
+            s.geometry = s.geometry.transformed(&m);
         }
         for l in &mut self.lights {
             l.translate(by);
@@ -474,6 +475,14 @@ impl Scene {
             Camera::look_at(dir * 4.0, DVec3::ZERO, DVec3::Y, fov)
                 .expect("constant camera is valid")
         })
+    }
+
+    /// [`Scene::kind_counts`] by kind name, for reports.
+    pub fn kinds_by_name(&self) -> std::collections::BTreeMap<String, usize> {
+        self.kind_counts()
+            .iter()
+            .map(|(k, n)| (k.name().to_string(), *n))
+            .collect()
     }
 
     /// How many primitives of each kind, in [`Kind::ALL`] order (kinds with none left out).

@@ -199,6 +199,20 @@ pub fn assert_images_close(
     }
 }
 
+/// A scene of `shapes` with one default material, for probing shapes one by one.
+pub fn scene_of(shapes: Vec<pinhole::scene::Geometry>) -> Scene {
+    let mut s = Scene::empty(Path::new("probe"));
+    s.materials.push(pinhole::scene::Material::default());
+    s.shapes = shapes
+        .into_iter()
+        .map(|geometry| pinhole::scene::Shape {
+            geometry,
+            material: 0,
+        })
+        .collect();
+    s
+}
+
 /// Load a scene or fail the test with the loader's message.
 pub fn load(path: &Path) -> Scene {
     Scene::load(path).unwrap_or_else(|e| panic!("{e}"))

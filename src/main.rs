@@ -215,8 +215,9 @@ struct BenchArgs {
     /// Write report.md, results.csv, results.json and speed_vs_error.svg/.png here.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// What to vary, one axis at a time, away from the base configuration.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = Axis::ALL)]
+    /// What to vary, one axis at a time, away from the base configuration (`--vary` alone:
+    /// nothing, the base configuration only).
+    #[arg(long, value_enum, value_delimiter = ',', num_args = 0.., default_values_t = Axis::ALL)]
     vary: Vec<Axis>,
     /// Base configuration: acceleration structure.
     #[arg(long, value_enum, default_value_t = AccelKind::Bvh)]

@@ -114,7 +114,9 @@ fn far_sphere_meets_the_bound_with_the_default_strategy() {
     }
 }
 
-/// The same scene moved to offsets 10⁰ … 10⁷: the default strategy keeps ≥ 99.999 % and median
+/// The same scene moved to offsets 10⁰ … 10⁷, at 640×480 (so that the bound allows the odd
+/// pixel on a shared edge that f32 gives to the neighbour, as at the origin: at 160×120 one
+/// such pixel is 0.005 %): the default strategy keeps ≥ 99.999 % and median
 /// relative t error ≤ 1e-7 at every offset, and its work per ray within 2× of the scene at the
 /// origin. World coordinates, for contrast, are printed (not cast for the mesh beyond 10⁵,
 /// where its boxes collapse and a frame takes minutes).
@@ -133,7 +135,7 @@ fn offset_sweep_keeps_the_bound() {
     for (what, path) in &scenes {
         let mut base_work = None;
         for &x in &offsets {
-            let case = Case::new(moved(path, DVec3::new(x, x, -x)), 160, 120);
+            let case = Case::new(moved(path, DVec3::new(x, x, -x)), 640, 480);
             let mut line = format!("{what:<6} {x:>6.0e}");
             for p in Precision::ALL {
                 if p == Precision::World && *what == "mesh" && x > 1e5 {

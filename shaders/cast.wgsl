@@ -37,7 +37,7 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
         prim = info.x;
         // #endif
         // #if SHADED
-        color = shade_lambert(info.y, p, normal, d);
+        color = shade_surface(info.y, p, normal, d);
         // #endif
         // #if SHADE_NORMAL
         color = normal * 0.5 + 0.5;
@@ -53,7 +53,13 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     color = heat(f32(cost_steps + cost_tests) / frame.cost_scale);
     // #endif
     // #if COUNTERS
-    counters[px.y * frame.width + px.x] = vec4<u32>(cost_steps, cost_tests, cost_stack, cost_overflows);
+    let counter = 2u * (px.y * frame.width + px.x);
+    counters[counter] = vec4<u32>(cost_steps, cost_tests, cost_stack, cost_overflows);
+    // #if SHADOWS
+    counters[counter + 1u] = vec4<u32>(cost_shadow_rays, cost_shadow_blocked, 0u, 0u);
+    // #else
+    counters[counter + 1u] = vec4<u32>(0u);
+    // #endif
     // #endif
     textureStore(color_out, vec2<i32>(px), vec4<f32>(clamp(color, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0));
     // #if AOV

@@ -1,21 +1,56 @@
-// Shading, first cut: emission + ambient + Lambert from each light (no shadows yet), and the
-// debug views. The kernel is assembled with only the light kinds the scene has.
+// Shading as the scene files define it (src/reference.rs `Reference::shade` is the f64 twin):
+// emission + ambient, and from each light that reaches the point, Lambert and, where materials
+// have a specular colour, Phong highlights specular · (R·V)^shininess (the Phong of NFF's
+// "Phong cosine power" and of the .ray format's "Phong exponent"). With SHADOWS a shadow ray
+// goes to each light the surface faces (the SPD convention: none where N·L ≤ 0, none for a light
+// that does not reach the point), through the `occluded` any-hit query. The kernel is assembled
+// with only the light kinds, highlights and shadows the scene needs.
 
 // The normal turned to face the viewer, so that both sides of open surfaces are lit.
 fn facing(n: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
     return select(n, -n, dot(n, d) > 0.0);
 }
 
+// #if SHADOWS
+// Wächter & Binder, "A Fast and Robust Method for Avoiding Self-Intersection" (Ray Tracing Gems,
+// ch. 6): move p off its surface along n by a fixed number of ulps of each coordinate (so the
+// offset scales with the rounding of p itself, far from the origin as near it), and by a small
+// absolute step for coordinates near 0, where ulps vanish.
+const OFFSET_ORIGIN: f32 = 1.0 / 32.0;
+const OFFSET_FLOAT_SCALE: f32 = 1.0 / 65536.0;
+const OFFSET_INT_SCALE: f32 = 256.0;
+
+fn offset_ray(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    let of_i = vec3<i32>(OFFSET_INT_SCALE * n);
+    let p_i = vec3<f32>(
+        bitcast<f32>(bitcast<i32>(p.x) + select(of_i.x, -of_i.x, p.x < 0.0)),
+        bitcast<f32>(bitcast<i32>(p.y) + select(of_i.y, -of_i.y, p.y < 0.0)),
+        bitcast<f32>(bitcast<i32>(p.z) + select(of_i.z, -of_i.z, p.z < 0.0)),
+    );
+    return select(p_i, p + OFFSET_FLOAT_SCALE * n, abs(p) < vec3<f32>(OFFSET_ORIGIN));
+}
+
+// #if COST
+// Shadow rays cast and blocked for the current pixel (the per-pixel counters).
+var<private> cost_shadow_rays: u32;
+var<private> cost_shadow_blocked: u32;
+// #endif
+// #endif
+
 // #if SHADED
-fn shade_lambert(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
+fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
     let m = materials[material];
     let n = facing(n_in, d);
     var c = m.base;
     // #if LIGHTS
+    // #if SHADOWS
+    let o_shadow = offset_ray(p, n);
+    // #endif
     for (var i = 0u; i < LIGHT_COUNT; i++) {
         let l = lights[i];
         var to_light: vec3<f32>;
         var intensity = l.color;
+        var dist = MISS;
         switch l.kind {
             // #if LIGHT_DIRECTIONAL
             case 1u: {
@@ -24,7 +59,7 @@ fn shade_lambert(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
             // #endif
             default: {
                 let v = l.vector - p;
-                let dist = length(v);
+                dist = length(v);
                 to_light = v / dist;
                 let att = l.attenuation.x + dist * (l.attenuation.y + dist * l.attenuation.z);
                 intensity = intensity / max(att, 1e-20);
@@ -36,7 +71,29 @@ fn shade_lambert(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
                 // #endif
             }
         }
-        c += m.diffuse * intensity * max(dot(n, to_light), 0.0);
+        let n_dot_l = dot(n, to_light);
+        if n_dot_l <= 0.0 || all(intensity == vec3<f32>(0.0)) {
+            continue;
+        }
+        // #if SHADOWS
+        // #if COST
+        cost_shadow_rays += 1u;
+        // #endif
+        if occluded(o_shadow, to_light, dist) {
+            // #if COST
+            cost_shadow_blocked += 1u;
+            // #endif
+            continue;
+        }
+        // #endif
+        c += m.diffuse * intensity * n_dot_l;
+        // #if SPECULAR
+        // R = 2(N·L)N − L, the light's mirror direction; V = −d, towards the eye.
+        let r_dot_v = dot(2.0 * n_dot_l * n - to_light, -d);
+        if r_dot_v > 0.0 {
+            c += m.specular * intensity * pow(r_dot_v, m.shininess);
+        }
+        // #endif
     }
     // #endif
     return c;

@@ -36,9 +36,11 @@ struct Tile {
 // Shading inputs of a material (src/gpu/layout.rs GpuMaterial).
 struct Material {
     diffuse: vec3<f32>,
-    _pad0: u32,
+    shininess: f32,
     // emissive + ambient reflectance × the scene's ambient light.
     base: vec3<f32>,
+    _pad0: u32,
+    specular: vec3<f32>,
     _pad1: u32,
 }
 

@@ -104,6 +104,17 @@ struct LookArgs {
     /// Ray–sphere routine.
     #[arg(long, value_enum, default_value_t = SphereMethod::default())]
     sphere: SphereMethod,
+    /// Shadow rays in the shaded view (`off` to compare; `--shade lambert` also drops the
+    /// highlights).
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    shadows: OnOff,
+}
+
+/// A switch on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum OnOff {
+    On,
+    Off,
 }
 
 impl LookArgs {
@@ -330,6 +341,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         view_size: a.view_size,
         shade: a.look.shade,
         methods: a.look.methods(),
+        shadows: a.look.shadows == OnOff::On,
         accel: a.accel.accel,
         accel_params: a.accel.params()?,
         precision: a.accel.precision,
@@ -491,6 +503,7 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
         methods: a.look.methods(),
         aov,
         tile: a.tile,
+        shadows: a.look.shadows == OnOff::On,
         ..Default::default()
     })
 }

@@ -323,3 +323,264 @@ pub fn compare_image(
         Some(t + t0)
     })
 }
+
+/// What the kernel's shading includes, for [`Reference::shade`] to do the same.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShadeOptions {
+    /// Phong highlights (the kernel has them where a material is specular).
+    pub specular: bool,
+    /// Shadow rays.
+    pub shadows: bool,
+}
+
+/// A pixel's colour in f64, and which lights reach it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shaded {
+    /// Linear colour, unclamped.
+    pub color: DVec3,
+    /// Bit i set where light i (of the first 32) was cast to and blocked.
+    pub blocked: u32,
+}
+
+impl Reference<'_> {
+    /// The colour of `hit` on `ray`, as `shade_surface` in `shaders/shade.wgsl` computes it, in
+    /// f64: emission + ambient, and per light that reaches the point Lambert and Phong
+    /// highlights; with shadows, a shadow ray per light the surface faces, from the hit point
+    /// moved off its surface by 10⁻⁹ of its largest coordinate (f64's rounding there is 10⁻¹⁶),
+    /// through the f64 any-hit walk.
+    pub fn shade(&self, ray: &Ray, hit: &RefHit, opts: ShadeOptions) -> Shaded {
+        self.shade_from(ray, hit, opts, false)
+    }
+
+    /// [`Reference::shade`], with the shadow rays started where the kernel starts them when
+    /// `kernel_offset`: moved by Wächter & Binder's 256 f32 ulps per coordinate (1/65536 near
+    /// 0), far more than f64 needs. Where that changes the answer, a blocker lies within the
+    /// offset of the surface (a crevice where two shapes touch).
+    pub fn shade_from(
+        &self,
+        ray: &Ray,
+        hit: &RefHit,
+        opts: ShadeOptions,
+        kernel_offset: bool,
+    ) -> Shaded {
+        let scene = self.scene;
+        let shape = &scene.shapes[hit.prim as usize];
+        let m = &scene.materials[shape.material as usize];
+        let d = ray.dir.normalize();
+        let n = if hit.normal.dot(d) > 0.0 {
+            -hit.normal
+        } else {
+            hit.normal
+        };
+        let p = ray.at(hit.t);
+        let o = if kernel_offset {
+            // shaders/shade.wgsl offset_ray, in f64: 256 ulps of each f32 coordinate.
+            let step = |x: f64, nx: f64| {
+                if x.abs() < 1.0 / 32.0 {
+                    nx / 65536.0
+                } else {
+                    let ulp = (x as f32).abs().to_bits();
+                    let next = f32::from_bits(ulp + 1) as f64 - (x as f32).abs() as f64;
+                    (256.0 * nx).trunc() * next
+                }
+            };
+            p + DVec3::new(step(p.x, n.x), step(p.y, n.y), step(p.z, n.z))
+        } else {
+            p + n * (1e-9 * p.abs().max_element().max(1e-3))
+        };
+        let mut c = m.emissive + m.ambient * scene.ambient;
+        let mut blocked = 0u32;
+        for (i, l) in scene.lights.iter().enumerate() {
+            let (to_light, dist, intensity) = match *l {
+                crate::scene::Light::Directional { direction, color } => {
+                    (-direction, f64::INFINITY, color)
+                }
+                crate::scene::Light::Point {
+                    position,
+                    color,
+                    attenuation: a,
+                } => {
+                    let v = position - p;
+                    let dist = v.length();
+                    let att = a.x + dist * (a.y + dist * a.z);
+                    (v / dist, dist, color / att.max(1e-20))
+                }
+                crate::scene::Light::Spot {
+                    position,
+                    direction,
+                    color,
+                    attenuation: a,
+                    cutoff,
+                    dropoff,
+                } => {
+                    let v = position - p;
+                    let dist = v.length();
+                    let to = v / dist;
+                    let att = a.x + dist * (a.y + dist * a.z);
+                    let cos_axis = (-to).dot(direction);
+                    let spot = if cos_axis >= cutoff.cos() {
+                        cos_axis.max(0.0).powf(dropoff)
+                    } else {
+                        0.0
+                    };
+                    (to, dist, color / att.max(1e-20) * spot)
+                }
+            };
+            let n_dot_l = n.dot(to_light);
+            if n_dot_l <= 0.0 || intensity == DVec3::ZERO {
+                continue;
+            }
+            if opts.shadows && self.occluded(&Ray::new(o, to_light), dist) {
+                if i < 32 {
+                    blocked |= 1 << i;
+                }
+                continue;
+            }
+            c += m.diffuse * intensity * n_dot_l;
+            if opts.specular && m.specular != DVec3::ZERO {
+                let r_dot_v = (2.0 * n_dot_l * n - to_light).dot(-d);
+                if r_dot_v > 0.0 {
+                    c += m.specular * intensity * r_dot_v.powf(m.shininess);
+                }
+            }
+        }
+        Shaded { color: c, blocked }
+    }
+}
+
+/// How a GPU image's colours agree with the f64 shading of the same hits.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ColourAgreement {
+    /// Pixels compared.
+    pub pixels: usize,
+    /// Pixels whose every channel is within 1/255 of the reference's.
+    pub within: usize,
+    /// Pixels further off where the geometry differs (hit/miss or primitive, ties included).
+    pub geometry: usize,
+    /// Pixels further off on a shadow boundary: f64 shadow rays from the GPU's own hit point,
+    /// or from points 10⁻⁵ (relative) around the reference's on its surface, decide some light
+    /// differently from those from the reference's hit point (the f32 shadow ray passed on the
+    /// other side of a blocker's silhouette).
+    pub shadow_boundary: usize,
+    /// Pixels further off in a crevice: started where the kernel starts them (Wächter &
+    /// Binder's offset), the f64 shadow rays decide some light differently, because a blocker
+    /// lies within that offset of the surface (two shapes touching).
+    pub crevice: usize,
+    /// Pixels further off for no reason above: shading bugs.
+    pub unexplained: usize,
+    /// Largest channel difference, in 1/255 steps, over the unexplained pixels.
+    pub unexplained_max: u8,
+    /// Fraction within 1/255.
+    pub within_fraction: f64,
+    /// Up to 8 unexplained pixels: (x, y, GPU rgb, reference rgb), for diagnosis.
+    pub unexplained_examples: Vec<(u32, u32, [u8; 3], [u8; 3])>,
+}
+
+/// Compare the GPU's colours (rgba8, row-major) with the reference shading of its own hits,
+/// pixel by pixel, explaining the pixels that differ by more than 1/255.
+pub fn compare_colour(
+    reference: &Reference,
+    frame: &CameraFrame,
+    rgba: &[u8],
+    gpu_aov: &[GpuAov],
+    gpu_ids: &[u32],
+    hits: &[Option<RefHit>],
+    opts: ShadeOptions,
+) -> ColourAgreement {
+    let to_byte = |x: f64| (x.clamp(0.0, 1.0) * 255.0).round() as i32;
+    let background = reference.scene.background;
+    let per_pixel: Vec<(bool, u8, u8, [u8; 3])> = (0..hits.len())
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = (
+                (i % frame.width as usize) as u32,
+                (i / frame.width as usize) as u32,
+            );
+            let dir = frame.direction(x, y);
+            let t0 = frame.near_distance(dir);
+            let ray = Ray::new(frame.eye + dir * t0, dir);
+            let (want, mask) = match &hits[i] {
+                Some(h) => {
+                    let s = reference.shade(&ray, &RefHit { t: h.t - t0, ..*h }, opts);
+                    (s.color, Some(s.blocked))
+                }
+                None => (background, None),
+            };
+            let got = &rgba[i * 4..i * 4 + 3];
+            let diff = (0..3)
+                .map(|c| (to_byte(want[c]) - got[c] as i32).unsigned_abs())
+                .max()
+                .unwrap_or(0)
+                .min(255) as u8;
+            let want_bytes = [0, 1, 2].map(|c| to_byte(want[c]) as u8);
+            if diff <= 1 {
+                return (true, 0, 0, want_bytes);
+            }
+            let gpu_hit = gpu_ids[i] != u32::MAX;
+            match (&hits[i], mask) {
+                (Some(h), Some(mask)) if gpu_hit && gpu_ids[i] == h.prim => {
+                    // The same surface: a shadow boundary if the f64 shadow rays decide some
+                    // light differently from the GPU's own hit point, or from points around
+                    // the hit within what f32 rounding moves a shadow ray by at its blocker.
+                    let t = gpu_aov[i].t as f64 - t0;
+                    let own = reference.shade(&ray, &RefHit { t, ..*h }, opts);
+                    let boundary = own.blocked != mask || {
+                        let p = ray.at(h.t - t0);
+                        let delta = 1e-5 * p.abs().max_element().max(h.t);
+                        let (u, v) = h.normal.any_orthonormal_pair();
+                        [u, -u, v, -v].iter().any(|&w| {
+                            let q = p + w * delta;
+                            let jittered = Ray::new(frame.eye, q - frame.eye);
+                            let s = (q - frame.eye).length();
+                            let moved = RefHit { t: s, ..*h };
+                            reference.shade(&jittered, &moved, opts).blocked != mask
+                        })
+                    };
+                    let crevice = !boundary
+                        && reference
+                            .shade_from(&ray, &RefHit { t: h.t - t0, ..*h }, opts, true)
+                            .blocked
+                            != mask;
+                    let why = if boundary {
+                        2
+                    } else if crevice {
+                        4
+                    } else {
+                        3
+                    };
+                    (false, why, diff, want_bytes)
+                }
+                (None, _) if !gpu_hit => (false, 3, diff, want_bytes),
+                _ => (false, 1, diff, want_bytes),
+            }
+        })
+        .collect();
+    let mut a = ColourAgreement {
+        pixels: hits.len(),
+        ..Default::default()
+    };
+    for (i, (ok, why, diff, want)) in per_pixel.into_iter().enumerate() {
+        match (ok, why) {
+            (true, _) => a.within += 1,
+            (false, 1) => a.geometry += 1,
+            (false, 2) => a.shadow_boundary += 1,
+            (false, 4) => a.crevice += 1,
+            _ => {
+                a.unexplained += 1;
+                a.unexplained_max = a.unexplained_max.max(diff);
+                if a.unexplained_examples.len() < 8 {
+                    let w = frame.width as usize;
+                    let got = [rgba[i * 4], rgba[i * 4 + 1], rgba[i * 4 + 2]];
+                    a.unexplained_examples
+                        .push(((i % w) as u32, (i / w) as u32, got, want));
+                }
+            }
+        }
+    }
+    a.within_fraction = if a.pixels == 0 {
+        1.0
+    } else {
+        a.within as f64 / a.pixels as f64
+    };
+    a
+}

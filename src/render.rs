@@ -33,6 +33,8 @@ pub struct RenderOptions {
     pub tile: u32,
     /// Traversal cost shown as full red in the cost view.
     pub cost_scale: f32,
+    /// Whether the shaded mode casts shadow rays (`--shadows`).
+    pub shadows: bool,
 }
 
 impl Default for RenderOptions {
@@ -47,6 +49,7 @@ impl Default for RenderOptions {
             counters: false,
             tile: DEFAULT_TILE,
             cost_scale: 100.0,
+            shadows: true,
         }
     }
 }
@@ -116,6 +119,7 @@ impl Caster {
             background: scene.background,
             cost_scale: opts.cost_scale,
             tile: opts.tile,
+            shadows: opts.shadows,
         }
     }
 
@@ -136,6 +140,7 @@ impl Caster {
                 .prepared
                 .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
         spec.counters = opts.counters;
+        spec.shadows = opts.shadows;
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);
         let timing = self

@@ -91,10 +91,12 @@ pub fn time_frames(
     let Runs { warmup, repeat, .. } = runs;
     let target = crate::gpu::renderer::Target::new(device, opts.width, opts.height, opts.aov)?;
     let params = caster.params(scene, opts);
-    let spec = caster
-        .scene
-        .prepared
-        .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+    let mut spec =
+        caster
+            .scene
+            .prepared
+            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
+    spec.shadows = opts.shadows;
     for _ in 0..warmup {
         caster
             .renderer
@@ -136,6 +138,9 @@ pub fn accuracy(
 ) -> Result<Agreement, GpuError> {
     let mut o = opts.clone();
     o.aov = true;
+    // Geometry only: the hits do not depend on shading, and shadow rays would only cost time
+    // (colour has its own comparison, `colour_accuracy`).
+    o.shadows = false;
     let out = caster.render(device, queue, scene, &o)?;
     let rb = out.readback;
     let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
@@ -145,6 +150,44 @@ pub fn accuracy(
         rb.aov.as_deref().expect("aov requested"),
         rb.prim_ids.as_deref().expect("aov requested"),
         reference,
+    ))
+}
+
+/// What the kernel for `opts` shades, for the f64 shading to do the same.
+pub fn shade_options(caster: &Caster, opts: &RenderOptions) -> reference::ShadeOptions {
+    let full = opts.shade == crate::gpu::kernel::ShadeMode::Shaded;
+    reference::ShadeOptions {
+        specular: full && caster.scene.prepared.light_set.specular,
+        shadows: full && opts.shadows,
+    }
+}
+
+/// The GPU's colours (with AOVs, shaded as `opts` says) against the f64 shading of the
+/// reference hits of the same camera.
+pub fn colour_accuracy(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    caster: &mut Caster,
+    scene: &Scene,
+    opts: &RenderOptions,
+    hits: &[Option<RefHit>],
+) -> Result<reference::ColourAgreement, GpuError> {
+    let o = RenderOptions {
+        aov: true,
+        ..opts.clone()
+    };
+    let out = caster.render(device, queue, scene, &o)?;
+    let rb = out.readback;
+    let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
+    let r = reference::Reference::new(scene, &caster.scene.prepared.accel);
+    Ok(reference::compare_colour(
+        &r,
+        &frame,
+        &rb.rgba,
+        rb.aov.as_deref().expect("aov requested"),
+        rb.prim_ids.as_deref().expect("aov requested"),
+        hits,
+        shade_options(caster, &o),
     ))
 }
 
@@ -166,6 +209,11 @@ pub struct Counters {
     pub stack_bound: u32,
     /// Pushes refused because the stack was full, over all rays: 0 unless a bound is wrong.
     pub stack_overflows: u64,
+    /// Shadow rays cast, over all pixels (none where the surface faces away from a light,
+    /// none for misses: the SPD convention).
+    pub shadow_rays: u64,
+    /// Those that met a blocker.
+    pub shadow_blocked: u64,
 }
 
 impl KernelTiming {
@@ -191,8 +239,9 @@ impl KernelTiming {
 }
 
 impl Counters {
-    /// Summarise per-pixel (steps, tests, deepest stack, overflows) counts.
-    pub fn of(per_ray: &[[u32; 4]], stack_bound: u32) -> Counters {
+    /// Summarise per-pixel (steps, tests, deepest stack, overflows, shadow rays, blocked)
+    /// counts.
+    pub fn of(per_ray: &[[u32; 8]], stack_bound: u32) -> Counters {
         let n = per_ray.len().max(1) as f64;
         let sum = |i: usize| per_ray.iter().map(|c| c[i] as f64).sum::<f64>() / n;
         let max = |i: usize| per_ray.iter().map(|c| c[i]).max().unwrap_or(0);
@@ -204,6 +253,8 @@ impl Counters {
             stack_max: max(2),
             stack_bound,
             stack_overflows: per_ray.iter().map(|c| c[3] as u64).sum(),
+            shadow_rays: per_ray.iter().map(|c| c[4] as u64).sum(),
+            shadow_blocked: per_ray.iter().map(|c| c[5] as u64).sum(),
         }
     }
 }

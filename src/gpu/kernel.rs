@@ -113,6 +113,8 @@ pub const FLAGS: &[&str] = &[
     "LIGHTS",
     "LIGHT_DIRECTIONAL",
     "LIGHT_SPOT",
+    "SPECULAR",
+    "SHADOWS",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -125,9 +127,12 @@ pub const KIND_SHIFT: u32 = 28;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ShadeMode {
-    /// Emission + ambient + Lambert from the scene's lights.
+    /// As the scene file describes it: emission + ambient, and from each light Lambert and
+    /// Phong highlights where the materials have them, with shadow rays.
     #[default]
     Shaded,
+    /// Emission + ambient + Lambert only: no highlights, no shadows (for comparison).
+    Lambert,
     /// The surface normal as colour, 0.5 + 0.5·n.
     Normal,
     /// Hit distance, white near and black far.
@@ -140,8 +145,9 @@ pub enum ShadeMode {
 
 impl ShadeMode {
     /// Every mode, for menus.
-    pub const ALL: [ShadeMode; 5] = [
+    pub const ALL: [ShadeMode; 6] = [
         ShadeMode::Shaded,
+        ShadeMode::Lambert,
         ShadeMode::Normal,
         ShadeMode::Depth,
         ShadeMode::Id,
@@ -152,6 +158,7 @@ impl ShadeMode {
     pub fn name(self) -> &'static str {
         match self {
             ShadeMode::Shaded => "shaded",
+            ShadeMode::Lambert => "lambert",
             ShadeMode::Normal => "normal",
             ShadeMode::Depth => "depth",
             ShadeMode::Id => "id",
@@ -196,6 +203,8 @@ pub struct LightSet {
     pub directional: bool,
     /// Any spot light.
     pub spot: bool,
+    /// Any material with a Phong highlight (specular colour not black).
+    pub specular: bool,
 }
 
 /// Everything that decides what code a kernel contains.
@@ -219,6 +228,8 @@ pub struct KernelSpec {
     pub shade: ShadeMode,
     /// Lights, for the shaded mode.
     pub lights: LightSet,
+    /// Whether the shaded mode casts shadow rays (`--shadows`).
+    pub shadows: bool,
     /// Whether to write t, normal and primitive index per pixel.
     pub aov: bool,
     /// Number of planes (unbounded primitives, tested outside the BVH).
@@ -241,7 +252,8 @@ pub enum Resource {
     Tile,
     /// One of the acceleration structure's buffers.
     Accel(AccelBuffer),
-    /// Traversal steps and primitive tests per pixel, `vec2<u32>` each.
+    /// Per pixel two `vec4<u32>`: traversal steps, primitive tests, deepest stack, refused
+    /// pushes; shadow rays cast, shadow rays blocked, 0, 0.
     Counters,
     /// The rgba8 colour image (storage texture).
     Color,
@@ -524,7 +536,7 @@ impl KernelSpec {
             }
             Entry::Cast => {
                 let shade = match self.shade {
-                    ShadeMode::Shaded => "SHADED",
+                    ShadeMode::Shaded | ShadeMode::Lambert => "SHADED",
                     ShadeMode::Normal => "SHADE_NORMAL",
                     ShadeMode::Depth => "SHADE_DEPTH",
                     ShadeMode::Id => "SHADE_ID",
@@ -540,16 +552,25 @@ impl KernelSpec {
                 if self.aov {
                     f.insert("AOV");
                 }
-                if matches!(self.shade, ShadeMode::Shaded | ShadeMode::Id) || self.aov {
+                let shaded = matches!(self.shade, ShadeMode::Shaded | ShadeMode::Lambert);
+                if shaded || self.shade == ShadeMode::Id || self.aov {
                     f.insert("HIT_INFO");
                 }
-                if self.shade == ShadeMode::Shaded && self.lights.count > 0 {
+                if shaded && self.lights.count > 0 {
                     f.insert("LIGHTS");
                     if self.lights.directional {
                         f.insert("LIGHT_DIRECTIONAL");
                     }
                     if self.lights.spot {
                         f.insert("LIGHT_SPOT");
+                    }
+                    if self.shade == ShadeMode::Shaded {
+                        if self.lights.specular {
+                            f.insert("SPECULAR");
+                        }
+                        if self.shadows {
+                            f.insert("SHADOWS");
+                        }
                     }
                 }
             }
@@ -605,9 +626,18 @@ impl KernelSpec {
             Entry::Probe => s.push_str(", probe"),
             Entry::Cast => {
                 match self.shade {
-                    ShadeMode::Shaded => {
+                    ShadeMode::Shaded | ShadeMode::Lambert => {
+                        let full = self.shade == ShadeMode::Shaded;
+                        let model = if full && self.lights.specular {
+                            "phong"
+                        } else {
+                            "lambert"
+                        };
                         let n = self.lights.count;
-                        let _ = write!(s, ", lambert, {n} light{}", if n == 1 { "" } else { "s" });
+                        let _ = write!(s, ", {model}, {n} light{}", if n == 1 { "" } else { "s" });
+                        if full && self.shadows && n > 0 {
+                            s.push_str(", shadows");
+                        }
                     }
                     m => {
                         let _ = write!(s, ", {} view", m.name());
@@ -889,7 +919,9 @@ mod tests {
                 count: 2,
                 directional: true,
                 spot: false,
+                specular: true,
             },
+            shadows: true,
             aov: false,
             planes: 2,
             bounded: 10,
@@ -931,7 +963,9 @@ mod tests {
                                 count: 3,
                                 directional: true,
                                 spot: smooth,
+                                specular: aov,
                             };
+                            s.shadows = !aov || smooth;
                             let src = s.source().unwrap();
                             validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
                             checked += 1;
@@ -983,7 +1017,12 @@ mod tests {
             ]
         );
         twin!(cast, "Tile", GpuTile, [origin, size]);
-        twin!(cast, "Material", GpuMaterial, [diffuse, base]);
+        twin!(
+            cast,
+            "Material",
+            GpuMaterial,
+            [diffuse, shininess, base, specular]
+        );
         twin!(
             cast,
             "Light",
@@ -1110,10 +1149,24 @@ mod tests {
 
     #[test]
     fn names_describe_the_variant() {
-        let s = spec(&[Kind::Triangle, Kind::Sphere]);
+        let mut s = spec(&[Kind::Triangle, Kind::Sphere]);
+        assert_eq!(
+            s.name(),
+            "triangles+spheres (watertight, stable), bvh, phong, 2 lights, shadows"
+        );
+        s.shadows = false;
+        s.lights.specular = false;
         assert_eq!(
             s.name(),
             "triangles+spheres (watertight, stable), bvh, lambert, 2 lights"
         );
+        s.shadows = true;
+        s.lights.specular = true;
+        s.shade = ShadeMode::Lambert;
+        assert_eq!(
+            s.name(),
+            "triangles+spheres (watertight, stable), bvh, lambert, 2 lights"
+        );
+        assert!(!s.flags().contains("SHADOWS") && !s.flags().contains("SPECULAR"));
     }
 }

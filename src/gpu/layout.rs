@@ -56,14 +56,18 @@ const _: () = assert!(std::mem::size_of::<GpuTile>() == 16);
 pub struct GpuMaterial {
     /// Lambertian reflectance.
     pub diffuse: [f32; 3],
-    /// Unused.
-    pub _pad0: u32,
+    /// Phong exponent.
+    pub shininess: f32,
     /// Emission plus ambient reflectance × the scene's ambient light.
     pub base: [f32; 3],
     /// Unused.
+    pub _pad0: u32,
+    /// Phong highlight colour.
+    pub specular: [f32; 3],
+    /// Unused.
     pub _pad1: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 32);
+const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 48);
 
 /// A light. Kept in sync with `Light` in `shaders/types.wgsl`.
 #[repr(C)]

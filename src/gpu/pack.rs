@@ -284,12 +284,21 @@ impl Prepared {
                 Resource::Materials,
                 &GpuMaterial {
                     diffuse: f3(m.diffuse),
+                    shininess: m.shininess as f32,
                     base: f3(m.emissive + m.ambient * scene.ambient),
+                    specular: f3(m.specular),
                     ..Default::default()
                 },
             );
         }
-        let mut light_set = LightSet::default();
+        let mut light_set = LightSet {
+            // Only materials a shape uses: an unused shiny material needs no highlight code.
+            specular: scene
+                .shapes
+                .iter()
+                .any(|s| scene.materials[s.material as usize].specular != DVec3::ZERO),
+            ..LightSet::default()
+        };
         for l in &scene.lights {
             let g = match *l {
                 Light::Point {
@@ -392,6 +401,7 @@ impl Prepared {
             entry,
             accel: self.accel.kind(),
             counters: false,
+            shadows: true,
             kinds: self.kinds.clone(),
             triangle: methods.triangle,
             sphere: methods.sphere,

@@ -213,7 +213,7 @@ impl Target {
     /// This target with a buffer for per-pixel traversal counters (steps and primitive tests):
     /// frames cast into it use a kernel that counts, so time them into a target without.
     pub fn with_counters(mut self, device: &wgpu::Device) -> Result<Target, GpuError> {
-        let size = self.width as u64 * self.height as u64 * 16;
+        let size = self.width as u64 * self.height as u64 * 32;
         check_size(device, "counter image", size)?;
         self.counters = Some(scoped(device, "allocating the counter image", || {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -252,6 +252,8 @@ pub struct FrameParams {
     pub cost_scale: f32,
     /// Tile edge in pixels.
     pub tile: u32,
+    /// Whether the shaded mode casts shadow rays.
+    pub shadows: bool,
 }
 
 /// A compiled kernel.
@@ -305,8 +307,8 @@ pub struct Readback {
     /// Per pixel scene primitive index (u32::MAX for a miss), if the frame had AOVs.
     pub prim_ids: Option<Vec<u32>>,
     /// Per pixel: traversal steps, primitive tests, deepest stack, refused pushes (stack
-    /// overflows), if the target had counters.
-    pub counters: Option<Vec<[u32; 4]>>,
+    /// overflows), shadow rays cast, shadow rays blocked, 0, 0; if the target had counters.
+    pub counters: Option<Vec<[u32; 8]>>,
 }
 
 struct Timestamps {
@@ -600,6 +602,7 @@ impl Renderer {
                 .prepared
                 .kernel_spec(Entry::Cast, params.shade, target.has_aov(), params.methods);
         spec.counters = target.has_counters();
+        spec.shadows = params.shadows;
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.

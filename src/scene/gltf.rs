@@ -622,6 +622,7 @@ impl<'b> Reader<'_, 'b, '_> {
                 emissive: DVec3::from_array(emissive.map(f64::from)),
                 ambient: diffuse,
                 diffuse,
+                ..Material::default()
             });
         }
         Ok(())
@@ -635,6 +636,7 @@ impl<'b> Reader<'_, 'b, '_> {
                 emissive: DVec3::ZERO,
                 ambient: DVec3::ONE,
                 diffuse: DVec3::ONE,
+                ..Material::default()
             });
             self.scene.materials.len() as u32 - 1
         })

@@ -186,6 +186,10 @@ pub struct Material {
     pub ambient: DVec3,
     /// Lambertian reflectance for the scene's lights.
     pub diffuse: DVec3,
+    /// Phong highlight colour: `specular × (R·V)^shininess` per light (zero: no highlight).
+    pub specular: DVec3,
+    /// The Phong exponent.
+    pub shininess: f64,
 }
 
 impl Default for Material {
@@ -195,6 +199,8 @@ impl Default for Material {
             emissive: DVec3::ZERO,
             ambient: DVec3::splat(0.2),
             diffuse: DVec3::splat(0.8),
+            specular: DVec3::ZERO,
+            shininess: 0.0,
         }
     }
 }

@@ -61,7 +61,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                 let rgb = t.vec3("fill colour")?;
                 let kd = t.f64("Kd")?;
                 let ks = t.f64("Ks")?;
-                let _shine = t.f64("Shine")?;
+                let shine = t.f64("Shine")?;
                 let tr = t.f64("T")?;
                 let _ior = t.f64("index of refraction")?;
                 if ks != 0.0 || tr != 0.0 {
@@ -74,6 +74,9 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                     emissive: DVec3::ZERO,
                     ambient: rgb,
                     diffuse: rgb * kd,
+                    // The SPD's highlights are white, Ks of the light's colour.
+                    specular: DVec3::splat(ks),
+                    shininess: shine,
                 });
             }
             "s" => {
@@ -151,7 +154,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
         scene.warn(
             t.loc(line),
             format!(
-                "specular (Ks) and transmission (T) of {n} fill colour(s) are not modelled (pinhole casts primary rays with ambient + Lambert shading)"
+                "reflection (Ks as the mirror coefficient) and transmission (T) of {n} fill colour(s) are not modelled: pinhole casts primary and shadow rays, no reflection or refraction rays (Ks and Shine give Phong highlights)"
             ),
         );
     }

@@ -318,6 +318,8 @@ fn load_mtllib(
                 emissive: v(m.emissive).unwrap_or(DVec3::ZERO),
                 ambient: v(m.ambient).unwrap_or(diffuse),
                 diffuse,
+                specular: v(m.specular).unwrap_or(DVec3::ZERO),
+                shininess: m.shininess.unwrap_or(0.0),
             });
         }
     }

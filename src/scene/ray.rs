@@ -302,14 +302,16 @@ impl<'a, 's> Parser<'a, 's> {
                 let ambient = self.t.vec3("ambient colour")?;
                 let diffuse = self.t.vec3("diffuse colour")?;
                 let specular = self.t.vec3("specular colour")?;
-                let _shininess = self.t.f64("specular fall-off")?;
+                let shininess = self.t.f64("specular fall-off")?;
                 let transparent = self.t.vec3("transparency")?;
                 let _ior = self.t.f64("index of refraction")?;
                 let tex = self.t.int("texture index")?;
                 let name = self.bang_string()?;
                 let mut ignored = Vec::new();
                 if specular != DVec3::ZERO {
-                    ignored.push("specular highlights and reflection");
+                    ignored.push(
+                        "recursive reflection (its specular colour gives Phong highlights only)",
+                    );
                 }
                 if transparent != DVec3::ZERO {
                     ignored.push("transparency");
@@ -321,7 +323,7 @@ impl<'a, 's> Parser<'a, 's> {
                     self.warn(
                         line,
                         format!(
-                            "material {}: {} not modelled (pinhole casts primary rays with ambient + Lambert shading)",
+                            "material {}: {} not modelled (pinhole casts primary and shadow rays, no reflection or refraction rays)",
                             self.materials.len(),
                             ignored.join(", ")
                         ),
@@ -336,6 +338,8 @@ impl<'a, 's> Parser<'a, 's> {
                     emissive,
                     ambient,
                     diffuse,
+                    specular,
+                    shininess,
                 });
                 self.materials.push(self.scene.materials.len() as u32 - 1);
             }

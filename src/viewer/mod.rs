@@ -66,6 +66,8 @@ pub struct ViewOptions {
     pub shade: ShadeMode,
     /// Intersection routines to start with.
     pub methods: Methods,
+    /// Whether the shaded view casts shadow rays.
+    pub shadows: bool,
     /// Acceleration structure to start with (the panel switches it).
     pub accel: AccelChoice,
     /// Build parameters of every structure the window builds.
@@ -96,6 +98,7 @@ impl Default for ViewOptions {
             precision: Precision::default(),
             offset: None,
             methods: Methods::default(),
+            shadows: true,
             scale: 1.0,
             print_frame_times: false,
             script: None,
@@ -417,6 +420,7 @@ struct Viewer {
     /// The precision strategy selected in the panel (a change rebuilds, as `accel` does).
     precision: Precision,
     offset: Option<glam::DVec3>,
+    shadows: bool,
     cost_scale: f32,
     scale: f32,
     smooth_upscale: bool,
@@ -478,6 +482,7 @@ impl Viewer {
             accel_params: opts.accel_params,
             precision: opts.precision,
             offset: opts.offset,
+            shadows: opts.shadows,
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
@@ -637,6 +642,7 @@ impl Viewer {
             counters: false,
             tile: DEFAULT_TILE,
             cost_scale: key.cost_scale,
+            shadows: self.shadows,
         };
         let loaded = &mut self.loaded;
         let params = loaded.caster.params(&loaded.scene, &opts);
@@ -966,6 +972,9 @@ impl Viewer {
             a.extend(["--sphere".into(), key.methods.sphere.name().into()]);
         }
         a.extend(["--precision".into(), self.precision.name().into()]);
+        if !self.shadows {
+            a.extend(["--shadows".into(), "off".into()]);
+        }
         if let Some(o) = self.offset {
             a.push(format!("--offset={},{},{}", o.x, o.y, o.z));
         }
@@ -1580,6 +1589,7 @@ impl Viewer {
 fn shade_label(m: ShadeMode) -> &'static str {
     match m {
         ShadeMode::Shaded => "shaded",
+        ShadeMode::Lambert => "lambert (no highlights or shadows)",
         ShadeMode::Normal => "normal",
         ShadeMode::Depth => "depth",
         ShadeMode::Id => "primitive id",

@@ -168,7 +168,8 @@ fn offset_sweep_keeps_the_bound() {
 }
 
 /// Rays from inside, aimed exactly at shared edges and vertices (Embree's `verify`
-/// WatertightTest), far from the origin: none may slip through, for every structure.
+/// WatertightTest), far from the origin: none may slip through, for every structure, as
+/// closest-hit rays or as shadow rays (any hit).
 #[test]
 fn watertight_far_from_the_origin_for_every_structure() {
     const RAYS: usize = 1_000_000;
@@ -255,6 +256,27 @@ fn watertight_far_from_the_origin_for_every_structure() {
             let misses = ids.iter().filter(|&&i| i == u32::MAX).count();
             eprintln!("watertight {name} at {FAR}, {kind}: {misses} of {RAYS} rays slip through");
             assert_eq!(misses, 0, "{name}, {kind}: rays slip through shared edges");
+            // The same rays as shadow rays (the any-hit `occluded` query): none gets through.
+            let shadow_rays: Vec<_> = rays
+                .iter()
+                .map(|&(o, d)| caster.scene.prepared.gpu_ray(o, d, f64::INFINITY, true))
+                .collect();
+            let (_, blocked) = caster
+                .renderer
+                .probe(
+                    &g.device,
+                    &g.queue,
+                    &caster.scene,
+                    &shadow_rays,
+                    Methods::default(),
+                )
+                .unwrap_or_else(|e| panic!("{e}"));
+            let leaks = blocked.iter().filter(|&&b| b == 0).count();
+            eprintln!("  as shadow rays: {leaks} of {RAYS} get through");
+            assert_eq!(
+                leaks, 0,
+                "{name}, {kind}: shadow rays leak through shared edges"
+            );
         }
     }
 }

@@ -612,6 +612,27 @@ pub struct Row {
     pub error_score: f64,
     /// Whether no other configuration of this scene is both faster and at most as wrong.
     pub pareto: bool,
+    /// Primary and shadow rays timed apart (the base configuration of a scene whose frames
+    /// cast shadow rays).
+    pub shadows: Option<ShadowTiming>,
+}
+
+/// Shadow rays against primary rays, in one configuration: the row's frame (without shadow
+/// rays) gives the primary rate, and the time shadow rays add to it gives theirs.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ShadowTiming {
+    /// The same configuration with shadow rays, timed in the same rounds.
+    pub with: KernelTiming,
+    /// Its traversal work per pixel, shadow rays included.
+    pub counters: Counters,
+    /// Shadow rays per frame (the counting frame).
+    pub rays: u64,
+    /// Those that met a blocker.
+    pub blocked: u64,
+    /// Primary rays per second, from the row's frame without shadows (millions).
+    pub primary_mrays_per_s: f64,
+    /// Shadow rays per second: their count over the median time they add (millions).
+    pub shadow_mrays_per_s: f64,
 }
 
 /// One scene measured.
@@ -739,8 +760,14 @@ pub fn run(
         let mut embree_cmp = None;
         let mut rows: Vec<Row> = Vec::with_capacity(configs.len());
         let mut frames: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
+        // The base configuration with shadow rays, where it has them: timing and counts.
+        let mut with: Option<(KernelTiming, Counters)> = None;
+        let mut frames_with: Vec<f64> = Vec::new();
+        // Every configuration is timed on primary rays (no shadow rays, which are the same
+        // for all and would only blur the comparison); the base one also with them.
         let options = |c: &Config| RenderOptions {
             methods: c.methods(),
+            shadows: false,
             ..opts.clone()
         };
         for (k, c) in configs.iter().enumerate() {
@@ -789,7 +816,20 @@ pub fn run(
                 error_score: error_score(&error),
                 error,
                 pareto: false,
+                shadows: None,
             });
+            if k == 0 {
+                let on = RenderOptions {
+                    shadows: true,
+                    ..o.clone()
+                };
+                let c = self::counters(device, queue, caster, &scene, &on)?;
+                if c.shadow_rays > 0 {
+                    let t = time_frames(device, queue, caster, &scene, &on, plan.runs)?;
+                    frames_with = t.frames_ms.clone();
+                    with = Some((t, c));
+                }
+            }
             p.done += 1;
             if k == 0
                 && let Some(e) = &plan.embree
@@ -822,10 +862,31 @@ pub fn run(
                 };
                 let t = time_frames(device, queue, &mut built[b].1, &scene, &options(c), again)?;
                 frames[k].extend(t.frames_ms);
+                if k == 0 && with.is_some() {
+                    let on = RenderOptions {
+                        shadows: true,
+                        ..options(c)
+                    };
+                    let t = time_frames(device, queue, &mut built[b].1, &scene, &on, again)?;
+                    frames_with.extend(t.frames_ms);
+                }
             }
         }
+        let rays = width as f64 * height as f64;
         for (row, f) in rows.iter_mut().zip(frames) {
-            row.timing = row.timing.with_frames(f, width as f64 * height as f64);
+            row.timing = row.timing.with_frames(f, rays);
+        }
+        if let (Some((w, c)), Some(base)) = (with, rows.first_mut()) {
+            let w = w.with_frames(frames_with, rays);
+            let added_ms = (w.median_ms - base.timing.median_ms).max(f64::MIN_POSITIVE);
+            base.shadows = Some(ShadowTiming {
+                primary_mrays_per_s: base.timing.mrays_per_s,
+                shadow_mrays_per_s: c.shadow_rays as f64 / (added_ms * 1e-3) / 1e6,
+                rays: c.shadow_rays,
+                blocked: c.shadow_blocked,
+                counters: c,
+                with: w,
+            });
         }
         drop(built);
         mark_pareto(&mut rows);

@@ -80,6 +80,18 @@ pub fn scene_table(s: &SceneReport) -> String {
     for r in &s.rows {
         let _ = writeln!(t, "{}", row_cells(r));
     }
+    if let Some(sh) = s.rows.first().and_then(|r| r.shadows.as_ref()) {
+        let _ = writeln!(
+            t,
+            "\nThe rows time primary rays. With shadow rays ({}): {} per frame, {} blocked, {:.2} Mrays/s of pixels; primary rays {:.2} Mrays/s, shadow rays {:.2} Mrays/s (over the time they add).",
+            s.rows[0].label,
+            sh.rays,
+            sh.blocked,
+            sh.with.mrays_per_s,
+            sh.primary_mrays_per_s,
+            sh.shadow_mrays_per_s
+        );
+    }
     t
 }
 

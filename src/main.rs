@@ -266,6 +266,10 @@ struct BenchArgs {
     /// scene with it too, in the base configuration's run.
     #[arg(long)]
     embree: Option<PathBuf>,
+    /// Path to a built `embree_occluded` (tools/embree_occluded.cpp): with --embree, also cast
+    /// the base configuration's shadow rays with Embree's any-hit query.
+    #[arg(long, requires = "embree")]
+    embree_occluded: Option<PathBuf>,
     /// Threads for Embree.
     #[arg(long, default_value_t = 2)]
     embree_threads: usize,
@@ -401,6 +405,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
     .params()?;
     plan.embree = a.embree.clone().map(|binary| EmbreePlan {
         binary,
+        occluded: a.embree_occluded.clone(),
         threads: a.embree_threads,
     });
     let gpu = Gpu::new()?;
@@ -448,9 +453,27 @@ fn bench(a: &BenchArgs) -> Result<()> {
                 );
             }
             println!(
-                "embree as oracle: hit/miss differ on {} pixels, rel t p50 {:.2e} max {:.2e}\n",
+                "embree as oracle: hit/miss differ on {} pixels, rel t p50 {:.2e} max {:.2e}",
                 e.hit_miss_differ, e.rel_t_p50, e.rel_t_max
             );
+            if let Some(o) = &e.occluded {
+                let ours = s.rows.first().and_then(|r| r.shadows.as_ref());
+                println!(
+                    "embree occluded: {} shadow rays, {} blocked, {:.2} Mrays/s ({} threads){}",
+                    o.rays,
+                    o.blocked,
+                    o.mrays_per_s,
+                    o.threads,
+                    ours.map_or(String::new(), |sh| format!(
+                        "; pinhole's kernel: {} rays, {} blocked, {:.2} Mrays/s: pinhole/embree ×{:.3}",
+                        sh.rays,
+                        sh.blocked,
+                        sh.shadow_mrays_per_s,
+                        sh.shadow_mrays_per_s / o.mrays_per_s
+                    ))
+                );
+            }
+            println!();
         }
     }
     if let Some(dir) = &a.out {

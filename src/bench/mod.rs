@@ -527,7 +527,25 @@ pub struct Plan {
 pub struct EmbreePlan {
     /// A built `embree_cast` (`../shared/tools/embree_cast.cpp`).
     pub binary: PathBuf,
+    /// A built `embree_occluded` (`tools/embree_occluded.cpp`), to cast the kernel's shadow
+    /// rays with `rtcOccluded1`.
+    pub occluded: Option<PathBuf>,
     /// Threads it may use.
+    pub threads: usize,
+}
+
+/// Embree's any-hit query on the very shadow rays pinhole's kernel casts for the frame.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EmbreeOccluded {
+    /// Shadow rays cast (rebuilt on the CPU from the frame's hits, as the kernel forms them).
+    pub rays: usize,
+    /// Those Embree found blocked.
+    pub blocked: usize,
+    /// Its rate, best of `repeat` runs (millions per second).
+    pub mrays_per_s: f64,
+    /// Its build, ms.
+    pub build_ms: f64,
+    /// Threads it ran on.
     pub threads: usize,
 }
 
@@ -544,6 +562,8 @@ pub struct EmbreeComparison {
     pub rel_t_p50: f64,
     /// Largest relative difference of t where both hit.
     pub rel_t_max: f64,
+    /// The shadow rays through `rtcOccluded1`, if the plan has `embree_occluded`.
+    pub occluded: Option<EmbreeOccluded>,
 }
 
 /// The image size of a bench frame when neither the plan nor the scene says.
@@ -956,12 +976,159 @@ fn compare_embree(
         .map(|a| a.iter().map(|a| a.t).collect())
         .unwrap_or_default();
     let (hit_miss_differ, rel_t_p50, rel_t_max) = compare_depth(&edepth, &gdepth);
+    let occluded = match &plan.occluded {
+        Some(bin) => {
+            let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
+            let rb = &out.readback;
+            let rays = kernel_shadow_rays(
+                scene,
+                &caster.scene.prepared,
+                &frame,
+                rb.aov.as_deref().unwrap_or_default(),
+                rb.prim_ids.as_deref().unwrap_or_default(),
+            );
+            Some(embree_occluded(
+                bin,
+                &scene.path,
+                &rays,
+                runs.repeat,
+                plan.threads,
+            )?)
+        }
+        None => None,
+    };
     Ok(EmbreeComparison {
         runs: runs_e,
         pinhole_again,
         hit_miss_differ,
         rel_t_p50,
         rel_t_max,
+        occluded,
+    })
+}
+
+/// The shadow rays the kernel casts for a frame, rebuilt on the CPU from its hits (t, normal)
+/// as `shade_surface` forms them, in f32: the hit point, Wächter & Binder's offset along the
+/// facing normal, a ray per light the surface faces and that reaches it, limited at the light.
+/// In world coordinates, as f32 `[origin, direction, t_max]`.
+pub fn kernel_shadow_rays(
+    scene: &Scene,
+    prepared: &Prepared,
+    frame: &crate::scene::CameraFrame,
+    aov: &[crate::gpu::layout::GpuAov],
+    ids: &[u32],
+) -> Vec<[f32; 7]> {
+    use crate::scene::Light;
+    use glam::Vec3;
+    let offset = |p: f32, n: f32| {
+        if p.abs() < 1.0 / 32.0 {
+            p + n / 65536.0
+        } else {
+            let of = (256.0 * n) as i32;
+            f32::from_bits((p.to_bits() as i32 + if p < 0.0 { -of } else { of }) as u32)
+        }
+    };
+    let origin = prepared.origin();
+    let eye = (frame.eye - origin).as_vec3();
+    let lights: Vec<(Light, Vec3)> = scene
+        .lights
+        .iter()
+        .map(|l| {
+            let pos = match *l {
+                Light::Point { position, .. } | Light::Spot { position, .. } => position,
+                Light::Directional { .. } => DVec3::ZERO,
+            };
+            (*l, (pos - origin).as_vec3())
+        })
+        .collect();
+    let mut rays = Vec::new();
+    for (i, (a, &id)) in aov.iter().zip(ids).enumerate() {
+        if id == u32::MAX {
+            continue;
+        }
+        let w = frame.width as usize;
+        let d = frame.direction((i % w) as u32, (i / w) as u32).as_vec3();
+        let p = eye + d * a.t;
+        let n = Vec3::from_array(a.normal);
+        let n = if n.dot(d) > 0.0 { -n } else { n };
+        let o = Vec3::new(offset(p.x, n.x), offset(p.y, n.y), offset(p.z, n.z));
+        let world = (o.as_dvec3() + origin).as_vec3();
+        for (l, pos) in &lights {
+            let (to, dist, reaches) = match *l {
+                Light::Directional { direction, color } => {
+                    (-direction.as_vec3(), f32::MAX, color != DVec3::ZERO)
+                }
+                Light::Point { color, .. } => {
+                    let v = *pos - p;
+                    (v / v.length(), v.length(), color != DVec3::ZERO)
+                }
+                Light::Spot {
+                    direction,
+                    color,
+                    cutoff,
+                    ..
+                } => {
+                    let v = *pos - p;
+                    let to = v / v.length();
+                    let inside = (-to).dot(direction.as_vec3()) >= cutoff.cos() as f32;
+                    (to, v.length(), inside && color != DVec3::ZERO)
+                }
+            };
+            if reaches && n.dot(to) > 0.0 {
+                rays.push([world.x, world.y, world.z, to.x, to.y, to.z, dist]);
+            }
+        }
+    }
+    rays
+}
+
+/// Cast `rays` with `embree_occluded` on `mesh`.
+pub fn embree_occluded(
+    binary: &Path,
+    mesh: &Path,
+    rays: &[[f32; 7]],
+    repeat: usize,
+    threads: usize,
+) -> Result<EmbreeOccluded, Error> {
+    let output = |m: String| Error::Output {
+        path: binary.to_path_buf(),
+        message: m,
+    };
+    let file = std::env::temp_dir().join(format!("pinhole-shadow-rays-{}.f32", std::process::id()));
+    std::fs::write(&file, bytemuck::cast_slice(rays))
+        .map_err(|e| output(format!("writing {}: {e}", file.display())))?;
+    let out = Command::new(binary)
+        .arg(mesh)
+        .arg(&file)
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "--repeat",
+            &repeat.max(1).to_string(),
+        ])
+        .output()
+        .map_err(|e| output(format!("running it: {e}")));
+    let _ = std::fs::remove_file(&file);
+    let out = out?;
+    if !out.status.success() {
+        return Err(output(format!(
+            "failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    let line = String::from_utf8_lossy(&out.stdout).to_string();
+    let field = |name: &str| -> Result<f64, Error> {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(name).and_then(|v| v.strip_prefix('=')))
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| output(format!("no {name}= in `{}`", line.trim())))
+    };
+    Ok(EmbreeOccluded {
+        rays: field("rays")? as usize,
+        blocked: field("blocked")? as usize,
+        mrays_per_s: field("mrays_per_s")?,
+        build_ms: field("build_s")? * 1e3,
+        threads,
     })
 }
 

@@ -346,8 +346,8 @@ impl Reference<'_> {
     /// The colour of `hit` on `ray`, as `shade_surface` in `shaders/shade.wgsl` computes it, in
     /// f64: emission + ambient, and per light that reaches the point Lambert and Phong
     /// highlights; with shadows, a shadow ray per light the surface faces, from the hit point
-    /// moved off its surface by 10⁻⁹ of its largest coordinate (f64's rounding there is 10⁻¹⁶),
-    /// through the f64 any-hit walk.
+    /// moved off its surface by 10⁻¹² of its largest coordinate (f64's rounding there is
+    /// 10⁻¹⁶), through the f64 any-hit walk.
     pub fn shade(&self, ray: &Ray, hit: &RefHit, opts: ShadeOptions) -> Shaded {
         self.shade_from(ray, hit, opts, false)
     }
@@ -386,7 +386,9 @@ impl Reference<'_> {
             };
             p + DVec3::new(step(p.x, n.x), step(p.y, n.y), step(p.z, n.z))
         } else {
-            p + n * (1e-9 * p.abs().max_element().max(1e-3))
+            // 10⁴ times f64's rounding of the hit point, and no more: a lift relative to the
+            // scene's size would step over blockers next to the surface far from the origin.
+            p + n * (1e-12 * p.abs().max_element().max(1e-3))
         };
         let mut c = m.emissive + m.ambient * scene.ambient;
         let mut blocked = 0u32;

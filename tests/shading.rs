@@ -274,3 +274,25 @@ fn no_light_leaks_through_closed_or_touching_geometry() {
         }
     }
 }
+
+/// No shadow acne on a curved mesh: the bunny lit by a sun 1° above its ground plane, at the
+/// origin and moved to 1e5 (the default precision). Wherever the f64 shading is lit and the
+/// GPU's is not, the pixel must be a shadow boundary or a crevice; no self-shadowed pixel is
+/// left unexplained.
+#[test]
+fn no_shadow_acne_on_the_bunny_at_grazing_light() {
+    let Some(path) = shared("scenes/meshes/stanford-bunny.obj") else {
+        return;
+    };
+    let grazing = 1f64.to_radians();
+    for offset in [DVec3::ZERO, DVec3::new(1e5, 1e5, -1e5)] {
+        let mut scene = load(&path);
+        scene.lights = vec![Light::Directional {
+            direction: DVec3::new(-grazing.cos(), -grazing.sin(), 0.0),
+            color: DVec3::ONE,
+        }];
+        scene.translate(offset);
+        let a = colour(&scene, &opts(256, 192), AccelKind::Bvh);
+        assert_colours(&format!("bunny at grazing light, at {offset}"), &a);
+    }
+}

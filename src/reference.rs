@@ -194,16 +194,24 @@ impl<'a> Reference<'a> {
         (0..frame.height)
             .into_par_iter()
             .flat_map_iter(|y| {
-                (0..frame.width).map(move |x| {
-                    let dir = frame.direction(x, y);
-                    let t0 = frame.near_distance(dir);
-                    let ray = Ray::new(frame.eye + dir * t0, dir);
+                let row = y as usize * frame.width as usize;
+                (row..row + frame.width as usize).map(move |i| {
+                    let (ray, t0) = pixel_ray(frame, i);
                     self.cast(&ray, f64::INFINITY)
                         .map(|h| RefHit { t: h.t + t0, ..h })
                 })
             })
             .collect()
     }
+}
+
+/// The ray of pixel `i` (row-major) of `frame`, from its near plane, and the distance `t0` from
+/// the eye to that plane (which reported distances include), as the kernel casts it.
+pub fn pixel_ray(frame: &CameraFrame, i: usize) -> (Ray, f64) {
+    let w = frame.width as usize;
+    let dir = frame.direction((i % w) as u32, (i / w) as u32);
+    let t0 = frame.near_distance(dir);
+    (Ray::new(frame.eye + dir * t0, dir), t0)
 }
 
 /// How a GPU image agrees with the reference.
@@ -308,13 +316,7 @@ pub fn compare_image(
     reference: &[Option<RefHit>],
 ) -> Agreement {
     compare(gpu_aov, gpu_ids, reference, |i, prim| {
-        let (x, y) = (
-            (i % frame.width as usize) as u32,
-            (i / frame.width as usize) as u32,
-        );
-        let dir = frame.direction(x, y);
-        let t0 = frame.near_distance(dir);
-        let ray = Ray::new(frame.eye + dir * t0, dir);
+        let (ray, t0) = pixel_ray(frame, i);
         let t = scene
             .shapes
             .get(prim as usize)?
@@ -494,13 +496,7 @@ pub fn compare_colour(
     let per_pixel: Vec<(bool, u8, u8, [u8; 3])> = (0..hits.len())
         .into_par_iter()
         .map(|i| {
-            let (x, y) = (
-                (i % frame.width as usize) as u32,
-                (i / frame.width as usize) as u32,
-            );
-            let dir = frame.direction(x, y);
-            let t0 = frame.near_distance(dir);
-            let ray = Ray::new(frame.eye + dir * t0, dir);
+            let (ray, t0) = pixel_ray(frame, i);
             let (want, mask) = match &hits[i] {
                 Some(h) => {
                     let s = reference.shade(&ray, &RefHit { t: h.t - t0, ..*h }, opts);

@@ -150,15 +150,22 @@ pub fn markdown(r: &BenchReport) -> String {
 /// `results.csv`: one line per scene and configuration.
 pub fn csv(r: &BenchReport) -> String {
     let mut t = String::from(
-        "scene,configuration,accel,triangle,sphere,precision,generic,bvh_max_leaf,width,height,build_ms,compile_ms,time_source,median_ms,min_ms,max_ms,mrays_median,mrays_min,mrays_max,steps_mean,tests_mean,stack_max,stack_bound,stack_overflows,pixels,agree_fraction,hit_mismatches,prim_mismatches,ties,rel_t_p50,rel_t_p99,rel_t_max,normal_p99_deg,error_score,pareto\n",
+        "scene,configuration,accel,triangle,sphere,precision,generic,bvh_max_leaf,width,height,build_ms,compile_ms,time_source,median_ms,min_ms,max_ms,mrays_median,mrays_min,mrays_max,steps_mean,tests_mean,stack_max,stack_bound,stack_overflows,pixels,agree_fraction,hit_mismatches,prim_mismatches,ties,rel_t_p50,rel_t_p99,rel_t_max,normal_p99_deg,error_score,pareto,shadow_rays,shadow_blocked,frame_with_shadows_mrays,shadow_mrays\n",
     );
     let q = |s: &str| format!("\"{}\"", s.replace('"', "\"\""));
     for s in &r.scenes {
         for row in &s.rows {
             let (c, tm, k, e) = (&row.config, &row.timing, &row.counters, &row.error);
+            // Shadow rays are timed for the base configuration only; empty elsewhere.
+            let shadows = row.shadows.as_ref().map_or(",,,".to_string(), |s| {
+                format!(
+                    "{},{},{:.4},{:.4}",
+                    s.rays, s.blocked, s.with.mrays_per_s, s.shadow_mrays_per_s
+                )
+            });
             let _ = writeln!(
                 t,
-                "{},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:?},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{},{},{},{},{:.9},{},{},{},{:e},{:e},{:e},{:.4},{:e},{}",
+                "{},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:?},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{},{},{},{},{:.9},{},{},{},{:e},{:e},{:e},{:.4},{:e},{},{shadows}",
                 q(&s.label),
                 q(&row.label),
                 c.accel.name(),

@@ -721,6 +721,22 @@ fn main() {
         // thread exists, as set_var requires.
         unsafe { std::env::set_var("MESA_SHADER_CACHE_DISABLE", "true") };
     }
+    #[cfg(feature = "viewer")]
+    let headless = !matches!(cli.command, Command::View(_));
+    #[cfg(not(feature = "viewer"))]
+    let headless = true;
+    let choosing = ["NODEVICE_SELECT", "MESA_VK_DEVICE_SELECT", "DRI_PRIME"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some());
+    if headless && !choosing {
+        // Mesa's implicit Vulkan layer VK_LAYER_MESA_device_select connects to a Wayland
+        // display while listing GPUs, only to rank the one showing the desktop first; without
+        // XDG_RUNTIME_DIR libwayland then prints "error: XDG_RUNTIME_DIR is invalid or not set"
+        // twice on every headless run. pinhole picks its adapter itself (PINHOLE_ADAPTER), so
+        // headless commands turn the layer off unless the user is steering it. Set before any
+        // thread exists.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
     let level = match cli.verbose {
         0 => "warn",
         1 => "info",

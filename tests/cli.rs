@@ -337,3 +337,31 @@ fn offset_and_precision_flags_reach_the_render() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("gen:sphere"));
 }
+
+/// A successful headless render prints only pinhole's own line, even without XDG_RUNTIME_DIR
+/// (Mesa's device-select layer used to make libwayland complain twice about it).
+#[test]
+fn a_headless_render_prints_only_its_own_line() {
+    let dir = outdir("quiet");
+    let out = Command::new(env!("CARGO_BIN_EXE_pinhole"))
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("NODEVICE_SELECT")
+        .env_remove("MESA_VK_DEVICE_SELECT")
+        .env_remove("DRI_PRIME")
+        .env_remove("RUST_LOG")
+        .args([
+            "render",
+            scene_file("nff/tetra.nff").to_str().unwrap(),
+            "--size",
+            "32x32",
+            "-o",
+        ])
+        .arg(dir.join("t.png"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "stderr: {err}");
+    assert!(lines[0].contains("t.png: 32×32 in"), "stderr: {err}");
+}

@@ -517,6 +517,13 @@ fn load(path: &Path, moved: &MoveArgs) -> Result<(Scene, f64)> {
 }
 
 fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
+    if a.tile < pinhole::gpu::renderer::MIN_TILE {
+        bail!(
+            "--tile {} is too small: a tile is at least {} pixels on a side (one 8×8 workgroup)",
+            a.tile,
+            pinhole::gpu::renderer::MIN_TILE
+        );
+    }
     let (width, height) = a.size.or(scene.resolution).unwrap_or((800, 600));
     Ok(RenderOptions {
         width,
@@ -557,6 +564,15 @@ fn render(a: &RenderArgs) -> Result<()> {
     if let (Some(dir), Some(aov), Some(ids)) = (&a.aov_dir, &rb.aov, &rb.prim_ids) {
         pinhole::output::write_aovs(dir, rb.width, rb.height, aov, ids)?;
     }
+    if out.timing.tile != opts.tile {
+        eprintln!(
+            "note: --tile {} raised to {}: {} tiles of two timestamp queries each would pass wgpu's {} queries per set",
+            opts.tile,
+            out.timing.tile,
+            (rb.width.div_ceil(opts.tile) * rb.height.div_ceil(opts.tile)),
+            wgpu::QUERY_SET_MAX_QUERIES
+        );
+    }
     let rays = rb.width as u64 * rb.height as u64;
     let mrays = rays as f64 / (out.timing.gpu_ms * 1e-3) / 1e6;
     eprintln!(
@@ -592,7 +608,7 @@ fn render(a: &RenderArgs) -> Result<()> {
             wall_ms: out.timing.wall_ms,
             mrays_per_s: mrays,
             tiles: out.timing.tiles,
-            tile_size: opts.tile,
+            tile_size: out.timing.tile,
             kernel: out.kernel.clone(),
             kernel_compile_ms: out.compile_ms,
             adapter: gpu.adapter_name(),

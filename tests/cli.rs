@@ -365,3 +365,42 @@ fn a_headless_render_prints_only_its_own_line() {
     assert_eq!(lines.len(), 1, "stderr: {err}");
     assert!(lines[0].contains("t.png: 32×32 in"), "stderr: {err}");
 }
+
+/// `--tile` below one workgroup is refused; a tile too small for the timestamp queries of one
+/// query set is raised to the smallest that fits, with a note (it was a GPU validation error).
+#[test]
+fn tile_sizes_are_refused_or_raised_with_a_note() {
+    let dir = outdir("tiles");
+    let run = |tile: &str| {
+        pinhole()
+            .args([
+                "render",
+                scene_file("nff/tetra.nff").to_str().unwrap(),
+                "--size",
+                "512x512",
+                "--tile",
+                tile,
+                "-o",
+            ])
+            .arg(dir.join("t.png"))
+            .output()
+            .unwrap()
+    };
+    for bad in ["0", "7"] {
+        let out = run(bad);
+        assert!(!out.status.success(), "--tile {bad} accepted");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("too small"));
+    }
+    let out = run("8");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    // With timestamp queries (lavapipe has them): 2 · 64² queries do not fit 4,096; 12 is the
+    // smallest edge whose 43² tiles do.
+    if err.contains("Timestamps") {
+        assert!(err.contains("--tile 8 raised to 12"), "{err}");
+    }
+}

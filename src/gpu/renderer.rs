@@ -292,6 +292,23 @@ pub struct FrameTiming {
     pub wall_ms: f64,
     /// Number of tiles (dispatches).
     pub tiles: u32,
+    /// The tile edge used ([`tile_edge`] of the one asked for).
+    pub tile: u32,
+}
+
+/// The smallest tile edge a cast uses: one 8×8 workgroup.
+pub const MIN_TILE: u32 = 8;
+
+/// The tile edge a `width`×`height` frame is cast in when `requested` is asked for: at least
+/// [`MIN_TILE`], and with timestamp queries (two per tile, one query set) large enough that
+/// the tiles fit wgpu's [`wgpu::QUERY_SET_MAX_QUERIES`].
+pub fn tile_edge(requested: u32, width: u32, height: u32, timestamps: bool) -> u32 {
+    let mut edge = requested.max(MIN_TILE);
+    let tiles = |e: u32| width.div_ceil(e) as u64 * height.div_ceil(e) as u64;
+    while timestamps && 2 * tiles(edge) > wgpu::QUERY_SET_MAX_QUERIES as u64 {
+        edge += 1;
+    }
+    edge
 }
 
 /// A frame brought back to the CPU.
@@ -625,7 +642,12 @@ impl Renderer {
         };
         queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
 
-        let edge = params.tile.max(8);
+        let edge = tile_edge(
+            params.tile,
+            target.width,
+            target.height,
+            self.timestamps.is_some(),
+        );
         // Record 0 is an empty tile: the first dispatch of a new kernel runs on it, untimed, so
         // that a driver's compile-on-first-use does not count as casting time.
         let mut tiles = vec![GpuTile::default()];
@@ -715,6 +737,7 @@ impl Renderer {
             source: self.time_source(),
             wall_ms,
             tiles: n,
+            tile: edge,
         })
     }
 

@@ -527,3 +527,33 @@ fn nff_errors_name_file_and_line() {
         "one light keeps its colour: {color}"
     );
 }
+
+/// A UTF-8 byte-order mark at the start of a text file is skipped, in every text reader and in
+/// included files: the OBJ's first vertex is no longer dropped (which shifted every index).
+#[test]
+fn byte_order_marks_are_skipped() {
+    let bom = "\u{feff}";
+    let obj = format!("{bom}v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    let s = load_text(&[("bom.obj", &obj)]).unwrap();
+    assert_eq!(s.shapes.len(), 1);
+    match &s.shapes[0].geometry {
+        pinhole::scene::Geometry::Triangle { p, .. } => assert_eq!(p[0], glam::DVec3::ZERO),
+        g => panic!("{g:?}"),
+    }
+    let nff = format!("{bom}f 1 0 0 1 0 0 0 1\ns 0 0 0 1\n");
+    assert_eq!(load_text(&[("bom.nff", &nff)]).unwrap().shapes.len(), 1);
+    let part = format!("{bom}#material_num 1\n{MATERIAL}#shape_sphere 0  0 0 0  1\n");
+    let top = format!(
+        "{bom}#material_num 1\n{MATERIAL}#ray_file_num 1\n#ray_file part.ray\n#ray_file_instance 0\n"
+    );
+    let s = load_text(&[("bom.ray", &top), ("part.ray", &part)]).unwrap();
+    assert_eq!(
+        s.shapes.len(),
+        1,
+        "the included file's sphere, with its BOM skipped"
+    );
+    let ply = format!(
+        "{bom}ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
+    );
+    assert_eq!(load_text(&[("bom.ply", &ply)]).unwrap().shapes.len(), 1);
+}

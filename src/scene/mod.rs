@@ -251,6 +251,13 @@ impl Light {
     }
 }
 
+/// `bytes` without a leading UTF-8 byte-order mark, which editors on Windows write and which
+/// would otherwise glue itself to the first token (an OBJ's first `v` line was dropped, and every
+/// index shifted by one). No binary format pinhole reads starts with these bytes.
+pub fn skip_bom(bytes: &[u8]) -> &[u8] {
+    bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes)
+}
+
 /// A reader: parses a file's bytes into a scene (before [`Scene::finish`]'s defaults).
 type Reader = fn(&Path, &[u8]) -> Result<Scene, SceneError>;
 
@@ -329,7 +336,7 @@ impl Scene {
         }
         let reader = reader_for(path)?;
         let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
-        let mut scene = reader(path, &bytes)?;
+        let mut scene = reader(path, skip_bom(&bytes))?;
         scene.finish()?;
         Ok(scene)
     }
@@ -338,7 +345,7 @@ impl Scene {
     /// the reader and whose folder is where includes and MTL files are looked for). This is what
     /// the fuzz targets call.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
-        let mut scene = reader_for(path)?(path, bytes)?;
+        let mut scene = reader_for(path)?(path, skip_bom(bytes))?;
         scene.finish()?;
         Ok(scene)
     }

@@ -281,7 +281,7 @@ fn load_mtllib(
         }
         let data = std::fs::read(&mtl_path).map_err(|e| SceneError::io(&mtl_path, &e))?;
         let mut reader = LineCounter {
-            data: &data,
+            data: super::skip_bom(&data),
             pos: 0,
         };
         let (mats, _) = tobj::load_mtl_buf(&mut reader).map_err(|e| {

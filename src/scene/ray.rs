@@ -40,7 +40,7 @@ fn parse_file(
     stack: &mut Vec<PathBuf>,
 ) -> Result<RayFile, SceneError> {
     let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
-    parse_text(path, &bytes, scene, stack, false)
+    parse_text(path, super::skip_bom(&bytes), scene, stack, false)
 }
 
 /// Parse one file. Header values (camera, background, ambient, lights) count only in the top

@@ -557,3 +557,28 @@ fn byte_order_marks_are_skipped() {
     );
     assert_eq!(load_text(&[("bom.ply", &ply)]).unwrap().shapes.len(), 1);
 }
+
+/// Only regular files are read: a scene that is a link to a device (which was read without
+/// end), a directory, or an include that is a device gets a clear error at once.
+#[cfg(unix)]
+#[test]
+fn only_regular_files_are_read() {
+    let dir = tempdir();
+    let zero = dir.join("z.obj");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let e = Scene::load(&zero).unwrap_err().to_string();
+    assert!(
+        e.contains("z.obj") && e.contains("not a regular file"),
+        "{e}"
+    );
+    let folder = dir.join("folder.ray");
+    std::fs::create_dir_all(&folder).unwrap();
+    let e = Scene::load(&folder).unwrap_err().to_string();
+    assert!(e.contains("a directory"), "{e}");
+    let top = format!("#material_num 1\n{MATERIAL}#ray_file_num 1\n#ray_file /dev/zero\n");
+    let e = load_text(&[("inc.ray", &top)]).unwrap_err();
+    assert!(
+        e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+}

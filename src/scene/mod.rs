@@ -251,6 +251,25 @@ impl Light {
     }
 }
 
+/// Read a scene or an included file, refusing anything but a regular file (after symlinks):
+/// a device such as `/dev/zero`, a pipe or a directory would be read without end or fail
+/// obscurely.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, SceneError> {
+    let meta = std::fs::metadata(path).map_err(|e| SceneError::io(path, &e))?;
+    if !meta.is_file() {
+        let what = if meta.is_dir() {
+            "a directory"
+        } else {
+            "a device, pipe or socket"
+        };
+        return Err(SceneError::file(
+            path,
+            format!("is {what}, not a regular file: pinhole reads scenes only from files"),
+        ));
+    }
+    std::fs::read(path).map_err(|e| SceneError::io(path, &e))
+}
+
 /// `bytes` without a leading UTF-8 byte-order mark, which editors on Windows write and which
 /// would otherwise glue itself to the first token (an OBJ's first `v` line was dropped, and every
 /// index shifted by one). No binary format pinhole reads starts with these bytes.
@@ -335,7 +354,7 @@ impl Scene {
             return generated;
         }
         let reader = reader_for(path)?;
-        let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
+        let bytes = read_file(path)?;
         let mut scene = reader(path, skip_bom(&bytes))?;
         scene.finish()?;
         Ok(scene)

@@ -279,7 +279,7 @@ fn load_mtllib(
                 ),
             );
         }
-        let data = std::fs::read(&mtl_path).map_err(|e| SceneError::io(&mtl_path, &e))?;
+        let data = super::read_file(&mtl_path)?;
         let mut reader = LineCounter {
             data: super::skip_bom(&data),
             pos: 0,

@@ -39,7 +39,7 @@ fn parse_file(
     scene: &mut Scene,
     stack: &mut Vec<PathBuf>,
 ) -> Result<RayFile, SceneError> {
-    let bytes = std::fs::read(path).map_err(|e| SceneError::io(path, &e))?;
+    let bytes = super::read_file(path)?;
     parse_text(path, super::skip_bom(&bytes), scene, stack, false)
 }
 
@@ -405,10 +405,17 @@ impl<'a, 's> Parser<'a, 's> {
                     ));
                 }
                 if !path.is_file() {
+                    let why = if !path.exists() {
+                        "no such file"
+                    } else if path.is_dir() {
+                        "a directory, not a file"
+                    } else {
+                        "a device, pipe or socket, not a regular file"
+                    };
                     return Err(self.t.error(
                         line,
                         format!(
-                            "#ray_file `{}`: no such file ({})",
+                            "#ray_file `{}`: {why} ({})",
                             shorten(name.text),
                             path.display()
                         ),

@@ -14,10 +14,9 @@ use pinhole::Methods;
 use pinhole::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
 use pinhole::bench::{Counters, accuracy, counters};
 use pinhole::geom::{Ray, SphereMethod, TriangleMethod};
-use pinhole::gpu::pack::Prepared;
 use pinhole::precision::Precision;
 use pinhole::reference::{Agreement, REFERENCE_METHODS, RefHit, Reference};
-use pinhole::render::{Caster, RenderOptions};
+use pinhole::render::RenderOptions;
 use pinhole::scene::{Geometry, Scene, generated};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -61,15 +60,7 @@ impl Case {
     /// Agreement and traversal work of one strategy and structure.
     fn measure(&self, precision: Precision, accel: AccelKind) -> (Agreement, Counters) {
         let g = gpu();
-        let prepared = Prepared::with_precision(
-            &self.scene,
-            accel.into(),
-            &BuildParams::default(),
-            precision,
-            self.scene.camera.eye,
-        );
-        let mut caster =
-            Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"));
+        let mut caster = upload(&self.scene, accel, precision, self.scene.camera.eye);
         let a = accuracy(
             &g.device,
             &g.queue,
@@ -229,19 +220,11 @@ fn watertight_far_from_the_origin_for_every_structure() {
             rays.push((origin, target - origin));
         }
         for kind in AccelKind::ALL {
-            let prepared = Prepared::with_precision(
-                scene,
-                kind.into(),
-                &BuildParams::default(),
-                Precision::default(),
-                scene.camera.eye,
-            );
+            let mut caster = upload(scene, kind, Precision::default(), scene.camera.eye);
             let gpu_rays: Vec<_> = rays
                 .iter()
-                .map(|&(o, d)| prepared.gpu_ray(o, d, f64::INFINITY, false))
+                .map(|&(o, d)| caster.scene.prepared.gpu_ray(o, d, f64::INFINITY, false))
                 .collect();
-            let mut caster = Caster::from_prepared(&g.device, &g.queue, prepared)
-                .unwrap_or_else(|e| panic!("{e}"));
             let (_, ids) = caster
                 .renderer
                 .probe(
@@ -289,19 +272,16 @@ fn probe(
     methods: Methods,
 ) -> Vec<Option<(f64, u32)>> {
     let g = gpu();
-    let prepared = Prepared::with_precision(
-        scene,
-        accel.into(),
-        &BuildParams::default(),
-        Precision::default(),
-        scene.camera.eye,
-    );
+    let mut caster = upload(scene, accel, Precision::default(), scene.camera.eye);
     let gpu_rays: Vec<_> = rays
         .iter()
-        .map(|r| prepared.gpu_ray(r.origin, r.dir, f64::INFINITY, false))
+        .map(|r| {
+            caster
+                .scene
+                .prepared
+                .gpu_ray(r.origin, r.dir, f64::INFINITY, false)
+        })
         .collect();
-    let mut caster =
-        Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"));
     let (aov, ids) = caster
         .renderer
         .probe(&g.device, &g.queue, &caster.scene, &gpu_rays, methods)

@@ -9,10 +9,9 @@ use glam::DVec3;
 use pinhole::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
 use pinhole::bench::{colour_accuracy, counters};
 use pinhole::gpu::kernel::ShadeMode;
-use pinhole::gpu::pack::Prepared;
 use pinhole::precision::Precision;
 use pinhole::reference::{ColourAgreement, Reference};
-use pinhole::render::{Caster, RenderOptions};
+use pinhole::render::RenderOptions;
 use pinhole::scene::{Camera, Geometry, Light, Scene};
 use std::path::Path;
 
@@ -25,15 +24,7 @@ fn colour(scene: &Scene, o: &RenderOptions, accel: AccelKind) -> ColourAgreement
         SceneAccel::build_at(scene, AccelChoice::Bvh, &BuildParams::default(), origin).0;
     let frame = o.camera.unwrap_or(scene.camera).frame(o.width, o.height);
     let hits = Reference::new(scene, &ref_accel).render(&frame);
-    let prepared = Prepared::with_precision(
-        scene,
-        accel.into(),
-        &BuildParams::default(),
-        Precision::default(),
-        eye,
-    );
-    let mut caster =
-        Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"));
+    let mut caster = upload(scene, accel, Precision::default(), eye);
     let a = colour_accuracy(&g.device, &g.queue, &mut caster, scene, o, &hits)
         .unwrap_or_else(|e| panic!("{e}"));
     g.errors.check("shading").unwrap_or_else(|e| panic!("{e}"));
@@ -115,15 +106,7 @@ fn lit(shapes: Vec<Geometry>, lights: Vec<Light>, eye: DVec3, at: DVec3) -> Scen
 /// Shadow rays cast and blocked over a frame of `scene` on `accel`.
 fn shadow_counts(scene: &Scene, accel: AccelKind) -> (u64, u64) {
     let g = gpu();
-    let prepared = Prepared::with_precision(
-        scene,
-        accel.into(),
-        &BuildParams::default(),
-        Precision::default(),
-        scene.camera.eye,
-    );
-    let mut caster =
-        Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"));
+    let mut caster = upload(scene, accel, Precision::default(), scene.camera.eye);
     let c = counters(&g.device, &g.queue, &mut caster, scene, &opts(200, 150))
         .unwrap_or_else(|e| panic!("{e}"));
     g.errors.check("shadows").unwrap_or_else(|e| panic!("{e}"));

@@ -199,6 +199,25 @@ pub fn assert_images_close(
     }
 }
 
+/// `scene` built with `accel` and the `precision` strategy for an eye at `eye`, uploaded to the
+/// shared device.
+pub fn upload(
+    scene: &Scene,
+    accel: AccelKind,
+    precision: pinhole::precision::Precision,
+    eye: glam::DVec3,
+) -> Caster {
+    let g = gpu();
+    let prepared = pinhole::gpu::pack::Prepared::with_precision(
+        scene,
+        accel.into(),
+        &BuildParams::default(),
+        precision,
+        eye,
+    );
+    Caster::from_prepared(&g.device, &g.queue, prepared).unwrap_or_else(|e| panic!("{e}"))
+}
+
 /// A scene of `shapes` with one default material, for probing shapes one by one.
 pub fn scene_of(shapes: Vec<pinhole::scene::Geometry>) -> Scene {
     let mut s = Scene::empty(Path::new("probe"));

@@ -204,7 +204,7 @@ struct RenderArgs {
 
 #[derive(Args)]
 struct InfoArgs {
-    /// Scene file.
+    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb), or `gen:sphere` / `gen:quads`.
     scene: PathBuf,
     #[command(flatten)]
     moved: MoveArgs,
@@ -278,7 +278,7 @@ struct BenchArgs {
 #[cfg(feature = "viewer")]
 #[derive(Args)]
 struct ViewArgs {
-    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb).
+    /// Scene file (.ray, .nff, .obj, .ply, .gltf, .glb), or `gen:sphere` / `gen:quads`.
     scene: PathBuf,
     #[command(flatten)]
     moved: MoveArgs,
@@ -484,6 +484,12 @@ fn bench(a: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// The image height `info` states the field of view for: the scene's own size, else render's
+/// default.
+fn fov_height(scene: &Scene) -> u32 {
+    scene.resolution.map_or(600, |(_, h)| h)
+}
+
 /// The camera after command-line overrides.
 fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
     let c = scene.camera;
@@ -645,7 +651,8 @@ fn info(a: &InfoArgs) -> Result<()> {
                 eye: c.eye.to_array(),
                 towards: c.towards.to_array(),
                 up: c.up.to_array(),
-                fov_deg: c.fov_y.to_degrees(),
+                fov_deg: c.edge_fov_y(fov_height(&scene)).to_degrees(),
+                fov_file_deg: c.fov_y.to_degrees(),
                 from_file: scene.camera_from_file,
             },
             accel: pinhole::stats::AccelSummary::of(&prepared, a.accel.precision),
@@ -672,14 +679,22 @@ fn info(a: &InfoArgs) -> Result<()> {
         b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z
     );
     println!(
-        "camera     eye ({:.4}, {:.4}, {:.4}) towards ({:.4}, {:.4}, {:.4}) fov {:.3}°{}",
+        "camera     eye ({:.4}, {:.4}, {:.4}) towards ({:.4}, {:.4}, {:.4}) fov {:.3}° (edge to edge, as --fov{}){}",
         c.eye.x,
         c.eye.y,
         c.eye.z,
         c.towards.x,
         c.towards.y,
         c.towards.z,
-        c.fov_y.to_degrees(),
+        c.edge_fov_y(fov_height(&scene)).to_degrees(),
+        match c.span {
+            FovSpan::PixelCenters => format!(
+                "; the file's angle {:.3}° spans the centres of the top and bottom pixel rows of {} rows",
+                c.fov_y.to_degrees(),
+                fov_height(&scene)
+            ),
+            FovSpan::Edges => String::new(),
+        },
         if scene.camera_from_file {
             ""
         } else {

@@ -108,8 +108,12 @@ pub struct CameraSummary {
     pub towards: [f64; 3],
     /// Unit up.
     pub up: [f64; 3],
-    /// Full vertical field of view, degrees.
+    /// Full vertical field of view in degrees, edge to edge as `--fov` takes it (for the scene's
+    /// own image height, else 600).
     pub fov_deg: f64,
+    /// The angle as the file gives it (NFF's `angle` spans pixel centres; `.ray` and the others
+    /// edges, where it equals `fov_deg`).
+    pub fov_file_deg: f64,
     /// Whether it came from the file (else it frames the bounds).
     pub from_file: bool,
 }

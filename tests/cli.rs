@@ -404,3 +404,28 @@ fn tile_sizes_are_refused_or_raised_with_a_note() {
         assert!(err.contains("--tile 8 raised to 12"), "{err}");
     }
 }
+
+/// `info` states the field of view as `--fov` takes it (edge to edge), with the file's own
+/// angle beside it: NFF's `angle` spans the centres of the outer pixel rows.
+#[test]
+fn info_states_the_fov_as_fov_takes_it() {
+    let out = pinhole()
+        .args([
+            "info",
+            scene_file("nff/balls.nff").to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let file = v["camera"]["fov_file_deg"].as_f64().unwrap();
+    let edges = v["camera"]["fov_deg"].as_f64().unwrap();
+    assert!((file - 45.0).abs() < 1e-9, "{file}");
+    // 512 rows: tan(edges/2) = tan(45°/2) · 512/511.
+    let want = 2.0
+        * ((22.5f64).to_radians().tan() * 512.0 / 511.0)
+            .atan()
+            .to_degrees();
+    assert!((edges - want).abs() < 1e-9, "{edges} against {want}");
+}

@@ -1256,11 +1256,11 @@ mod scene_tests {
                 .collect();
             // Closest hits, then any hit below and above the reference's distance.
             let mut gpu_rays: Vec<GpuRay> = Vec::new();
-            let ray32 = |r: &Ray, t_max: f64, any_hit: u32| GpuRay {
-                origin: r.origin.as_vec3().to_array(),
-                t_max: t_max as f32,
-                dir: r.dir.as_vec3().to_array(),
-                any_hit,
+            let ray32 = |r: &Ray, t_max: f64, any_hit: u32| {
+                caster
+                    .scene
+                    .prepared
+                    .gpu_ray(r.origin, r.dir, t_max, any_hit != 0)
             };
             for r in &rays {
                 gpu_rays.push(ray32(r, 3.0e38, 0));

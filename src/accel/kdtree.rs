@@ -1756,11 +1756,12 @@ mod tests {
             let gpu_rays: Vec<GpuRay> = rays
                 .iter()
                 .enumerate()
-                .map(|(i, r)| GpuRay {
-                    origin: r.origin.as_vec3().to_array(),
-                    t_max: if i % 2 == 1 { limit(i) as f32 } else { 3e38 },
-                    dir: r.dir.as_vec3().to_array(),
-                    any_hit: (i % 2) as u32,
+                .map(|(i, r)| {
+                    let t_max = if i % 2 == 1 { limit(i) } else { 3e38 };
+                    caster
+                        .scene
+                        .prepared
+                        .gpu_ray(r.origin, r.dir, t_max, i % 2 == 1)
                 })
                 .collect();
             let (aov, ids) = caster

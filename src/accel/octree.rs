@@ -1324,12 +1324,7 @@ mod tests {
                 let prepared = Prepared::with_accel(&scene, choice, &BuildParams::default());
                 let rays: Vec<GpuRay> = scene_rays(&prepared.bounds, 200_000, 91)
                     .iter()
-                    .map(|r| GpuRay {
-                        origin: r.origin.as_vec3().to_array(),
-                        t_max: 1e30,
-                        dir: r.dir.as_vec3().to_array(),
-                        any_hit: 0,
-                    })
+                    .map(|r| prepared.gpu_ray(r.origin, r.dir, 1e30, false))
                     .collect();
                 let mut c = Caster::from_prepared(&gpu.device, &gpu.queue, prepared).unwrap();
                 let mut probe = |rays: &[GpuRay]| {
@@ -1445,15 +1440,9 @@ mod tests {
             assert!(hits > rays.len() / 4, "{path}: only {hits} hits");
             let Some(gpu) = &gpu else { continue };
             let reference = Reference::new(&scene, &prepared.accel);
-            let f = |v: DVec3| v.as_vec3().to_array();
             let mut gpu_rays: Vec<GpuRay> = rays
                 .iter()
-                .map(|r| GpuRay {
-                    origin: f(r.origin),
-                    t_max: 1e30,
-                    dir: f(r.dir),
-                    any_hit: 0,
-                })
+                .map(|r| prepared.gpu_ray(r.origin, r.dir, 1e30, false))
                 .collect();
             // Occlusion below and beyond the closest hit.
             let mut occl = Vec::new();
@@ -1462,12 +1451,7 @@ mod tests {
                 for scale in [0.5, 1.5] {
                     let t = t_max * scale;
                     occl.push(reference.occluded(r, t));
-                    gpu_rays.push(GpuRay {
-                        origin: f(r.origin),
-                        t_max: t as f32,
-                        dir: f(r.dir),
-                        any_hit: 1,
-                    });
+                    gpu_rays.push(prepared.gpu_ray(r.origin, r.dir, t, true));
                 }
             }
             let mut caster = Caster::from_prepared(&gpu.device, &gpu.queue, prepared).unwrap();

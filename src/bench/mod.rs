@@ -112,19 +112,13 @@ pub fn time_frames(
         frames.push(t.gpu_ms);
     }
     let kernel = caster.renderer.kernel(device, &spec)?;
-    let t = KernelTiming {
-        kernel: kernel.name.clone(),
-        compile_ms: *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
+    Ok(KernelTiming::from_frames(
+        kernel.name.clone(),
+        *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
         source,
-        frames_ms: Vec::new(),
-        median_ms: 0.0,
-        min_ms: 0.0,
-        max_ms: 0.0,
-        mrays_per_s: 0.0,
-        mrays_min: 0.0,
-        mrays_max: 0.0,
-    };
-    Ok(t.with_frames(frames, opts.width as f64 * opts.height as f64))
+        frames,
+        opts.width as f64 * opts.height as f64,
+    ))
 }
 
 /// The GPU image with AOVs against the f64 reference for the same camera.
@@ -217,16 +211,22 @@ pub struct Counters {
 }
 
 impl KernelTiming {
-    /// The same kernel's figures over `frames` (ms each) of `rays` rays.
-    pub fn with_frames(&self, frames: Vec<f64>, rays: f64) -> KernelTiming {
+    /// A kernel's figures over `frames` (ms each) of `rays` rays.
+    pub fn from_frames(
+        kernel: String,
+        compile_ms: f64,
+        source: TimeSource,
+        frames: Vec<f64>,
+        rays: f64,
+    ) -> KernelTiming {
         let median_ms = median(&frames);
         let min_ms = frames.iter().copied().fold(f64::INFINITY, f64::min);
         let max_ms = frames.iter().copied().fold(0.0, f64::max);
         let mrays = |ms: f64| rays / (ms * 1e-3) / 1e6;
         KernelTiming {
-            kernel: self.kernel.clone(),
-            compile_ms: self.compile_ms,
-            source: self.source,
+            kernel,
+            compile_ms,
+            source,
             mrays_per_s: mrays(median_ms),
             mrays_min: mrays(max_ms),
             mrays_max: mrays(min_ms),
@@ -235,6 +235,17 @@ impl KernelTiming {
             min_ms,
             max_ms,
         }
+    }
+
+    /// The same kernel's figures over other `frames` of `rays` rays.
+    pub fn with_frames(&self, frames: Vec<f64>, rays: f64) -> KernelTiming {
+        Self::from_frames(
+            self.kernel.clone(),
+            self.compile_ms,
+            self.source,
+            frames,
+            rays,
+        )
     }
 }
 

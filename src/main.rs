@@ -45,20 +45,7 @@ enum Command {
 struct V3(DVec3);
 
 fn parse_v3(s: &str) -> Result<V3, String> {
-    let parts: Vec<&str> = s.split(',').collect();
-    if parts.len() != 3 {
-        return Err(format!("expected X,Y,Z, found `{s}`"));
-    }
-    let mut v = [0.0; 3];
-    for (i, p) in parts.iter().enumerate() {
-        v[i] = p
-            .trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| format!("`{p}` is not a finite number"))?;
-    }
-    Ok(V3(DVec3::from_array(v)))
+    pinhole::scene::parse_xyz(s).map(V3)
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {

@@ -462,15 +462,10 @@ impl SceneSpec {
     pub fn parse(s: &str) -> Result<SceneSpec, String> {
         let (path, offset) = match s.rsplit_once('@') {
             Some((p, o)) => {
-                let v: Vec<f64> = o
-                    .split(',')
-                    .map(|x| x.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
-                    .collect::<Option<_>>()
-                    .filter(|v: &Vec<f64>| v.len() == 3)
-                    .ok_or_else(|| {
-                        format!("`{s}`: expected PATH@X,Y,Z with three finite numbers")
-                    })?;
-                (p, [v[0], v[1], v[2]])
+                let v = crate::scene::parse_xyz(o).map_err(|e| {
+                    format!("`{s}`: expected PATH@X,Y,Z with three finite numbers ({e})")
+                })?;
+                (p, v.to_array())
             }
             None => (s, [0.0; 3]),
         };

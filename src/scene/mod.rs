@@ -251,6 +251,24 @@ impl Light {
     }
 }
 
+/// Parse `X,Y,Z`: three finite numbers (the command line's vectors, bench's `PATH@X,Y,Z`).
+pub fn parse_xyz(s: &str) -> Result<DVec3, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("expected X,Y,Z, found `{s}`"));
+    }
+    let mut v = [0.0; 3];
+    for (i, p) in parts.iter().enumerate() {
+        v[i] = p
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("`{p}` is not a finite number"))?;
+    }
+    Ok(DVec3::from_array(v))
+}
+
 /// Read a scene or an included file, refusing anything but a regular file (after symlinks):
 /// a device such as `/dev/zero`, a pipe or a directory would be read without end or fail
 /// obscurely.

@@ -326,6 +326,20 @@ pub fn compare_image(
     })
 }
 
+/// `shaders/shade.wgsl` `offset_ray`, bit for bit: `p` moved off its surface along `n` by
+/// Wächter & Binder's 256 f32 ulps per coordinate, or by 1/65536 where |p| < 1/32.
+pub fn offset_ray(p: glam::Vec3, n: glam::Vec3) -> glam::Vec3 {
+    let step = |p: f32, n: f32| {
+        if p.abs() < 1.0 / 32.0 {
+            p + n / 65536.0
+        } else {
+            let of = (256.0 * n) as i32;
+            f32::from_bits((p.to_bits() as i32 + if p < 0.0 { -of } else { of }) as u32)
+        }
+    };
+    glam::Vec3::new(step(p.x, n.x), step(p.y, n.y), step(p.z, n.z))
+}
+
 /// What the kernel's shading includes, for [`Reference::shade`] to do the same.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ShadeOptions {
@@ -376,17 +390,9 @@ impl Reference<'_> {
         };
         let p = ray.at(hit.t);
         let o = if kernel_offset {
-            // shaders/shade.wgsl offset_ray, in f64: 256 ulps of each f32 coordinate.
-            let step = |x: f64, nx: f64| {
-                if x.abs() < 1.0 / 32.0 {
-                    nx / 65536.0
-                } else {
-                    let ulp = (x as f32).abs().to_bits();
-                    let next = f32::from_bits(ulp + 1) as f64 - (x as f32).abs() as f64;
-                    (256.0 * nx).trunc() * next
-                }
-            };
-            p + DVec3::new(step(p.x, n.x), step(p.y, n.y), step(p.z, n.z))
+            // In the structure's frame, where the kernel's f32 coordinates (and so its ulps) are.
+            let origin = self.accel.origin;
+            offset_ray((p - origin).as_vec3(), n.as_vec3()).as_dvec3() + origin
         } else {
             // 10⁴ times f64's rounding of the hit point, and no more: a lift relative to the
             // scene's size would step over blockers next to the surface far from the origin.

@@ -1026,14 +1026,6 @@ pub fn kernel_shadow_rays(
 ) -> Vec<[f32; 7]> {
     use crate::scene::Light;
     use glam::Vec3;
-    let offset = |p: f32, n: f32| {
-        if p.abs() < 1.0 / 32.0 {
-            p + n / 65536.0
-        } else {
-            let of = (256.0 * n) as i32;
-            f32::from_bits((p.to_bits() as i32 + if p < 0.0 { -of } else { of }) as u32)
-        }
-    };
     let origin = prepared.origin();
     let eye = (frame.eye - origin).as_vec3();
     let lights: Vec<(Light, Vec3)> = scene
@@ -1057,7 +1049,7 @@ pub fn kernel_shadow_rays(
         let p = eye + d * a.t;
         let n = Vec3::from_array(a.normal);
         let n = if n.dot(d) > 0.0 { -n } else { n };
-        let o = Vec3::new(offset(p.x, n.x), offset(p.y, n.y), offset(p.z, n.z));
+        let o = reference::offset_ray(p, n);
         let world = (o.as_dvec3() + origin).as_vec3();
         for (l, pos) in &lights {
             let (to, dist, reaches) = match *l {

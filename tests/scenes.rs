@@ -27,7 +27,7 @@ fn ray_test_scene_has_an_ellipsoid_and_a_rotated_square() {
     let Geometry::Ellipsoid { to_world } = &s.shapes[0].geometry else {
         panic!()
     };
-    assert!((to_world.translation - glam::DVec3::new(0.0, 2.5, 0.0)).length() < 1e-12);
+    assert!((to_world.translation - DVec3::new(0.0, 2.5, 0.0)).length() < 1e-12);
     // The square, rotated 45° about y and scaled by √2: its corners lie at distance 4 on the axes.
     let b = s.bounds();
     assert!(
@@ -446,8 +446,8 @@ fn ray_boxes_cylinders_cones_and_planes() {
     );
     let b = s.shapes[0].geometry.bounds();
     assert!(
-        (b.min - glam::DVec3::new(0.0, 0.0, 0.0)).length() < 1e-12
-            && (b.max - glam::DVec3::new(2.0, 4.0, 6.0)).length() < 1e-12
+        (b.min - DVec3::new(0.0, 0.0, 0.0)).length() < 1e-12
+            && (b.max - DVec3::new(2.0, 4.0, 6.0)).length() < 1e-12
     );
     // The cylinder's axis is y, from -1 to 1; rotated 90° about z it lies along x.
     let c = s.shapes[5].geometry.bounds();
@@ -458,7 +458,7 @@ fn ray_boxes_cylinders_cones_and_planes() {
     let Geometry::Plane { normal, offset } = &s.shapes[3].geometry else {
         panic!()
     };
-    assert_eq!((*normal, *offset), (glam::DVec3::Y, -1.0));
+    assert_eq!((*normal, *offset), (DVec3::Y, -1.0));
     let e = load_text(&[(
         "a.ray",
         &format!("{MATERIAL}#shape_cylinder 0 0 0 0 -1 2\n"),
@@ -519,7 +519,7 @@ fn nff_errors_name_file_and_line() {
             .any(|w| w.to_string().contains("a.nff:1") && w.message.contains("unknown entity"))
     );
     assert_eq!(s.shapes.len(), 1);
-    let pinhole::scene::Light::Point { color, .. } = s.lights[0] else {
+    let Light::Point { color, .. } = s.lights[0] else {
         panic!()
     };
     assert!(
@@ -537,7 +537,7 @@ fn byte_order_marks_are_skipped() {
     let s = load_text(&[("bom.obj", &obj)]).unwrap();
     assert_eq!(s.shapes.len(), 1);
     match &s.shapes[0].geometry {
-        pinhole::scene::Geometry::Triangle { p, .. } => assert_eq!(p[0], glam::DVec3::ZERO),
+        Geometry::Triangle { p, .. } => assert_eq!(p[0], DVec3::ZERO),
         g => panic!("{g:?}"),
     }
     let nff = format!("{bom}f 1 0 0 1 0 0 0 1\ns 0 0 0 1\n");

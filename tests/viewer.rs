@@ -49,9 +49,7 @@ impl Xvfb {
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                common::skipped(
-                    "Xvfb is not installed (Debian: apt-get install xvfb; .ci/setup does)",
-                );
+                skipped("Xvfb is not installed (Debian: apt-get install xvfb; .ci/setup does)");
                 return None;
             }
             Err(e) => panic!("starting Xvfb: {e}"),

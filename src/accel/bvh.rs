@@ -80,7 +80,7 @@ pub struct FlatNode {
     /// 0 for interior nodes, else the number of primitives in the leaf.
     pub count: u32,
 }
-const _: () = assert!(std::mem::size_of::<FlatNode>() == 32);
+const _: () = assert!(size_of::<FlatNode>() == 32);
 
 /// Figures that describe a built tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -200,7 +200,7 @@ impl Bvh {
 
     /// Bytes the flattened tree takes on the GPU.
     pub fn gpu_bytes(&self) -> usize {
-        std::mem::size_of_val(self.nodes.as_slice())
+        size_of_val(self.nodes.as_slice())
     }
 }
 

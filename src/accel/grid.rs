@@ -96,7 +96,7 @@ pub struct GpuGridHeader {
     /// Number of cells, nx · ny · nz.
     pub cells: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuGridHeader>() == 64);
+const _: () = assert!(size_of::<GpuGridHeader>() == 64);
 
 /// The grid's geometry in f64: min corner, cell size (both f32 values, see the module docs) and
 /// cells per axis.
@@ -389,7 +389,7 @@ impl Grid {
 
     /// Bytes of the three GPU buffers (as [`Accel::gpu_buffers`] makes them).
     pub fn gpu_bytes(&self) -> usize {
-        std::mem::size_of::<GpuGridHeader>() + 4 * (self.offsets.len() + self.refs.len().max(1))
+        size_of::<GpuGridHeader>() + 4 * (self.offsets.len() + self.refs.len().max(1))
     }
 
     /// The 3D-DDA both queries share, in f64: cells in the order the ray crosses them, from

@@ -131,7 +131,7 @@ pub struct KdNode {
     /// Axis or [`LEAF`] in bits 0–1; upper child (interior) or count (leaf) above.
     pub info: u32,
 }
-const _: () = assert!(std::mem::size_of::<KdNode>() == 8);
+const _: () = assert!(size_of::<KdNode>() == 8);
 
 impl KdNode {
     fn leaf(first: u32, count: u32) -> KdNode {
@@ -173,7 +173,7 @@ pub struct KdHeader {
     /// Deepest leaf level (the stack the walk needs).
     pub depth: u32,
 }
-const _: () = assert!(std::mem::size_of::<KdHeader>() == 32);
+const _: () = assert!(size_of::<KdHeader>() == 32);
 
 /// A built kd-tree.
 #[derive(Debug)]
@@ -851,9 +851,9 @@ impl KdTree {
         if refs.is_empty() {
             refs.push(0);
         }
-        stats.gpu_bytes = std::mem::size_of_val(out.nodes.as_slice())
-            + std::mem::size_of_val(refs.as_slice())
-            + std::mem::size_of::<KdHeader>();
+        stats.gpu_bytes = size_of_val(out.nodes.as_slice())
+            + size_of_val(refs.as_slice())
+            + size_of::<KdHeader>();
         assert!(
             stats.depth <= MAX_DEPTH,
             "kd-tree depth {} beyond {MAX_DEPTH}",

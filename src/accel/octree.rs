@@ -163,7 +163,7 @@ pub struct FlatNode {
     /// Keeps the struct in 16-byte rows.
     pub pad: u32,
 }
-const _: () = assert!(std::mem::size_of::<FlatNode>() == 32);
+const _: () = assert!(size_of::<FlatNode>() == 32);
 
 /// The tree's frame, as the kernel reads it. Kept in sync with `OctreeHeader` in
 /// `shaders/accel/octree.wgsl`.
@@ -175,7 +175,7 @@ pub struct Header {
     /// Edge length of the root cube.
     pub size: f32,
 }
-const _: () = assert!(std::mem::size_of::<Header>() == 16);
+const _: () = assert!(size_of::<Header>() == 16);
 
 /// Which limits the build reached.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -501,9 +501,8 @@ impl Octree {
         } else {
             0.0
         };
-        stats.gpu_bytes = std::mem::size_of_val(nodes.as_slice())
-            + std::mem::size_of_val(refs.as_slice())
-            + std::mem::size_of::<Header>();
+        stats.gpu_bytes =
+            size_of_val(nodes.as_slice()) + size_of_val(refs.as_slice()) + size_of::<Header>();
         let scene_area = scene.surface_area();
         if scene_area > 0.0 && scene_area.is_finite() {
             for node in &nodes {
@@ -1127,10 +1126,7 @@ mod tests {
         // The root's clipped area is the scene's: one step for every ray.
         assert!(s.expected_steps >= 1.0 && s.expected_steps < s.nodes as f64);
         assert!(s.expected_tests > 0.0 && s.expected_tests < s.refs as f64);
-        assert_eq!(
-            s.gpu_bytes,
-            32 * s.nodes + 4 * s.refs + std::mem::size_of::<Header>()
-        );
+        assert_eq!(s.gpu_bytes, 32 * s.nodes + 4 * s.refs + size_of::<Header>());
         // Splitting pays: the tree is expected to be far cheaper than testing everything.
         assert!(s.expected_steps + s.expected_tests < 0.05 * 2000.0, "{s:?}");
     }

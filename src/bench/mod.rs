@@ -1165,7 +1165,7 @@ pub fn embree(
     let cam = opts.camera.unwrap_or(scene.camera);
     let half_fov = cam.tan_half_fov(opts.height).atan().to_degrees();
     let at = cam.eye + cam.towards;
-    let v = |x: glam::DVec3| [x.x, x.y, x.z].map(|c| format!("{c:.17e}"));
+    let v = |x: DVec3| [x.x, x.y, x.z].map(|c| format!("{c:.17e}"));
     let mut runs = Vec::new();
     for packet in [false, true] {
         let mut mrays = Vec::new();

@@ -35,7 +35,7 @@ pub struct GpuFrame {
     /// Unused.
     pub _pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<GpuFrame>() == 96);
+const _: () = assert!(size_of::<GpuFrame>() == 96);
 
 /// The region of the image one dispatch covers. Kept in sync with `Tile` in `shaders/types.wgsl`.
 ///
@@ -48,7 +48,7 @@ pub struct GpuTile {
     /// Width and height in pixels.
     pub size: [u32; 2],
 }
-const _: () = assert!(std::mem::size_of::<GpuTile>() == 16);
+const _: () = assert!(size_of::<GpuTile>() == 16);
 
 /// Shading inputs of a material. Kept in sync with `Material` in `shaders/types.wgsl`.
 #[repr(C)]
@@ -67,7 +67,7 @@ pub struct GpuMaterial {
     /// Unused.
     pub _pad1: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 48);
+const _: () = assert!(size_of::<GpuMaterial>() == 48);
 
 /// A light. Kept in sync with `Light` in `shaders/types.wgsl`.
 #[repr(C)]
@@ -90,7 +90,7 @@ pub struct GpuLight {
     /// Unused.
     pub _pad: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuLight>() == 64);
+const _: () = assert!(size_of::<GpuLight>() == 64);
 
 /// A triangle's corners. Kept in sync with `Triangle` in `shaders/triangle.wgsl`.
 #[repr(C)]
@@ -109,7 +109,7 @@ pub struct GpuTriangle {
     /// Unused.
     pub _pad2: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuTriangle>() == 48);
+const _: () = assert!(size_of::<GpuTriangle>() == 48);
 
 /// Vertex normals of a triangle; w = 1 where smooth, 0 where flat.
 /// Kept in sync with `TriangleNormals` in `shaders/triangle.wgsl`.
@@ -123,7 +123,7 @@ pub struct GpuTriangleNormals {
     /// Normal at corner 2.
     pub n2: [f32; 4],
 }
-const _: () = assert!(std::mem::size_of::<GpuTriangleNormals>() == 48);
+const _: () = assert!(size_of::<GpuTriangleNormals>() == 48);
 
 /// A sphere. Kept in sync with `Sphere` in `shaders/sphere.wgsl`.
 #[repr(C)]
@@ -134,7 +134,7 @@ pub struct GpuSphere {
     /// Radius.
     pub radius: f32,
 }
-const _: () = assert!(std::mem::size_of::<GpuSphere>() == 16);
+const _: () = assert!(size_of::<GpuSphere>() == 16);
 
 /// World-to-object rows of a 3×4 affine map: an ellipsoid (the unit sphere) or a box (the
 /// unit cube) is just this. Kept in sync with `Affine` in `shaders/affine.wgsl`.
@@ -144,7 +144,7 @@ pub struct GpuAffine {
     /// Rows of the 3×4 matrix: linear part in xyz, translation in w.
     pub rows: [[f32; 4]; 3],
 }
-const _: () = assert!(std::mem::size_of::<GpuAffine>() == 48);
+const _: () = assert!(size_of::<GpuAffine>() == 48);
 
 impl GpuAffine {
     /// The world-to-object map of a shape whose object-to-world map is `to_world`, inverted in
@@ -178,7 +178,7 @@ pub struct GpuCylinder {
     /// Unused.
     pub _pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<GpuCylinder>() == 64);
+const _: () = assert!(size_of::<GpuCylinder>() == 64);
 
 /// A cone frustum (the canonical cone under a map). Kept in sync with `Cone` in
 /// `shaders/cone.wgsl`.
@@ -194,7 +194,7 @@ pub struct GpuCone {
     /// Unused.
     pub _pad: [u32; 2],
 }
-const _: () = assert!(std::mem::size_of::<GpuCone>() == 64);
+const _: () = assert!(size_of::<GpuCone>() == 64);
 
 /// A polygon's header; its corners are 2D points in the shared point array. Kept in sync with
 /// `Polygon` in `shaders/polygon.wgsl`.
@@ -210,7 +210,7 @@ pub struct GpuPolygon {
     /// Corner count in the low 30 bits, the projection's dropped axis in the top 2.
     pub count_axis: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuPolygon>() == 32);
+const _: () = assert!(size_of::<GpuPolygon>() == 32);
 
 /// An infinite plane n·p = offset. Kept in sync with `Plane` in `shaders/plane.wgsl`.
 #[repr(C)]
@@ -221,7 +221,7 @@ pub struct GpuPlane {
     /// n·p on the plane.
     pub offset: f32,
 }
-const _: () = assert!(std::mem::size_of::<GpuPlane>() == 16);
+const _: () = assert!(size_of::<GpuPlane>() == 16);
 
 /// Per slot: the primitive's index in the scene and its material.
 /// Kept in sync with `hit_info: array<vec2<u32>>` in the generated prelude (src/gpu/kernel.rs).
@@ -233,7 +233,7 @@ pub struct GpuHitInfo {
     /// Index in the material buffer.
     pub material: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuHitInfo>() == 8);
+const _: () = assert!(size_of::<GpuHitInfo>() == 8);
 
 /// A ray for the probe kernel. Kept in sync with `ProbeRay` in `shaders/types.wgsl`.
 #[repr(C)]
@@ -248,7 +248,7 @@ pub struct GpuRay {
     /// Nonzero: the `occluded` query (any hit before `t_max`) instead of the closest hit.
     pub any_hit: u32,
 }
-const _: () = assert!(std::mem::size_of::<GpuRay>() == 32);
+const _: () = assert!(size_of::<GpuRay>() == 32);
 
 /// What the kernel writes per pixel (or per probe ray) when it has AOVs: the surface normal and
 /// the hit distance (+∞ for a miss). Kept in sync with `aov: array<vec4<f32>>`.
@@ -260,4 +260,4 @@ pub struct GpuAov {
     /// Distance along the unit ray direction; +∞ for a miss.
     pub t: f32,
 }
-const _: () = assert!(std::mem::size_of::<GpuAov>() == 16);
+const _: () = assert!(size_of::<GpuAov>() == 16);

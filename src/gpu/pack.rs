@@ -363,7 +363,7 @@ impl Prepared {
                     b.resize(need, 0);
                 }
             };
-            let need = (slots.len() * std::mem::size_of::<GpuTriangleNormals>()).max(48);
+            let need = (slots.len() * size_of::<GpuTriangleNormals>()).max(48);
             grow(buffers.entry(Resource::TriangleNormals).or_default(), need);
             grow(buffers.entry(Resource::PolygonPoints).or_default(), 8);
         }

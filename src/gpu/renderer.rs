@@ -73,7 +73,7 @@ fn storage_buffer<T: Pod>(
     what: &str,
     data: &[T],
 ) -> Result<wgpu::Buffer, GpuError> {
-    let bytes = std::mem::size_of_val(data) as u64;
+    let bytes = size_of_val(data) as u64;
     check_size(device, what, bytes)?;
     let size = bytes.max(16).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
     let buffer = scoped(
@@ -184,7 +184,7 @@ impl Target {
         })?;
         let color_view = color.create_view(&Default::default());
         let aov = if aov {
-            let a = pixels * std::mem::size_of::<GpuAov>() as u64;
+            let a = pixels * size_of::<GpuAov>() as u64;
             check_size(device, "AOV image", a)?;
             let mk = |label: &str, size: u64| {
                 scoped(device, "allocating the AOV images", || {
@@ -392,7 +392,7 @@ impl Renderer {
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Renderer {
         let frame = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
-            size: std::mem::size_of::<GpuFrame>() as u64,
+            size: size_of::<GpuFrame>() as u64,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
@@ -566,7 +566,7 @@ impl Renderer {
                 Resource::Tile => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                     buffer: &self.tiles,
                     offset: 0,
-                    size: wgpu::BufferSize::new(std::mem::size_of::<GpuTile>() as u64),
+                    size: wgpu::BufferSize::new(size_of::<GpuTile>() as u64),
                 }),
                 Resource::Color => {
                     wgpu::BindingResource::TextureView(&target.ok_or_else(missing)?.color_view)

@@ -5,14 +5,11 @@
 //! tests report. Coordinates stay f64 here so that the CPU reference can cast against exactly what
 //! the file says; the GPU upload rounds to f32 (conservatively for bounds).
 
+pub mod formats;
 pub mod generated;
 mod geometry;
-pub mod gltf;
-pub mod nff;
-pub mod obj;
-pub mod ply;
-pub mod ray;
-pub mod tokens;
+
+pub use formats::{gltf, nff, obj, ply, ray, tokens};
 
 pub use geometry::{Geometry, Kind, dominant_axis, is_convex, project, uniform_scale};
 

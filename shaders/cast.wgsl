@@ -10,8 +10,25 @@ fn camera_dir(px: vec2<u32>) -> vec3<f32> {
     return normalize(frame.towards + frame.right * u + frame.up * v);
 }
 
+// Rays whose BVH walk runs out of its budget (bvh.wgsl says why it has one) are spilled to
+// `spill_out` as records of SPILL_STRIDE words: the pixel, the start offset t0, the hit so far,
+// the cost counters, then the walk's own state (accel_spill). The renderer then dispatches this
+// same entry point in resume mode (a tile of height 0 whose width is the record count) over
+// `spill_in`, each pass with a fresh loop count, until no ray is left or its pass limit is hit.
+const SPILL_HEAD: u32 = 9u;
+
 @compute @workgroup_size(8, 8, 1)
-fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn cast_rays(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(local_invocation_index) lane: u32,
+    @builtin(workgroup_id) group: vec3<u32>,
+) {
+    // #if RESUME
+    if tile.size.y == 0u {
+        resume_ray(group.x * 64u + lane);
+        return;
+    }
+    // #endif
     if gid.x >= tile.size.x || gid.y >= tile.size.y {
         return;
     }
@@ -20,7 +37,70 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
     let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
     let o = frame.eye + d * t0;
-    var hit = trace(o, d, MISS);
+    let hit = trace(o, d, MISS);
+    // #if RESUME
+    if walk_unfinished && spill_ray(px, t0, hit) {
+        return;
+    }
+    // #endif
+    finish_pixel(px, o, d, t0, hit);
+}
+
+// #if RESUME
+fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
+    let i = atomicAdd(&status[1], 1u);
+    if i >= arrayLength(&spill_out) / SPILL_STRIDE {
+        return false;
+    }
+    let base = i * SPILL_STRIDE;
+    spill_out[base] = px.x;
+    spill_out[base + 1u] = px.y;
+    spill_out[base + 2u] = bitcast<u32>(t0);
+    spill_out[base + 3u] = bitcast<u32>(hit.t);
+    spill_out[base + 4u] = hit.slot;
+    // #if COST
+    spill_out[base + 5u] = cost_steps;
+    spill_out[base + 6u] = cost_tests;
+    spill_out[base + 7u] = cost_stack;
+    spill_out[base + 8u] = cost_overflows;
+    // #endif
+    accel_spill(base + SPILL_HEAD);
+    return true;
+}
+
+fn resume_ray(i: u32) {
+    if i >= tile.size.x {
+        return;
+    }
+    let base = i * SPILL_STRIDE;
+    let px = vec2<u32>(spill_in[base], spill_in[base + 1u]);
+    let t0 = bitcast<f32>(spill_in[base + 2u]);
+    var hit = Hit(bitcast<f32>(spill_in[base + 3u]), spill_in[base + 4u]);
+    // #if COST
+    cost_steps = spill_in[base + 5u];
+    cost_tests = spill_in[base + 6u];
+    cost_stack = spill_in[base + 7u];
+    cost_overflows = spill_in[base + 8u];
+    // #endif
+    let d = camera_dir(px);
+    let o = frame.eye + d * t0;
+    setup_ray(o, d);
+    hit = accel_resume(base + SPILL_HEAD, o, d, safe_inverse(d), hit);
+    // The renderer's last resume pass (tile.origin.x = 1) finishes every walk as it stands.
+    if walk_unfinished && tile.origin.x == 0u && spill_ray(px, t0, hit) {
+        return;
+    }
+    finish_pixel(px, o, d, t0, hit);
+}
+// #endif
+
+// Shade and write one pixel whose closest hit is known (or, if ray_unfinished, is not).
+fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit) {
+    var hit = hit_in;
+    // A walk still unfinished here could not be spilled (the spill buffer was full).
+    if walk_unfinished {
+        ray_unfinished = true;
+    }
     // #if SHADED
     var color = frame.background;
     // #else
@@ -68,4 +148,7 @@ fn cast_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     aov[index] = vec4<f32>(normal, t);
     prim_ids[index] = prim;
     // #endif
+    if !loops_intact(2u + (frame.width >> 31u)) || ray_unfinished {
+        atomicAdd(&status[0], 1u);
+    }
 }

@@ -12,6 +12,32 @@
 // Both test primitives through `closer` below, which calls `intersect_slot(slot, o, d, t_max)`
 // from the generated dispatch, so primitive code is shared by every structure. Needs ray.wgsl.
 
+// Whether the last walk stopped at its budget with work left (only the BVH has a budget; its
+// state then stays in bvh.wgsl's private variables for the cast kernel to spill and resume).
+var<private> walk_unfinished: bool;
+// Whether anything this invocation computed is known to be incomplete: a shadow ray that ran
+// out of budget, a ray that could not be spilled, or llvmpipe's loop limit (loops_intact). The
+// entry point counts such rays in `status[0]`; the renderer reports them and the command line
+// exits non-zero.
+var<private> ray_unfinished: bool;
+
+// Whether llvmpipe's shared loop counter (bvh.wgsl explains it) ran out in this invocation.
+// Once it has, every loop still to run stops after its first iteration, this one included: a
+// loop that must iterate twice then stops at k = 1. `two` must be 2 at run time but unknown to
+// the compiler (say 2u + (frame.width >> 31u)), so that the loop is not unrolled away. A group
+// that exhausts the counter exactly as its last loop ends is reported too (conservative); on
+// every other driver this is a loop of two iterations.
+fn loops_intact(two: u32) -> bool {
+    var k = 0u;
+    loop {
+        k += 1u;
+        if k >= two {
+            break;
+        }
+    }
+    return k == 2u;
+}
+
 // #if COST
 // Traversal steps (nodes or cells visited) and primitive tests of the current ray, for the cost
 // heat map and the per-ray counters.
@@ -68,6 +94,7 @@ fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
         }
     }
     // #endif
+    walk_unfinished = false;
     // #if ACCEL
     hit = accel_trace(o, d, safe_inverse(d), hit);
     // #endif
@@ -86,8 +113,14 @@ fn occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
         }
     }
     // #endif
+    walk_unfinished = false;
     // #if ACCEL
-    return accel_occluded(o, d, safe_inverse(d), t_max);
+    let blocked = accel_occluded(o, d, safe_inverse(d), t_max);
+    // A shadow ray is not resumed: one that ran out of budget counts its pixel as unfinished.
+    if walk_unfinished {
+        ray_unfinished = true;
+    }
+    return blocked;
     // #else
     return false;
     // #endif

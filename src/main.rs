@@ -187,6 +187,10 @@ struct RenderArgs {
     /// Write statistics as JSON to this file.
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// Exit 0 even when some rays did not finish (their pixels may be wrong); without it such a
+    /// render writes its image, then fails with the count.
+    #[arg(long)]
+    allow_unfinished: bool,
 }
 
 #[derive(Args)]
@@ -602,12 +606,36 @@ fn render(a: &RenderArgs) -> Result<()> {
             mrays_per_s: mrays,
             tiles: out.timing.tiles,
             tile_size: out.timing.tile,
+            unfinished_rays: out.timing.unfinished,
+            resumed_rays: out.timing.resumed,
+            resume_passes: out.timing.resume_passes,
             kernel: out.kernel.clone(),
             kernel_compile_ms: out.compile_ms,
             adapter: gpu.adapter_name(),
         };
         std::fs::write(path, serde_json::to_string_pretty(&stats)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if out.timing.resumed > 0 {
+        log::info!(
+            "{} rays ran past one dispatch's loop budget and were resumed in {} more",
+            out.timing.resumed,
+            out.timing.resume_passes
+        );
+    }
+    if out.timing.unfinished > 0 {
+        let msg = format!(
+            "{} of {rays} rays did not finish (a walk still unfinished after {} resume passes, a \
+             shadow ray past its loop budget, or the driver's loop limit); their pixels in {} may \
+             be wrong",
+            out.timing.unfinished,
+            pinhole::gpu::renderer::MAX_RESUME_PASSES,
+            a.output.display()
+        );
+        if !a.allow_unfinished {
+            bail!("{msg} (--allow-unfinished accepts such a picture)");
+        }
+        eprintln!("warning: {msg}");
     }
     Ok(())
 }

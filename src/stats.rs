@@ -168,6 +168,13 @@ pub struct RenderStats {
     pub tiles: u32,
     /// Tile edge, pixels.
     pub tile_size: u32,
+    /// Rays that did not finish; their pixels may be wrong (the render then exits non-zero
+    /// unless `--allow-unfinished`).
+    pub unfinished_rays: u64,
+    /// Rays whose BVH walk outran one dispatch's loop budget and was resumed in another.
+    pub resumed_rays: u64,
+    /// Resume dispatches the frame needed.
+    pub resume_passes: u32,
     /// The kernel's name.
     pub kernel: String,
     /// Its compile time (module, pipeline and first dispatch), ms.

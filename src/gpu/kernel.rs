@@ -115,10 +115,21 @@ pub const FLAGS: &[&str] = &[
     "LIGHT_SPOT",
     "SPECULAR",
     "SHADOWS",
+    "RESUME",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
 pub const MAX_STACK: u32 = 256;
+
+/// The loop iterations llvmpipe allows one SIMD group of one dispatch, all loops together
+/// (Mesa's `LP_MAX_TGSI_LOOP_ITERATIONS`, gallivm/lp_bld_limits.h); past it every loop stops
+/// silently. Other drivers have no such limit; the budgets are kept for all alike, so that one
+/// kernel behaves the same everywhere.
+pub const LOOP_LIMIT: u32 = 65_535;
+
+/// Words of a spill record before the walk's own state, kept in sync with shaders/cast.wgsl
+/// SPILL_HEAD: pixel x and y, t0, hit t and slot, four cost counters.
+pub const SPILL_HEAD: u32 = 9;
 
 /// Bit position of the kind code in a primitive reference (`kind << KIND_SHIFT | local index`).
 pub const KIND_SHIFT: u32 = 28;
@@ -277,6 +288,12 @@ pub enum Resource {
     TriangleNormals,
     /// 2D corner points of all polygons, `vec2<f32>` each.
     PolygonPoints,
+    /// Four atomic words: rays that did not finish, spill records asked for, 0, 0.
+    Status,
+    /// Spill records written by this dispatch (rays whose walk ran out of budget).
+    SpillOut,
+    /// Spill records a resume dispatch continues.
+    SpillIn,
 }
 
 /// How a binding is accessed.
@@ -452,6 +469,15 @@ pub const BINDINGS: &[Binding] = &[
         "array<Plane>",
         READ,
     ),
+    b(
+        25,
+        Resource::Status,
+        "status",
+        "array<atomic<u32>, 4>",
+        WRITE,
+    ),
+    b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
+    b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -535,6 +561,9 @@ impl KernelSpec {
                 f.insert("HIT_INFO");
             }
             Entry::Cast => {
+                if self.accel == AccelKind::Bvh && self.kinds.iter().any(|k| k.bounded()) {
+                    f.insert("RESUME");
+                }
                 let shade = match self.shade {
                     ShadeMode::Shaded | ShadeMode::Lambert => "SHADED",
                     ShadeMode::Normal => "SHADE_NORMAL",
@@ -598,6 +627,8 @@ impl KernelSpec {
                 Resource::TriangleNormals => has("SMOOTH"),
                 Resource::PolygonPoints => has("POLYGON") || has("CONVEX_POLYGON"),
                 Resource::Kind(k) => self.kinds.contains(&k),
+                Resource::Status => true,
+                Resource::SpillOut | Resource::SpillIn => has("RESUME"),
             })
             .collect()
     }
@@ -704,6 +735,30 @@ impl KernelSpec {
         Ok(out)
     }
 
+    /// Loop iterations the BVH walk may take per dispatch: (a camera or probe ray's walk, each
+    /// shadow ray's walk). llvmpipe stops every loop of a SIMD group once the group has run
+    /// [`LOOP_LIMIT`] iterations in all (shaders/accel/bvh.wgsl explains it); these keep the
+    /// walk, its spill, the light loop and each shadow walk inside it together, with room for
+    /// the polygon tests' own loops (polygons are rare and small; `loops_intact` catches the
+    /// rest). A camera ray that needs more is spilled and resumed; a shadow ray is counted as
+    /// unfinished.
+    pub fn budgets(&self) -> (u32, u32) {
+        let spare = LOOP_LIMIT - 1024 - 2 * MAX_STACK;
+        let walk = spare / 2;
+        let shadow = if self.shadows && self.lights.count > 0 {
+            (spare - walk) / self.lights.count
+        } else {
+            spare - walk
+        };
+        (walk, shadow.max(1))
+    }
+
+    /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
+    /// (bvh.wgsl accel_spill).
+    pub fn spill_stride(&self) -> u32 {
+        SPILL_HEAD + 4 + 2 * self.stack_size.clamp(1, MAX_STACK)
+    }
+
     fn prelude(&self) -> String {
         let mut s = String::from("\n// ---- generated prelude (src/gpu/kernel.rs) ----\n");
         let _ = writeln!(
@@ -717,6 +772,12 @@ impl KernelSpec {
         );
         let _ = writeln!(s, "const MISS: f32 = 3.0e38;");
         let _ = writeln!(s, "const LIGHT_COUNT: u32 = {}u;", self.lights.count);
+        let (walk, shadow) = self.budgets();
+        let _ = writeln!(s, "const WALK_BUDGET: u32 = {walk}u;");
+        let _ = writeln!(s, "const SHADOW_BUDGET: u32 = {shadow}u;");
+        if self.flags().contains("RESUME") {
+            let _ = writeln!(s, "const SPILL_STRIDE: u32 = {}u;", self.spill_stride());
+        }
         if self.kinds.contains(&Kind::Plane) {
             let _ = writeln!(s, "const PLANE_COUNT: u32 = {}u;", self.planes);
             let _ = writeln!(s, "const PLANE_FIRST_SLOT: u32 = {}u;", self.bounded);

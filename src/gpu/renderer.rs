@@ -294,7 +294,23 @@ pub struct FrameTiming {
     pub tiles: u32,
     /// The tile edge used ([`tile_edge`] of the one asked for).
     pub tile: u32,
+    /// Rays that did not finish: a walk still unfinished after [`MAX_RESUME_PASSES`], a shadow
+    /// ray out of budget, or llvmpipe's loop limit reached anyway (shaders/trace.wgsl
+    /// `loops_intact`). Their pixels may be wrong; 0 on a correct frame.
+    pub unfinished: u64,
+    /// Camera rays whose walk ran out of its per-dispatch budget and was resumed.
+    pub resumed: u64,
+    /// Resume dispatches this frame needed (0 when every walk finished in its first).
+    pub resume_passes: u32,
 }
+
+/// The most resume dispatches one frame may take (each continues every spilled walk by
+/// [`super::kernel::KernelSpec::budgets`]' walk budget, about 32,000 steps); walks still
+/// unfinished after them finish as they stand and are counted in [`FrameTiming::unfinished`].
+pub const MAX_RESUME_PASSES: u32 = 256;
+
+/// The spill buffers' first size, grown when a frame asks for more records (then recast).
+const SPILL_START_BYTES: u64 = 256 << 10;
 
 /// The smallest tile edge a cast uses: one 8×8 workgroup.
 pub const MIN_TILE: u32 = 8;
@@ -343,6 +359,15 @@ pub struct Renderer {
     tile_capacity: u32,
     timestamps: Option<Timestamps>,
     period_ns: f64,
+    /// Four atomic words the kernels count into (shaders/cast.wgsl): unfinished rays, spill
+    /// records asked for.
+    status: wgpu::Buffer,
+    status_read: wgpu::Buffer,
+    /// Ping-pong spill buffers of the resumable BVH walk: a dispatch writes one and reads the
+    /// other.
+    spill: [wgpu::Buffer; 2],
+    /// Unfinished rays of the last probe.
+    probe_unfinished: u64,
 }
 
 fn wait(device: &wgpu::Device, what: &str) -> Result<(), GpuError> {
@@ -403,11 +428,53 @@ impl Renderer {
             tile_capacity: 1,
             timestamps: None,
             period_ns: queue.get_timestamp_period() as f64,
+            status: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("status"),
+                size: 16,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            status_read: readback_buffer(device, "status readback", 16),
+            spill: [
+                Self::spill_buffer(device, SPILL_START_BYTES),
+                Self::spill_buffer(device, SPILL_START_BYTES),
+            ],
+            probe_unfinished: 0,
         };
         if device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
             r.timestamps = Some(Self::timestamp_buffers(device, 2));
         }
         r
+    }
+
+    fn spill_buffer(device: &wgpu::Device, bytes: u64) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("spill"),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Zero the status words, then (after `work`) read them back: (unfinished, spilled).
+    fn read_status(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Result<(u64, u64), GpuError> {
+        let mut enc = device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&self.status, 0, &self.status_read, 0, 16);
+        queue.submit([enc.finish()]);
+        let raw = read_buffer(device, &self.status_read, "reading the ray status")?;
+        let w: &[u32] = bytemuck::cast_slice(&raw);
+        Ok((w[0] as u64, w[1] as u64))
+    }
+
+    /// Rays of the last [`Renderer::probe`] that did not finish (their results may be wrong).
+    pub fn probe_unfinished(&self) -> u64 {
+        self.probe_unfinished
     }
 
     fn tile_buffer(device: &wgpu::Device, n: u32) -> wgpu::Buffer {
@@ -552,6 +619,7 @@ impl Renderer {
         scene: &GpuScene,
         target: Option<&Target>,
         rays: Option<(&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer)>,
+        swap: bool,
     ) -> Result<wgpu::BindGroup, GpuError> {
         let mut entries = Vec::new();
         for b in &kernel.bindings {
@@ -580,6 +648,9 @@ impl Renderer {
                     _ => return Err(missing()),
                 },
                 Resource::Rays => rays.ok_or_else(missing)?.0.as_entire_binding(),
+                Resource::Status => self.status.as_entire_binding(),
+                Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
+                Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
                 Resource::Counters => target
                     .and_then(|t| t.counters.as_ref())
                     .ok_or_else(missing)?
@@ -660,9 +731,10 @@ impl Renderer {
             }
         }
         let n = tiles.len() as u32 - 1;
-        if n + 1 > self.tile_capacity {
-            self.tiles = Self::tile_buffer(device, n + 1);
-            self.tile_capacity = n + 1;
+        // Record n + 1 is the resume dispatches': width = their spill records, height 0.
+        if n + 2 > self.tile_capacity {
+            self.tiles = Self::tile_buffer(device, n + 2);
+            self.tile_capacity = n + 2;
         }
         if let Some(ts) = &self.timestamps
             && ts.capacity < 2 * n
@@ -675,7 +747,43 @@ impl Renderer {
             records[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
         }
         queue.write_buffer(&self.tiles, 0, &records);
-        let bind_group = self.bind_group(device, &kernel, scene, Some(target), None)?;
+        let resumable = kernel.spec.flags().contains("RESUME");
+        let stride = 4 * kernel.spec.spill_stride() as u64;
+        let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles, edge)?;
+        if resumable {
+            let capacity = self.spill[0].size() / stride;
+            // More walks ran out of budget than the spill buffers hold: those finished as
+            // unfinished. Grow the buffers to what was asked for (within the binding limit) and
+            // cast the frame again.
+            let asked = timing.resumed;
+            let limit = (device.limits().max_storage_buffer_binding_size as u64 / stride).max(1);
+            if asked > capacity && capacity < limit {
+                let bytes = asked.min(limit) * stride;
+                self.spill = [
+                    Self::spill_buffer(device, bytes),
+                    Self::spill_buffer(device, bytes),
+                ];
+                timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles, edge)?;
+            }
+        }
+        Ok(timing)
+    }
+
+    /// The tile dispatches of one frame, then the resume dispatches its spilled walks need.
+    #[allow(clippy::too_many_arguments)]
+    fn cast_tiles(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        kernel: &Kernel,
+        scene: &GpuScene,
+        target: &Target,
+        tiles: &[GpuTile],
+        edge: u32,
+    ) -> Result<FrameTiming, GpuError> {
+        let n = tiles.len() as u32 - 1;
+        queue.write_buffer(&self.status, 0, &[0u8; 16]);
+        let bind_group = self.bind_group(device, kernel, scene, Some(target), None, false)?;
 
         let (wx, wy) = Entry::Cast.workgroup();
         if !kernel
@@ -732,12 +840,52 @@ impl Renderer {
             }
             None => wall_ms,
         };
+        // Walks that ran out of budget were spilled; each resume dispatch continues them with a
+        // fresh loop count, and spills again those that still have work left.
+        let (mut unfinished, mut pending) = self.read_status(device, queue)?;
+        let resumed = pending;
+        let mut passes = 0;
+        let mut extra_ms = 0.0;
+        let capacity = self.spill[0].size() / (4 * kernel.spec.spill_stride() as u64);
+        while pending > 0 && kernel.spec.flags().contains("RESUME") {
+            let start = Instant::now();
+            let count = pending.min(capacity) as u32;
+            passes += 1;
+            // The last pass finishes its walks as they stand (origin.x = 1: no spilling).
+            let last = passes == MAX_RESUME_PASSES;
+            let record = GpuTile {
+                origin: [last as u32, 0],
+                size: [count, 0],
+            };
+            queue.write_buffer(
+                &self.tiles,
+                (n as u64 + 1) * TILE_STRIDE,
+                bytemuck::bytes_of(&record),
+            );
+            queue.write_buffer(&self.status, 4, &[0u8; 4]);
+            // Pass k reads the buffer pass k - 1 wrote.
+            let bind_group =
+                self.bind_group(device, kernel, scene, Some(target), None, passes % 2 == 1)?;
+            let mut enc = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&kernel.pipeline);
+                pass.set_bind_group(0, &bind_group, &[((n as u64 + 1) * TILE_STRIDE) as u32]);
+                pass.dispatch_workgroups(count.div_ceil(64), 1, 1);
+            }
+            queue.submit([enc.finish()]);
+            (unfinished, pending) = self.read_status(device, queue)?;
+            extra_ms += start.elapsed().as_secs_f64() * 1e3;
+        }
         Ok(FrameTiming {
-            gpu_ms,
+            gpu_ms: gpu_ms + extra_ms,
             source: self.time_source(),
-            wall_ms,
+            wall_ms: wall_ms + extra_ms,
             tiles: n,
             tile: edge,
+            unfinished,
+            resumed,
+            resume_passes: passes,
         })
     }
 
@@ -838,6 +986,7 @@ impl Renderer {
         let max_rays = device.limits().max_compute_workgroups_per_dimension as usize * wx as usize;
         let mut aovs = Vec::with_capacity(rays.len());
         let mut ids = Vec::with_capacity(rays.len());
+        self.probe_unfinished = 0;
         for chunk in rays.chunks(max_rays.max(1)) {
             let n = chunk.len() as u64;
             let ray_buf = storage_buffer(device, "probe rays", chunk)?;
@@ -851,8 +1000,14 @@ impl Renderer {
             };
             let aov = mk("probe aov", n * 16);
             let id = mk("probe ids", n * 4);
-            let bind_group =
-                self.bind_group(device, &kernel, scene, None, Some((&ray_buf, &aov, &id)))?;
+            let bind_group = self.bind_group(
+                device,
+                &kernel,
+                scene,
+                None,
+                Some((&ray_buf, &aov, &id)),
+                false,
+            )?;
             let aov_read = readback_buffer(device, "probe aov readback", n * 16);
             let id_read = readback_buffer(device, "probe id readback", n * 4);
             let mut enc = device.create_command_encoder(&Default::default());
@@ -862,6 +1017,7 @@ impl Renderer {
                 pass.set_bind_group(0, &bind_group, &[]);
                 pass.dispatch_workgroups((n as u32).div_ceil(wx), 1, 1);
             }
+            queue.write_buffer(&self.status, 0, &[0u8; 16]);
             enc.copy_buffer_to_buffer(&aov, 0, &aov_read, 0, n * 16);
             enc.copy_buffer_to_buffer(&id, 0, &id_read, 0, n * 4);
             queue.submit([enc.finish()]);
@@ -875,6 +1031,7 @@ impl Renderer {
                 &id_read,
                 "reading probe hits",
             )?));
+            self.probe_unfinished += self.read_status(device, queue)?.0;
         }
         Ok((aovs, ids))
     }

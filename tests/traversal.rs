@@ -1,0 +1,184 @@
+//! Traversals that need far more loop iterations than one llvmpipe dispatch allows (Mesa stops
+//! every loop of a SIMD group after 65,535 iterations in all; shaders/accel/bvh.wgsl explains
+//! it): the BVH's walk is resumed in later dispatches and renders exactly as the f64 reference;
+//! every other structure either does too or reports its unfinished rays. Never a silently
+//! wrong picture.
+
+mod common;
+
+use glam::DVec3;
+use pinhole::accel::{AccelKind, BuildParams};
+use pinhole::reference;
+use pinhole::render::{Caster, RenderOptions};
+use pinhole::scene::{Camera, Scene};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// A quad at z = −1 behind 40,000 slivers (zero-width in effect) whose boxes all cover the
+/// view: every ray tests every sliver before it reaches the quad.
+fn urchin() -> Scene {
+    let mut obj = String::new();
+    let n = 40_000;
+    for i in 0..n {
+        // Spread in z so that the BVH has something to split on; all in front of the quad.
+        let z = -0.5 + (i as f64 + 0.5) / n as f64;
+        let _ = writeln!(obj, "v -2 -2 {z}\nv 2 2 {z}\nv 2.0001 1.9999 {z}");
+    }
+    for i in 0..n {
+        let _ = writeln!(obj, "f {} {} {}", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    let b = 3 * n;
+    let _ = writeln!(obj, "v -3 -3 -1\nv 3 -3 -1\nv 3 3 -1\nv -3 3 -1");
+    let _ = writeln!(
+        obj,
+        "f {} {} {}\nf {} {} {}",
+        b + 1,
+        b + 2,
+        b + 3,
+        b + 1,
+        b + 3,
+        b + 4
+    );
+    Scene::from_bytes(Path::new("urchin.obj"), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// `n` triangles around one vertex, a unit disk in z = 0. Boxes of thin sectors overlap most
+/// of the disk, so rays near the centre meet a large share of them.
+fn fan(n: usize) -> Scene {
+    let mut obj = String::with_capacity(n * 40);
+    obj.push_str("v 0 0 0\n");
+    for i in 0..n {
+        let a = std::f64::consts::TAU * i as f64 / n as f64;
+        let _ = writeln!(obj, "v {} {} 0", a.cos(), a.sin());
+    }
+    for i in 0..n {
+        let _ = writeln!(obj, "f 1 {} {}", i + 2, (i + 1) % n + 2);
+    }
+    Scene::from_bytes(Path::new("fan.obj"), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// What one render gave against the f64 reference.
+struct Outcome {
+    agreement: reference::Agreement,
+    unfinished: u64,
+    resumed: u64,
+    /// Per pixel: the GPU's primitive and the reference's (u32::MAX for a miss).
+    prims: Vec<(u32, u32)>,
+}
+
+/// Render `scene` with `accel` and compare with the f64 reference.
+fn cast(scene: &Scene, accel: AccelKind, camera: Camera, size: u32) -> Outcome {
+    let g = common::gpu();
+    let mut caster = Caster::with_accel(
+        &g.device,
+        &g.queue,
+        scene,
+        accel.into(),
+        &BuildParams::default(),
+    )
+    .unwrap_or_else(|e| panic!("{accel}: {e}"));
+    let opts = RenderOptions {
+        camera: Some(camera),
+        aov: true,
+        shadows: false,
+        ..common::opts(size, size)
+    };
+    let out = caster
+        .render(&g.device, &g.queue, scene, &opts)
+        .unwrap_or_else(|e| panic!("{accel}: {e}"));
+    g.errors
+        .check("test render")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let frame = camera.frame(size, size);
+    let reference = reference::Reference::new(scene, &caster.scene.prepared.accel).render(&frame);
+    let rb = &out.readback;
+    let a = reference::compare_image(
+        scene,
+        &frame,
+        rb.aov.as_deref().expect("aov"),
+        rb.prim_ids.as_deref().expect("aov"),
+        &reference,
+    );
+    eprintln!(
+        "{accel}: unfinished {}, resumed {} in {} passes, {a:?}",
+        out.timing.unfinished, out.timing.resumed, out.timing.resume_passes
+    );
+    let prims = rb
+        .prim_ids
+        .as_deref()
+        .expect("aov")
+        .iter()
+        .zip(&reference)
+        .map(|(&g, r)| (g, r.map_or(u32::MAX, |h| h.prim as u32)))
+        .collect();
+    Outcome {
+        agreement: a,
+        unfinished: out.timing.unfinished,
+        resumed: out.timing.resumed,
+        prims,
+    }
+}
+
+fn exact(a: &reference::Agreement) -> bool {
+    a.hit_mismatches == 0 && a.prim_mismatches == 0
+}
+
+/// The BVH renders the urchin exactly, resuming its long walks; every other structure is exact
+/// or says how many rays it could not finish.
+#[test]
+fn urchin_renders_as_the_reference() {
+    let scene = urchin();
+    let camera = Camera::look_at(
+        DVec3::new(0.0, 0.0, 5.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        20f64.to_radians(),
+    )
+    .expect("camera");
+    let o = cast(&scene, AccelKind::Bvh, camera, 64);
+    assert!(
+        exact(&o.agreement) && o.unfinished == 0,
+        "bvh: {} unfinished, {:?}",
+        o.unfinished,
+        o.agreement
+    );
+    assert!(
+        o.resumed > 0,
+        "the urchin's walks should outrun one dispatch's budget"
+    );
+    for accel in [AccelKind::Grid, AccelKind::Octree, AccelKind::Kdtree] {
+        let o = cast(&scene, accel, camera, 32);
+        assert!(
+            exact(&o.agreement) || o.unfinished > 0,
+            "{accel}: a wrong picture with no unfinished ray reported: {:?}",
+            o.agreement
+        );
+    }
+}
+
+/// A million triangles around one vertex: no sector-shaped holes. Every pixel hits as the
+/// reference does; where the primitive differs, it is the neighbouring sector across a shared
+/// edge (sectors are 6e-6 wide at the rim, and the GPU's vertices are the f64 ones rounded to
+/// f32, which moves an edge by up to 6e-8).
+#[test]
+fn million_triangle_fan_renders_as_the_reference() {
+    let scene = fan(1_000_000);
+    let camera = Camera::look_at(
+        DVec3::new(0.1, 0.2, 3.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        45f64.to_radians(),
+    )
+    .expect("camera");
+    let n = 1_000_000u32;
+    let o = cast(&scene, AccelKind::Bvh, camera, 64);
+    assert_eq!(o.unfinished, 0);
+    assert_eq!(o.agreement.hit_mismatches, 0, "{:?}", o.agreement);
+    for (i, &(g, r)) in o.prims.iter().enumerate() {
+        let apart = g.abs_diff(r).min(n - g.abs_diff(r));
+        assert!(
+            apart <= 1,
+            "pixel {i}: the GPU hit sector {g}, the reference {r}"
+        );
+    }
+}

@@ -756,7 +756,7 @@ impl Renderer {
             // unfinished. Grow the buffers to what was asked for (within the binding limit) and
             // cast the frame again.
             let asked = timing.resumed;
-            let limit = (device.limits().max_storage_buffer_binding_size as u64 / stride).max(1);
+            let limit = (device.limits().max_storage_buffer_binding_size / stride).max(1);
             if asked > capacity && capacity < limit {
                 let bytes = asked.min(limit) * stride;
                 self.spill = [

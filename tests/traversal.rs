@@ -109,7 +109,7 @@ fn cast(scene: &Scene, accel: AccelKind, camera: Camera, size: u32) -> Outcome {
         .expect("aov")
         .iter()
         .zip(&reference)
-        .map(|(&g, r)| (g, r.map_or(u32::MAX, |h| h.prim as u32)))
+        .map(|(&g, r)| (g, r.map_or(u32::MAX, |h| h.prim)))
         .collect();
     Outcome {
         agreement: a,

@@ -183,10 +183,14 @@ impl<'a> Reference<'a> {
     /// −origin, while the primitives are tested in world coordinates, in f64, as the file has
     /// them (the direction, and so t, is the same in both).
     fn walk(&self, ray: &Ray) -> Ray {
-        Ray {
-            origin: ray.origin - self.accel.origin,
-            ..*ray
+        if self.accel.scale == 1.0 {
+            return Ray {
+                origin: ray.origin - self.accel.origin,
+                ..*ray
+            };
         }
+        // In a scaled frame the direction scales too, so that t stays the world's.
+        Ray::new(self.accel.to_frame(ray.origin), ray.dir * self.accel.scale)
     }
 
     /// Cast every pixel of `frame` (rows in parallel); row-major, top row first.
@@ -391,8 +395,8 @@ impl Reference<'_> {
         let p = ray.at(hit.t);
         let o = if kernel_offset {
             // In the structure's frame, where the kernel's f32 coordinates (and so its ulps) are.
-            let origin = self.accel.origin;
-            offset_ray((p - origin).as_vec3(), n.as_vec3()).as_dvec3() + origin
+            let a = self.accel;
+            a.to_world(offset_ray(a.to_frame(p).as_vec3(), n.as_vec3()).as_dvec3())
         } else {
             // 10⁴ times f64's rounding of the hit point, and no more: a lift relative to the
             // scene's size would step over blockers next to the surface far from the origin.

@@ -146,7 +146,16 @@ impl Caster {
         let timing = self
             .renderer
             .cast(device, queue, &self.scene, &target, &params)?;
-        let readback = self.renderer.read_back(device, queue, &target)?;
+        let mut readback = self.renderer.read_back(device, queue, &target)?;
+        // Distances come back in the structure's frame; a scaled frame's t is t · scale.
+        let scale = self.scene.prepared.accel.scale;
+        if scale != 1.0
+            && let Some(aov) = readback.aov.as_mut()
+        {
+            for a in aov {
+                a.t = (a.t as f64 / scale) as f32;
+            }
+        }
         Ok(Rendered {
             readback,
             timing,

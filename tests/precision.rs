@@ -499,3 +499,71 @@ fn hard_cases_have_literal_answers_on_every_structure() {
         }
     }
 }
+
+/// A small scene of `unit` size: a sphere of radius `unit` and three triangles (one of them
+/// behind the sphere), seen from 4 units away, moved by `at`.
+fn scaled_scene(unit: f64, at: DVec3) -> (Scene, pinhole::scene::Camera) {
+    let p = |x: f64, y: f64, z: f64| at + DVec3::new(x, y, z) * unit;
+    let scene = scene_of(vec![
+        Geometry::Sphere {
+            center: p(0.3, 0.2, 0.0),
+            radius: 0.6 * unit,
+        },
+        Geometry::Triangle {
+            p: [p(-1.5, -1.0, -1.0), p(1.5, -1.0, -1.0), p(0.0, 1.5, -1.0)],
+            n: None,
+        },
+        Geometry::Triangle {
+            p: [p(-1.2, -0.9, 0.5), p(-0.2, -0.9, 0.5), p(-0.7, 0.1, 0.8)],
+            n: None,
+        },
+        Geometry::Triangle {
+            p: [p(0.5, -0.8, 0.9), p(1.2, -0.2, 0.6), p(0.4, 0.0, 0.7)],
+            n: None,
+        },
+    ]);
+    let camera = pinhole::scene::Camera::look_at(
+        p(0.4, 0.6, 4.0),
+        p(0.0, 0.0, 0.0),
+        DVec3::Y,
+        45f64.to_radians(),
+    )
+    .expect("camera");
+    (scene, camera)
+}
+
+/// Any finite scale renders as the f64 reference does: the structure's frame is the scene
+/// moved to its centre and scaled by a power of two (exact in f32), so f32 products such as an
+/// edge length cubed never overflow or vanish. Triangles of 1e-30 to 1e30 units, spheres of
+/// radius 1e-20 to 1e20, coordinates up to 1e38.
+#[test]
+fn any_finite_scale_renders_as_the_reference() {
+    let mut cases = Vec::new();
+    for e in [-30, -20, -10, 0, 10, 20, 30] {
+        cases.push((format!("unit 1e{e}"), 10f64.powi(e), DVec3::ZERO));
+    }
+    // A unit-size scene at 1e38 from the origin, and one whose coordinates themselves reach 1e38.
+    cases.push((
+        "unit 1e33 at 1e38".into(),
+        1e33,
+        DVec3::new(1e38, -5e37, 2e37),
+    ));
+    cases.push(("unit 2e37".into(), 2e37, DVec3::ZERO));
+    let size = 64;
+    let mut reference_fraction = None;
+    for (name, unit, at) in cases {
+        let (scene, camera) = scaled_scene(unit, at);
+        let opts = RenderOptions {
+            camera: Some(camera),
+            ..opts(size, size)
+        };
+        let a = gpu_vs_cpu(&scene, &opts);
+        eprintln!("{name}: {a:?}");
+        assert_agrees(&name, &a, 0.999, 1e-5);
+        // Some pixels hit the same primitive as the reference (t errors are measured on those).
+        assert!(a.rel_t_p50 > 0.0, "{name}: nothing hit");
+        // The same picture at every scale: the frame's scaling is exact.
+        let f = a.agree_fraction;
+        assert_eq!(*reference_fraction.get_or_insert(f), f, "{name}");
+    }
+}

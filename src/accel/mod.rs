@@ -389,6 +389,13 @@ pub struct SceneAccel {
     /// The world point the structure's coordinates are measured from: it was built over the
     /// scene moved by −`origin` ([`crate::precision`]), and rays walk it from `o − origin`.
     pub origin: DVec3,
+    /// The power of two the moved scene was scaled by, so that its extent is near 1 in the
+    /// structure's frame: 1 for every scene of ordinary size (within 2⁻²⁰..2²⁰ of the origin),
+    /// so that those pack bit for bit as the file has them. Scaling by a power of two is exact
+    /// in f64 and f32 alike (while nothing overflows or goes subnormal), so it moves a huge or
+    /// tiny scene into f32's range without costing a bit of precision: a point p is at
+    /// `(p − origin) · scale` there, and a ray's t is `t · scale` along a unit direction.
+    pub scale: f64,
 }
 
 impl SceneAccel {
@@ -475,6 +482,7 @@ impl SceneAccel {
             build_ms,
             auto,
             origin: DVec3::ZERO,
+            scale: 1.0,
         }
     }
 
@@ -486,14 +494,30 @@ impl SceneAccel {
         params: &BuildParams,
         origin: DVec3,
     ) -> (SceneAccel, std::borrow::Cow<'a, Scene>) {
-        let moved = if origin == DVec3::ZERO {
+        let scale = frame_scale(scene, origin);
+        let moved = if origin == DVec3::ZERO && scale == 1.0 {
             std::borrow::Cow::Borrowed(scene)
         } else {
-            std::borrow::Cow::Owned(scene.translated(-origin))
+            let mut m = scene.translated(-origin);
+            if scale != 1.0 {
+                m.scale(scale);
+            }
+            std::borrow::Cow::Owned(m)
         };
         let mut accel = SceneAccel::build(&moved, choice, params);
         accel.origin = origin;
+        accel.scale = scale;
         (accel, moved)
+    }
+
+    /// A world point in the structure's frame: `(p − origin) · scale`.
+    pub fn to_frame(&self, p: DVec3) -> DVec3 {
+        (p - self.origin) * self.scale
+    }
+
+    /// A point of the structure's frame in world coordinates.
+    pub fn to_world(&self, p: DVec3) -> DVec3 {
+        p / self.scale + self.origin
     }
 
     /// Slot → scene primitive index for every slot: the bounded ones, then the planes.
@@ -505,6 +529,24 @@ impl SceneAccel {
     pub fn kind(&self) -> AccelKind {
         self.accel.kind()
     }
+}
+
+/// The power of two that brings `scene`, moved by −`origin`, to an extent near 1, or 1 when
+/// its largest coordinate there already lies within 2⁻²⁰..2²⁰ (see [`SceneAccel::scale`]).
+pub fn frame_scale(scene: &Scene, origin: DVec3) -> f64 {
+    let b = scene.bounds();
+    if b.is_empty() {
+        return 1.0;
+    }
+    let reach = (b.min - origin)
+        .abs()
+        .max((b.max - origin).abs())
+        .max_element();
+    if !(reach.is_finite() && reach > 0.0) {
+        return 1.0;
+    }
+    let e = reach.log2().round();
+    if e.abs() <= 20.0 { 1.0 } else { (-e).exp2() }
 }
 
 #[cfg(test)]

@@ -1026,8 +1026,9 @@ pub fn kernel_shadow_rays(
 ) -> Vec<[f32; 7]> {
     use crate::scene::Light;
     use glam::Vec3;
-    let origin = prepared.origin();
-    let eye = (frame.eye - origin).as_vec3();
+    let accel = &prepared.accel;
+    let scale = accel.scale as f32;
+    let eye = accel.to_frame(frame.eye).as_vec3();
     let lights: Vec<(Light, Vec3)> = scene
         .lights
         .iter()
@@ -1036,7 +1037,7 @@ pub fn kernel_shadow_rays(
                 Light::Point { position, .. } | Light::Spot { position, .. } => position,
                 Light::Directional { .. } => DVec3::ZERO,
             };
-            (*l, (pos - origin).as_vec3())
+            (*l, accel.to_frame(pos).as_vec3())
         })
         .collect();
     let mut rays = Vec::new();
@@ -1046,11 +1047,11 @@ pub fn kernel_shadow_rays(
         }
         let w = frame.width as usize;
         let d = frame.direction((i % w) as u32, (i / w) as u32).as_vec3();
-        let p = eye + d * a.t;
+        let p = eye + d * (a.t * scale);
         let n = Vec3::from_array(a.normal);
         let n = if n.dot(d) > 0.0 { -n } else { n };
         let o = reference::offset_ray(p, n);
-        let world = (o.as_dvec3() + origin).as_vec3();
+        let world = accel.to_world(o.as_dvec3()).as_vec3();
         for (l, pos) in &lights {
             let (to, dist, reaches) = match *l {
                 Light::Directional { direction, color } => {
@@ -1073,6 +1074,7 @@ pub fn kernel_shadow_rays(
                 }
             };
             if reaches && n.dot(to) > 0.0 {
+                let dist = if dist == f32::MAX { dist } else { dist / scale };
                 rays.push([world.x, world.y, world.z, to.x, to.y, to.z, dist]);
             }
         }

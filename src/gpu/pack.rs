@@ -132,13 +132,14 @@ impl Prepared {
         self.accel.origin
     }
 
-    /// A probe ray from world `origin` along `dir`, in the GPU's frame: the origin moved in
-    /// f64 before it is rounded to f32. `t_max` of 3e38 or more (the kernel's MISS) means no
+    /// A probe ray from world `origin` along unit `dir`, in the GPU's frame: the origin moved
+    /// (and, for a scaled frame, scaled: [`SceneAccel::scale`]) in f64 before it is rounded to
+    /// f32, and `t_max` with it; the probe scales its hits' t back to world units. `t_max` of 3e38 or more (the kernel's MISS) means no
     /// limit.
     pub fn gpu_ray(&self, origin: DVec3, dir: DVec3, t_max: f64, any_hit: bool) -> GpuRay {
         GpuRay {
-            origin: f3(origin - self.origin()),
-            t_max: t_max.min(3.0e38) as f32,
+            origin: f3(self.accel.to_frame(origin)),
+            t_max: (t_max * self.accel.scale).min(3.0e38) as f32,
             dir: f3(dir),
             any_hit: any_hit as u32,
         }

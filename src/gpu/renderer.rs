@@ -694,7 +694,8 @@ impl Renderer {
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.
-        let eye = cam.eye - scene.prepared.origin();
+        let accel = &scene.prepared.accel;
+        let eye = accel.to_frame(cam.eye);
         let (near, far) = depth_range(&scene.prepared, eye);
         let f = |v: DVec3| v.as_vec3().to_array();
         let frame = GpuFrame {
@@ -708,7 +709,7 @@ impl Renderer {
             depth_far: far as f32,
             background: f(params.background),
             cost_scale: params.cost_scale.max(1.0),
-            near: cam.near as f32,
+            near: (cam.near * accel.scale) as f32,
             _pad: [0; 3],
         };
         queue.write_buffer(&self.frame, 0, bytemuck::bytes_of(&frame));
@@ -984,7 +985,7 @@ impl Renderer {
         let kernel = self.kernel(device, &spec)?;
         let (wx, _) = Entry::Probe.workgroup();
         let max_rays = device.limits().max_compute_workgroups_per_dimension as usize * wx as usize;
-        let mut aovs = Vec::with_capacity(rays.len());
+        let mut aovs: Vec<GpuAov> = Vec::with_capacity(rays.len());
         let mut ids = Vec::with_capacity(rays.len());
         self.probe_unfinished = 0;
         for chunk in rays.chunks(max_rays.max(1)) {
@@ -1032,6 +1033,12 @@ impl Renderer {
                 "reading probe hits",
             )?));
             self.probe_unfinished += self.read_status(device, queue)?.0;
+        }
+        let scale = scene.prepared.accel.scale;
+        if scale != 1.0 {
+            for a in &mut aovs {
+                a.t = (a.t as f64 / scale) as f32;
+            }
         }
         Ok((aovs, ids))
     }

@@ -483,6 +483,37 @@ impl Scene {
         self.camera.eye += by;
     }
 
+    /// Scale the scene about the origin by `factor`: shapes, lights (their attenuation so
+    /// that they light as before) and the camera's eye. For a power of two, exact in f64.
+    pub fn scale(&mut self, factor: f64) {
+        let m = glam::DAffine3::from_scale(DVec3::splat(factor));
+        for s in &mut self.shapes {
+            s.geometry = s.geometry.transformed(&m);
+        }
+        for l in &mut self.lights {
+            if let Light::Point {
+                position,
+                attenuation,
+                ..
+            }
+            | Light::Spot {
+                position,
+                attenuation,
+                ..
+            } = l
+            {
+                *position *= factor;
+                // a + b·d + c·d² at the scaled distance d·factor gives what it gave at d.
+                *attenuation = DVec3::new(
+                    attenuation.x,
+                    attenuation.y / factor,
+                    attenuation.z / (factor * factor),
+                );
+            }
+        }
+        self.camera.eye *= factor;
+    }
+
     /// A copy moved by `by` (see [`Scene::translate`]).
     pub fn translated(&self, by: DVec3) -> Scene {
         let mut s = self.clone();

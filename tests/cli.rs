@@ -429,3 +429,116 @@ fn info_states_the_fov_as_fov_takes_it() {
             .to_degrees();
     assert!((edges - want).abs() < 1e-9, "{edges} against {want}");
 }
+
+/// Run `render` on `file` at 32×32 with `--stats`; (success, stderr, stats JSON).
+fn render_stats(
+    dir: &std::path::Path,
+    file: &std::path::Path,
+    extra: &[&str],
+) -> (bool, String, serde_json::Value) {
+    let stats = dir.join("stats.json");
+    let out = pinhole()
+        .args(["render", file.to_str().unwrap(), "--size", "32x32", "-o"])
+        .arg(dir.join("out.png"))
+        .arg("--stats")
+        .arg(&stats)
+        .args(extra)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    let v = std::fs::read_to_string(&stats)
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (out.status.success(), err, v)
+}
+
+/// The scale rows: a triangle of 1e13-unit edges, a sphere of radius 1e20 and a
+/// triangle with coordinates near 3e38 used to render black with exit 0 (f32 products
+/// overflowed); each now renders the very pixels its unit-size twin does.
+#[test]
+fn huge_scenes_render_as_their_unit_twins() {
+    let dir = outdir("huge");
+    let obj = |s: f64| format!("v 0 0 0\nv {s:e} 0 0\nv 0 {s:e} 0\nf 1 2 3\n");
+    let nff = |s: f64| {
+        format!(
+            "v\nfrom 0 0 {}\nat 0 0 0\nup 0 1 0\nangle 45\nhither 0\nresolution 32 32\nl {l:e} {l:e} {l:e}\nf 1 1 1 1 0 0 0 0\ns 0 0 0 {s:e}\n",
+            3.0 * s,
+            l = 10.0 * s
+        )
+    };
+    let wide = |s: f64| format!("v -{s:e} -{s:e} 0\nv {s:e} -{s:e} 0\nv 0 {s:e} 0\nf 1 2 3\n");
+    let cases: [(&str, &dyn Fn(f64) -> String, f64); 3] = [
+        ("edges.obj", &obj, 1e13),
+        ("planet.nff", &nff, 1e20),
+        ("edge_of_f32.obj", &wide, 3e38),
+    ];
+    for (name, text, scale) in cases {
+        let mut hits = Vec::new();
+        for s in [1.0, scale] {
+            let file = dir.join(name);
+            std::fs::write(&file, text(s)).unwrap();
+            let (ok, err, v) = render_stats(&dir, &file, &[]);
+            assert!(ok, "{name} at {s:e}: {err}");
+            assert_eq!(v["unfinished_rays"], 0, "{name}");
+            hits.push(v["hits"].as_u64().unwrap_or(0));
+        }
+        assert!(hits[0] > 0, "{name}: the unit twin hits nothing");
+        assert_eq!(
+            hits[0], hits[1],
+            "{name}: hits at unit size and at {scale:e}"
+        );
+    }
+}
+
+/// The urchin at 64×64 (the row: exit 0 with 64 of 4,096 pixels hit): every pixel now
+/// reaches the quad, `--stats` reports the resumed walks and no unfinished ray; with the grid,
+/// whose walk does not fit llvmpipe's loop limit, the render fails naming the count, unless
+/// `--allow-unfinished`.
+#[test]
+fn unfinished_rays_fail_the_render_unless_allowed() {
+    let dir = outdir("urchin");
+    let mut obj = String::new();
+    let n = 40_000;
+    for i in 0..n {
+        let z = -0.5 + (i as f64 + 0.5) / n as f64;
+        obj.push_str(&format!("v -2 -2 {z}\nv 2 2 {z}\nv 2.0001 1.9999 {z}\n"));
+    }
+    for i in 0..n {
+        obj.push_str(&format!("f {} {} {}\n", 3 * i + 1, 3 * i + 2, 3 * i + 3));
+    }
+    obj.push_str("v -3 -3 -1\nv 3 -3 -1\nv 3 3 -1\nv -3 3 -1\n");
+    obj.push_str(&format!(
+        "f {a} {b} {c}\nf {a} {c} {d}\n",
+        a = 3 * n + 1,
+        b = 3 * n + 2,
+        c = 3 * n + 3,
+        d = 3 * n + 4
+    ));
+    let file = dir.join("urchin.obj");
+    std::fs::write(&file, obj).unwrap();
+    let camera = [
+        "--eye=0,0,5",
+        "--look-at=0,0,0",
+        "--fov",
+        "20",
+        "--shadows",
+        "off",
+    ];
+    let (ok, err, v) = render_stats(&dir, &file, &camera);
+    assert!(ok, "{err}");
+    assert_eq!(v["hits"], 1024, "{err}");
+    assert_eq!(v["unfinished_rays"], 0);
+    assert!(v["resumed_rays"].as_u64().unwrap() > 0, "{v}");
+    let grid = [&camera[..], &["--accel", "grid"]].concat();
+    let (ok, err, v) = render_stats(&dir, &file, &grid);
+    assert!(!ok, "the grid's unfinished rays must fail the render");
+    assert!(
+        err.contains("rays did not finish") && err.contains("--allow-unfinished"),
+        "{err}"
+    );
+    assert!(v["unfinished_rays"].as_u64().unwrap() > 0);
+    let allowed = [&grid[..], &["--allow-unfinished"]].concat();
+    let (ok, err, _) = render_stats(&dir, &file, &allowed);
+    assert!(ok && err.contains("warning:"), "{err}");
+}

@@ -159,9 +159,13 @@ impl AccelArgs {
     }
 }
 
-/// Moving a loaded scene (render, info, bench and view).
+/// Loading and moving a scene (render, info and view).
 #[derive(Args, Clone, Copy)]
 struct MoveArgs {
+    /// Read includes (`#ray_file`, `mtllib`, glTF buffer URIs) from outside the scene file's
+    /// folder too; without it they are refused, so that a scene cannot read other files.
+    #[arg(long)]
+    allow_outside_includes: bool,
     /// Move the scene and its camera by X,Y,Z (in f64, before anything else) to see how far
     /// from the origin precision holds. `--eye` and `--look-at` are in the moved coordinates.
     #[arg(long, value_parser = parse_v3, allow_hyphen_values = true)]
@@ -260,6 +264,10 @@ struct BenchArgs {
     /// Threads for Embree.
     #[arg(long, default_value_t = 2)]
     embree_threads: usize,
+    /// Read includes (`#ray_file`, `mtllib`, glTF buffer URIs) from outside each scene file's
+    /// folder too; without it they are refused, so that a scene cannot read other files.
+    #[arg(long)]
+    allow_outside_includes: bool,
 }
 
 #[cfg(feature = "viewer")]
@@ -364,7 +372,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
             a.scenes
                 .iter()
                 .map(|s| SceneSpec::parse(s).map_err(|e| anyhow::anyhow!(e)))
-                .collect::<Result<_>>()?
+                .collect::<Result<Vec<_>>>()?
         };
         Plan {
             vary: a.vary.clone(),
@@ -377,6 +385,9 @@ fn bench(a: &BenchArgs) -> Result<()> {
             ..Plan::new(scenes)
         }
     };
+    for spec in &mut plan.scenes {
+        spec.allow_outside_includes = a.allow_outside_includes;
+    }
     plan.base = Config {
         accel: a.accel,
         triangle: a.triangle,
@@ -502,7 +513,11 @@ fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
 
 fn load(path: &Path, moved: &MoveArgs) -> Result<(Scene, f64)> {
     let start = Instant::now();
-    let mut scene = Scene::load(path)?;
+    let options = pinhole::scene::LoadOptions {
+        allow_outside_includes: moved.allow_outside_includes,
+        ..Default::default()
+    };
+    let mut scene = Scene::load_with(path, &options)?;
     if let Some(V3(by)) = moved.offset {
         scene.translate(by);
     }

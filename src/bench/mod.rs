@@ -455,6 +455,9 @@ pub struct SceneSpec {
     pub path: PathBuf,
     /// Where to move it (in f64, scene and camera, after loading).
     pub offset: [f64; 3],
+    /// Read includes outside the scene's folder (`--allow-outside-includes`).
+    #[serde(skip)]
+    pub allow_outside_includes: bool,
 }
 
 impl SceneSpec {
@@ -472,6 +475,7 @@ impl SceneSpec {
         Ok(SceneSpec {
             path: PathBuf::from(path),
             offset,
+            allow_outside_includes: false,
         })
     }
 
@@ -487,7 +491,11 @@ impl SceneSpec {
 
     /// Load and move the scene.
     pub fn load(&self) -> Result<Scene, Error> {
-        let mut scene = Scene::load(&self.path)?;
+        let options = crate::scene::LoadOptions {
+            allow_outside_includes: self.allow_outside_includes,
+            ..Default::default()
+        };
+        let mut scene = Scene::load_with(&self.path, &options)?;
         scene.translate(DVec3::from_array(self.offset));
         Ok(scene)
     }

@@ -145,7 +145,49 @@ fn basis(w: DVec3) -> (DVec3, DVec3) {
     (u, w.cross(u))
 }
 
+/// Whether the corners `points` (in order) enclose no area: fewer than three, a non-finite
+/// coordinate, or a Newell normal (twice the signed area vector; for a triangle the cross product
+/// of two edges) shorter than 1e-12 of the squared size of their bounds, which is zero up to
+/// rounding. Repeated corners and collinear ones both land here. Every reader drops such
+/// triangles and polygons by this one test (see [`crate::scene::Scene::drop_degenerate`]).
+pub fn is_degenerate(points: &[DVec3]) -> bool {
+    if points.len() < 3 || !points.iter().all(|p| p.is_finite()) {
+        return true;
+    }
+    let n = newell(points);
+    let size = Aabb::from_points(points.iter().copied())
+        .diagonal()
+        .length();
+    // `!(a > b)` so that a NaN (an overflowing product) counts as degenerate too.
+    !(n.length() > 1e-12 * size * size)
+}
+
+/// Newell's method: the normal of a planar polygon scaled by twice its area, robust for concave
+/// ones.
+fn newell(pts: &[DVec3]) -> DVec3 {
+    let mut n = DVec3::ZERO;
+    for i in 0..pts.len() {
+        let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
+        n += DVec3::new(
+            (a.y - b.y) * (a.z + b.z),
+            (a.z - b.z) * (a.x + b.x),
+            (a.x - b.x) * (a.y + b.y),
+        );
+    }
+    n
+}
+
 impl Geometry {
+    /// Whether this is a triangle or polygon without area ([`is_degenerate`]); other kinds are
+    /// checked where they are made.
+    pub fn is_degenerate(&self) -> bool {
+        match self {
+            Geometry::Triangle { p, .. } => is_degenerate(p),
+            Geometry::Polygon { points, .. } => is_degenerate(points),
+            _ => false,
+        }
+    }
+
     /// Which kind of primitive this is.
     pub fn kind(&self) -> Kind {
         match self {
@@ -245,16 +287,7 @@ impl Geometry {
                 pts.len()
             ));
         }
-        // Newell's method: the normal of a planar polygon, robust for concave ones.
-        let mut n = DVec3::ZERO;
-        for i in 0..pts.len() {
-            let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
-            n += DVec3::new(
-                (a.y - b.y) * (a.z + b.z),
-                (a.z - b.z) * (a.x + b.x),
-                (a.x - b.x) * (a.y + b.y),
-            );
-        }
+        let n = newell(&pts);
         let size = Aabb::from_points(pts.iter().copied()).diagonal().length();
         let Some(normal) = n
             .try_normalize()

@@ -11,7 +11,9 @@ mod geometry;
 
 pub use formats::{gltf, nff, obj, ply, ray, tokens};
 
-pub use geometry::{Geometry, Kind, dominant_axis, is_convex, project, uniform_scale};
+pub use geometry::{
+    Geometry, Kind, dominant_axis, is_convex, is_degenerate, project, uniform_scale,
+};
 
 use crate::error::{FileLoc, SceneError, Warning};
 use crate::geom::Aabb;
@@ -270,6 +272,44 @@ pub fn parse_xyz(s: &str) -> Result<DVec3, String> {
 /// a device such as `/dev/zero`, a pipe or a directory would be read without end or fail
 /// obscurely.
 pub fn read_file(path: &Path) -> Result<Vec<u8>, SceneError> {
+    check_regular(path)?;
+    std::fs::read(path).map_err(|e| SceneError::io(path, &e))
+}
+
+/// Read a text scene or include: [`read_file`], but a NUL byte (which no text format allows)
+/// stops the read where it is found. A sparse file or one padded with zeros is refused after
+/// its first megabyte of zeros rather than read whole into memory first.
+pub fn read_text_file(path: &Path) -> Result<Vec<u8>, SceneError> {
+    use std::io::Read;
+    check_regular(path)?;
+    let mut file = std::fs::File::open(path).map_err(|e| SceneError::io(path, &e))?;
+    let mut out = Vec::new();
+    let mut chunk = vec![0u8; 1 << 20];
+    loop {
+        let n = match file.read(&mut chunk) {
+            Ok(0) => return Ok(out),
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(SceneError::io(path, &e)),
+        };
+        if let Some(at) = chunk[..n].iter().position(|&b| b == 0) {
+            // Binary garbage usually breaks UTF-8 first: report that, as the readers would.
+            out.extend_from_slice(&chunk[..at]);
+            let (at, what) = match std::str::from_utf8(&out) {
+                Err(e) => (e.valid_up_to(), "not a text file (invalid UTF-8)"),
+                Ok(_) => (
+                    out.len(),
+                    "a NUL byte: not a text file (is it binary, or padded with zeros?)",
+                ),
+            };
+            return Err(SceneError::new(FileLoc::byte(path, at as u64), what));
+        }
+        out.extend_from_slice(&chunk[..n]);
+    }
+}
+
+/// Refuse anything but a regular file (after symlinks).
+fn check_regular(path: &Path) -> Result<(), SceneError> {
     let meta = std::fs::metadata(path).map_err(|e| SceneError::io(path, &e))?;
     if !meta.is_file() {
         let what = if meta.is_dir() {
@@ -282,7 +322,126 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, SceneError> {
             format!("is {what}, not a regular file: pinhole reads scenes only from files"),
         ));
     }
-    std::fs::read(path).map_err(|e| SceneError::io(path, &e))
+    Ok(())
+}
+
+/// What a load may do beyond reading the scene file itself.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Read includes (`#ray_file`, `mtllib`, glTF buffer URIs) outside the folder of the top
+    /// scene file (`--allow-outside-includes`). Off, such an include is refused, so that a
+    /// scene from elsewhere cannot make pinhole read, and quote back, any file the user can.
+    pub allow_outside_includes: bool,
+    /// The largest GPU storage buffer a scene may need, in bytes: a scene whose primitives of
+    /// one kind would fill more is refused while it is read (see [`check_gpu_fit`]).
+    pub max_buffer_bytes: u64,
+}
+
+/// The storage buffer size every WebGPU adapter offers (`max_storage_buffer_binding_size`'s
+/// default, 128 MiB), which is lavapipe's limit too: the default of
+/// [`LoadOptions::max_buffer_bytes`].
+pub const DEFAULT_MAX_BUFFER_BYTES: u64 = 128 << 20;
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            allow_outside_includes: false,
+            max_buffer_bytes: DEFAULT_MAX_BUFFER_BYTES,
+        }
+    }
+}
+
+/// A load in progress: the options and the folder includes must stay in.
+#[derive(Clone, Debug)]
+pub struct Load {
+    /// The options the load was asked for.
+    pub options: LoadOptions,
+    /// The top scene file's folder, canonicalised (symlinks resolved), if it exists.
+    root: Option<PathBuf>,
+}
+
+impl Load {
+    /// A load of the scene at `path` with `options`.
+    pub fn new(path: &Path, options: &LoadOptions) -> Load {
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        let root = dir.unwrap_or(Path::new(".")).canonicalize().ok();
+        Load {
+            options: options.clone(),
+            root,
+        }
+    }
+
+    /// Check that `include` (which exists) lies inside the top scene file's folder tree, after
+    /// resolving `..` and symlinks; `Err` says why not, for the reader to place at its line.
+    pub fn check_include(&self, include: &Path) -> Result<(), String> {
+        if self.options.allow_outside_includes {
+            return Ok(());
+        }
+        let Some(root) = &self.root else {
+            return Err("the scene's own folder cannot be resolved, so no include is read (pass --allow-outside-includes to read it)".into());
+        };
+        match include.canonicalize() {
+            Ok(c) if c.starts_with(root) => Ok(()),
+            Ok(c) => Err(format!(
+                "resolves to {}, outside the scene's folder {} (includes must stay inside it; pass --allow-outside-includes to read it)",
+                c.display(),
+                root.display()
+            )),
+            Err(e) => Err(format!("cannot be resolved: {e}")),
+        }
+    }
+
+    /// Refuse `count` primitives of `kind` if their packed GPU array would not fit in one
+    /// storage buffer (see [`check_gpu_fit`]); `at` is where the count was learnt.
+    pub fn check_gpu_fit(
+        &self,
+        at: FileLoc,
+        what: &str,
+        kind: Kind,
+        count: u64,
+    ) -> Result<(), SceneError> {
+        check_gpu_fit(at, what, kind, count, self.options.max_buffer_bytes)
+    }
+}
+
+impl Default for Load {
+    fn default() -> Self {
+        Load::new(Path::new("scene"), &LoadOptions::default())
+    }
+}
+
+/// Refuse `count` primitives of `kind` (`what` names them as the file counted them: "faces",
+/// "triangles") when the GPU array of that kind, [`crate::gpu::pack::element_size`] bytes
+/// each, would need more than `limit` bytes. Readers call this as soon as they know a count, so
+/// that a scene the GPU cannot hold is refused before memory and time are spent on it.
+pub fn check_gpu_fit(
+    at: FileLoc,
+    what: &str,
+    kind: Kind,
+    count: u64,
+    limit: u64,
+) -> Result<(), SceneError> {
+    let each = crate::gpu::pack::element_size(kind) as u64;
+    let need = count.saturating_mul(each);
+    if need > limit {
+        return Err(SceneError::new(
+            at,
+            format!(
+                "{count} {what} need {need} bytes of GPU {} data ({each} bytes per {}), more than the {limit}-byte storage buffer limit (max_storage_buffer_binding_size; at most {} of them)",
+                kind.name(),
+                kind.name(),
+                limit / each
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Degenerate triangles dropped so far: how many, and the first one's place.
+#[derive(Clone, Debug, Default)]
+struct Dropped {
+    count: u64,
+    first: Option<(FileLoc, String)>,
 }
 
 /// `bytes` without a leading UTF-8 byte-order mark, which editors on Windows write and which
@@ -293,7 +452,19 @@ pub fn skip_bom(bytes: &[u8]) -> &[u8] {
 }
 
 /// A reader: parses a file's bytes into a scene (before [`Scene::finish`]'s defaults).
-type Reader = fn(&Path, &[u8]) -> Result<Scene, SceneError>;
+type Reader = fn(&Path, &[u8], &Load) -> Result<Scene, SceneError>;
+
+/// Whether the format at `path` is text, in which a NUL byte cannot occur.
+fn is_text(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    // Not `.gltf`: its JSON parser places a NUL better, and its buffers are read within their
+    // declared byteLength anyway.
+    matches!(ext.as_str(), "ray" | "obj" | "nff")
+}
 
 /// The reader for `path`'s extension.
 fn reader_for(path: &Path) -> Result<Reader, SceneError> {
@@ -303,13 +474,15 @@ fn reader_for(path: &Path) -> Result<Reader, SceneError> {
         .map(|e| e.to_ascii_lowercase())
         .unwrap_or_default();
     match ext.as_str() {
-        "ray" => Ok(ray::parse),
-        "obj" => Ok(obj::parse),
-        "nff" => Ok(nff::parse),
-        "ply" => Ok(ply::parse),
+        "ray" => Ok(ray::parse_with),
+        "obj" => Ok(obj::parse_with),
+        "nff" => Ok(|path, bytes, _| nff::parse(path, bytes)),
+        "ply" => Ok(ply::parse_with),
         // `.ply.gz`, or a bare `.gz`: the PLY reader inflates gzip itself.
-        "gz" if matches!(inner_extension(path).as_deref(), None | Some("ply")) => Ok(ply::parse),
-        "gltf" | "glb" => Ok(gltf::parse),
+        "gz" if matches!(inner_extension(path).as_deref(), None | Some("ply")) => {
+            Ok(ply::parse_with)
+        }
+        "gltf" | "glb" => Ok(gltf::parse_with),
         _ => Err(SceneError::file(
             path,
             format!(
@@ -359,18 +532,30 @@ pub struct Scene {
     pub warnings: Vec<Warning>,
     /// The image size the file asks for (NFF's `resolution`), if it does.
     pub resolution: Option<(u32, u32)>,
+    /// Degenerate triangles the readers dropped, reported once by [`Scene::finish`].
+    dropped: Dropped,
 }
 
 impl Scene {
     /// Read a scene, choosing the reader by the file extension; `gen:NAME` is a scene made by
     /// code ([`generated`]).
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        Self::load_with(path, &LoadOptions::default())
+    }
+
+    /// [`Scene::load`] with options (includes outside the scene's folder, the GPU buffer limit).
+    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Scene, SceneError> {
         if let Some(generated) = generated::scene(path) {
             return generated;
         }
         let reader = reader_for(path)?;
-        let bytes = read_file(path)?;
-        let mut scene = reader(path, skip_bom(&bytes))?;
+        let bytes = if is_text(path) {
+            read_text_file(path)?
+        } else {
+            read_file(path)?
+        };
+        let mut scene = reader(path, skip_bom(&bytes), &Load::new(path, options))?;
+        scene.check_gpu_fit(options)?;
         scene.finish()?;
         Ok(scene)
     }
@@ -379,7 +564,18 @@ impl Scene {
     /// the reader and whose folder is where includes and MTL files are looked for). This is what
     /// the fuzz targets call.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
-        let mut scene = reader_for(path)?(path, skip_bom(bytes))?;
+        Self::from_bytes_with(path, bytes, &LoadOptions::default())
+    }
+
+    /// [`Scene::from_bytes`] with options.
+    pub fn from_bytes_with(
+        path: &Path,
+        bytes: &[u8],
+        options: &LoadOptions,
+    ) -> Result<Scene, SceneError> {
+        let load = Load::new(path, options);
+        let mut scene = reader_for(path)?(path, skip_bom(bytes), &load)?;
+        scene.check_gpu_fit(options)?;
         scene.finish()?;
         Ok(scene)
     }
@@ -404,16 +600,81 @@ impl Scene {
             shapes: Vec::new(),
             warnings: Vec::new(),
             resolution: None,
+            dropped: Dropped::default(),
         }
+    }
+
+    /// Note a degenerate triangle or polygon (see [`Geometry::is_degenerate`]) that a reader
+    /// dropped, at `loc` (`item` names it further where the location cannot, as in glTF).
+    /// [`Scene::finish`] reports them all in one warning with the first one's place.
+    pub fn drop_degenerate(&mut self, loc: impl FnOnce() -> (FileLoc, String)) {
+        if self.dropped.first.is_none() {
+            self.dropped.first = Some(loc());
+        }
+        self.dropped.count += 1;
+    }
+
+    /// How many degenerate shapes the readers dropped.
+    pub fn dropped_degenerate(&self) -> u64 {
+        self.dropped.count
+    }
+
+    /// Push `shape`, or drop it with [`Scene::drop_degenerate`] if it is degenerate.
+    pub fn push_shape(&mut self, shape: Shape, loc: impl FnOnce() -> (FileLoc, String)) {
+        if shape.geometry.is_degenerate() {
+            self.drop_degenerate(loc);
+        } else {
+            self.shapes.push(shape);
+        }
+    }
+
+    /// Every kind's GPU array fits in one storage buffer: a backstop for what the readers do not
+    /// check while they read (instanced `.ray` and glTF scenes; meshes are checked earlier).
+    fn check_gpu_fit(&self, options: &LoadOptions) -> Result<(), SceneError> {
+        for (kind, n) in self.kind_counts() {
+            let what = format!("{}s", kind.name());
+            check_gpu_fit(
+                FileLoc::file(&self.path),
+                &what,
+                kind,
+                n as u64,
+                options.max_buffer_bytes,
+            )?;
+        }
+        Ok(())
     }
 
     /// Checks and defaults that every reader needs: a material, a camera, some light.
     fn finish(&mut self) -> Result<(), SceneError> {
+        const WHAT: &str = "zero area: collinear or repeated corners, or a non-finite coordinate";
         if self.shapes.is_empty() {
+            let why = match &self.dropped.first {
+                Some((loc, item)) => format!(
+                    ": all {} of its triangles and polygons are degenerate ({WHAT}); the first at {loc}{}",
+                    self.dropped.count,
+                    if item.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", {item}")
+                    }
+                ),
+                None => String::new(),
+            };
             return Err(SceneError::file(
                 &self.path,
-                "the scene has no shapes to render",
+                format!("the scene has no shapes to render{why}"),
             ));
+        }
+        if let Some((loc, item)) = self.dropped.first.clone() {
+            let n = self.dropped.count;
+            self.warn(
+                loc,
+                format!(
+                    "{n} degenerate triangle{s} or polygon{s} ({WHAT}) dropped; this is the first{}",
+                    if item.is_empty() { String::new() } else { format!(", {item}") },
+                    s = if n == 1 { "" } else { "s" },
+                ),
+            );
         }
         // Transforms can overflow what each number in the file kept finite (a scale of 1e200
         // on a vertex at 1e200), and the GPU computes in f32: refuse what cannot be framed or

@@ -167,7 +167,7 @@ put("ply-bad-format.ply", ply_header("binary_middle_endian", 4, 1) + SQUARE_V,
 put("ply-no-faces-element.ply",
     "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
     "property float z\nend_header\n0 0 0\n", "ply-no-faces-element.ply:7",
-    "no `face` element")
+    "no `face` or `tristrips` element")
 put("ply-no-y.ply", ply_header("ascii", 4, 1, vprops="property float x\nproperty float z\n")
     + SQUARE_V + "4 0 1 2 3\n", "ply-no-y.ply:3", "has no property `y`")
 put("ply-no-properties.ply",
@@ -284,8 +284,10 @@ put("gltf-index-out-of-range.gltf", text(d), "-",
 d = gltf_doc(44, data_uri(struct.pack("<9f", 0, 0, 0, 1, float("nan"), 0, 0, 1, 0) + IDX))
 put("gltf-nan.gltf", text(d), "-", "POSITION (accessors[0]) element 1 has a component that is not a finite number")
 put("gltf-missing-bin.gltf", text(gltf_doc(44, "no%20such.bin")), "-", "buffers[0]: `no such.bin`")
-put("gltf-device-bin.gltf", text(gltf_doc(44, "../../../../../../../../dev/zero")), "-",
-    "not a regular file")
+# Outside the scene's folder, so refused before it is opened (with --allow-outside-includes the
+# regular-file check refuses it; tests/cli.rs covers that).
+put("gltf-device-bin.gltf", text(gltf_doc(44, "../../../../../../../../dev/zero")),
+    "gltf-device-bin.gltf:60", "outside the scene's folder")
 put("gltf-uri-scheme.gltf", text(gltf_doc(44, "https://example.com/a.bin")), "-",
     "has a scheme; pinhole reads relative paths and data URIs only")
 put("gltf-bad-percent.gltf", text(gltf_doc(44, "%ff%fe.bin")), "-", "does not decode to UTF-8")
@@ -398,7 +400,7 @@ put("nff-polygon-truncated.nff", VIEW + "p 4\n0 0 0\n1 0 0\n1 1 0\n", "nff-polyg
 put("nff-polygon-not-planar.nff", VIEW + "p 4\n0 0 0\n1 0 0\n1 1 1\n0 1 0\n",
     "nff-polygon-not-planar.nff:8", "polygon is not planar")
 put("nff-polygon-collinear.nff", VIEW + "p 4\n0 0 0\n1 0 0\n2 0 0\n3 0 0\n",
-    "nff-polygon-collinear.nff:8", "polygon has no area")
+    "nff-polygon-collinear.nff:8", "are degenerate (zero area")
 put("nff-patch-missing-normals.nff", VIEW + "pp 3\n0 0 0 0 0 1\n1 0 0 0 0 1\n0 1 0\n",
     "nff-patch-missing-normals.nff:11", "unexpected end of file: expected polygon vertex normal")
 put("nff-cone-ends-coincide.nff", VIEW + "c 1 2 3 0.5  1 2 3 0.5\n", "nff-cone-ends-coincide.nff:8",

@@ -29,7 +29,7 @@
 //! gives.
 
 use super::tokens::shorten;
-use super::{Camera, FovSpan, Geometry, Material, Scene, Shape, ray::MAX_PRIMITIVES};
+use super::{Camera, FovSpan, Geometry, Kind, Load, Material, Scene, Shape, ray::MAX_PRIMITIVES};
 use crate::error::{FileLoc, SceneError};
 use glam::{DAffine3, DMat4, DQuat, DVec3, DVec4};
 use gltf::accessor::{DataType, Dimensions};
@@ -60,6 +60,11 @@ const CHUNK_BIN: u32 = 0x004E_4942;
 
 /// Parse a glTF or GLB file's `bytes`, read from `path` (external buffers resolve beside it).
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+    parse_with(path, bytes, &Load::new(path, &Default::default()))
+}
+
+/// [`parse`] within a [`Load`]: its include rule for buffer URIs and its GPU buffer limit.
+pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, SceneError> {
     let mut scene = Scene::empty(path);
     let (json, json_at, bin) = if bytes.starts_with(GLB_MAGIC) {
         let glb = split_glb(path, bytes, &mut scene)?;
@@ -68,7 +73,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
         (bytes, None, None)
     };
     let doc = document(path, json, json_at, &mut scene)?;
-    let buffers = load_buffers(path, &doc, bin)?;
+    let buffers = load_buffers(path, &doc, bin, load, json, json_at)?;
     let input_bytes = json.len() + buffers.iter().map(|b| b.data.len()).sum::<usize>();
     let budget = MAX_PRIMITIVES.min(input_bytes.saturating_mul(TRIANGLES_PER_INPUT_BYTE));
     Reader {
@@ -78,6 +83,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
         scene: &mut scene,
         budget,
         default_material: None,
+        load,
     }
     .run()?;
     Ok(scene)
@@ -349,10 +355,29 @@ enum Origin {
     DataUri,
 }
 
+/// Where `uri` is written in the JSON: its line in a `.gltf`, its byte in a `.glb` (whose JSON
+/// chunk starts at `json_at`), or the file as a whole if it cannot be found as written.
+fn uri_loc(path: &Path, json: &[u8], json_at: Option<u64>, uri: &str) -> FileLoc {
+    let quoted = format!("\"{uri}\"");
+    let Some(at) = json
+        .windows(quoted.len().max(1))
+        .position(|w| w == quoted.as_bytes())
+    else {
+        return FileLoc::file(path);
+    };
+    match json_at {
+        Some(base) => FileLoc::byte(path, base + at as u64),
+        None => FileLoc::line(path, json[..at].iter().filter(|&&b| b == b'\n').count() + 1),
+    }
+}
+
 fn load_buffers<'a>(
     path: &Path,
     doc: &gltf::Document,
     bin: Option<Bin<'a>>,
+    load: &Load,
+    json: &[u8],
+    json_at: Option<u64>,
 ) -> Result<Vec<Buffer<'a>>, SceneError> {
     let dir = path.parent().unwrap_or(Path::new(""));
     let mut out = Vec::new();
@@ -383,22 +408,49 @@ fn load_buffers<'a>(
                         data: Cow::Owned(decode_data_uri(rest).map_err(err)?),
                         origin: Origin::DataUri,
                     }
-                } else if uri
-                    .split(['/', '?', '#'])
-                    .next()
-                    .is_some_and(|s| s.contains(':'))
+                } else if !uri.starts_with("file:")
+                    && uri
+                        .split(['/', '?', '#'])
+                        .next()
+                        .is_some_and(|s| s.contains(':'))
                 {
                     return Err(err(format!(
                         "URI `{}` has a scheme; pinhole reads relative paths and data URIs only",
                         shorten(uri)
                     )));
                 } else {
-                    let rel = percent_encoding::percent_decode_str(uri)
+                    // `file:///abs/path` and `file:rel` (RFC 8089) are local paths too; they
+                    // follow the same include rule as relative ones.
+                    let local = match uri.strip_prefix("file:") {
+                        None => uri,
+                        Some(rest) => match rest.strip_prefix("//") {
+                            None => rest,
+                            Some(r) if r.starts_with('/') => r,
+                            Some(r) => r
+                                .strip_prefix("localhost")
+                                .filter(|r| r.starts_with('/'))
+                                .ok_or_else(|| {
+                                err(format!(
+                                    "URI `{}` names another host; pinhole reads local files only",
+                                    shorten(uri)
+                                ))
+                            })?,
+                        },
+                    };
+                    let rel = percent_encoding::percent_decode_str(local)
                         .decode_utf8()
                         .map_err(|_| {
                             err(format!("URI `{}` does not decode to UTF-8", shorten(uri)))
                         })?;
                     let file = dir.join(&*rel);
+                    if file.exists() {
+                        load.check_include(&file).map_err(|m| {
+                            SceneError::new(
+                                uri_loc(path, json, json_at, uri),
+                                format!("buffers[{i}]: URI `{}` {m}", shorten(uri)),
+                            )
+                        })?;
+                    }
                     let data = read_limited(&file, declared).map_err(|m| {
                         err(format!("`{}` ({}): {m}", shorten(&rel), file.display()))
                     })?;
@@ -502,6 +554,7 @@ struct Reader<'d, 'b, 's> {
     /// How many more triangles the scene may grow by.
     budget: usize,
     default_material: Option<u32>,
+    load: &'d Load,
 }
 
 impl<'b> Reader<'_, 'b, '_> {
@@ -779,14 +832,26 @@ impl<'b> Reader<'_, 'b, '_> {
             if shapes.len() + indices.len() / 3 > self.budget {
                 return Err(self.too_many());
             }
+            self.load.check_gpu_fit(
+                FileLoc::file(self.path),
+                &format!("triangles (in {what} and those before it)"),
+                Kind::Triangle,
+                (self.scene.shapes.len() + shapes.len() + indices.len() / 3) as u64,
+            )?;
             shapes.reserve(indices.len() / 3);
-            for t in indices.chunks_exact(3) {
+            for (k, t) in indices.chunks_exact(3).enumerate() {
                 let idx = [t[0] as usize, t[1] as usize, t[2] as usize];
                 let p = idx.map(|i| positions[i]);
                 let n = normals.as_ref().and_then(|ns| {
                     let n = idx.map(|i| ns[i].normalize_or_zero());
                     (!n.contains(&DVec3::ZERO)).then_some(n)
                 });
+                if super::is_degenerate_polygon(&p) {
+                    let path = self.path;
+                    self.scene
+                        .drop_degenerate(|| (FileLoc::file(path), format!("{what} triangle {k}")));
+                    continue;
+                }
                 shapes.push(Shape {
                     geometry: Geometry::Triangle { p, n },
                     material,

@@ -12,4 +12,7 @@ pub mod ray;
 pub mod tokens;
 
 // The readers name the model as `super::…`, as they did when they sat beside it.
-use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape, read_file, skip_bom};
+use super::{
+    Camera, FovSpan, Geometry, Kind, Light, Load, Material, Scene, Shape,
+    is_degenerate as is_degenerate_polygon, read_text_file, skip_bom,
+};

@@ -135,6 +135,13 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                         format!("`pp` with {n} vertices: its vertex normals are not interpolated (flat shading)"),
                     );
                 }
+                // No area is dropped with one warning for all, as every reader does; a polygon
+                // that is not planar stays an error (there is no right way to cast it).
+                if super::is_degenerate_polygon(&pts) {
+                    let loc = t.loc(line);
+                    scene.drop_degenerate(|| (loc, String::new()));
+                    continue;
+                }
                 let g = Geometry::polygon(&pts, patch.then_some(normals.as_slice()))
                     .map_err(|m| t.error(line, m))?;
                 push(&mut scene, &mut current, g);

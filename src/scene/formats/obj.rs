@@ -8,7 +8,7 @@
 //! Polygons are fan-triangulated, as tobj and Embree's loaders do, so triangle indices match
 //! other tools'. Triangles keep the file's order, and that is the primitive index.
 
-use super::{Geometry, Material, Scene, Shape, tokens::shorten};
+use super::{Geometry, Kind, Load, Material, Scene, Shape, tokens::shorten};
 use crate::error::{FileLoc, SceneError};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -17,6 +17,11 @@ use std::path::{Path, PathBuf};
 
 /// Parse an OBJ file's `bytes`, read from `path` (MTL files are looked for beside it).
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+    parse_with(path, bytes, &Load::new(path, &Default::default()))
+}
+
+/// [`parse`] within a [`Load`]: its include rule for `mtllib` and its GPU buffer limit.
+pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, SceneError> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
         SceneError::new(
             FileLoc::byte(path, e.valid_up_to() as u64),
@@ -33,6 +38,19 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
     // Unsupported directives: (first line, count), reported once each at the end.
     let mut skipped: HashMap<String, (usize, usize)> = HashMap::new();
     let dir = path.parent().unwrap_or(Path::new("")).to_path_buf();
+
+    // OBJ declares no counts, but counting the `f` lines is one quick pass, and every face is
+    // at least one triangle: a scene the GPU cannot hold is refused before it is parsed.
+    let faces = text
+        .split('\n')
+        .filter(|l| {
+            let l = l.trim_start().as_bytes();
+            l.len() > 1 && l[0] == b'f' && l[1].is_ascii_whitespace()
+        })
+        .count() as u64;
+    load.check_gpu_fit(FileLoc::file(path), "faces", Kind::Triangle, faces)?;
+    let max_triangles =
+        load.options.max_buffer_bytes / crate::gpu::pack::element_size(Kind::Triangle) as u64;
 
     let mut lines = text.split('\n').enumerate();
     let mut joined = String::new();
@@ -130,10 +148,21 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                         }
                         _ => None,
                     };
-                    scene.shapes.push(Shape {
-                        geometry: Geometry::Triangle { p, n },
-                        material: current_material,
-                    });
+                    if scene.shapes.len() as u64 >= max_triangles {
+                        load.check_gpu_fit(
+                            FileLoc::line(path, lineno),
+                            "triangles (after fan-splitting polygons)",
+                            Kind::Triangle,
+                            scene.shapes.len() as u64 + 1,
+                        )?;
+                    }
+                    scene.push_shape(
+                        Shape {
+                            geometry: Geometry::Triangle { p, n },
+                            material: current_material,
+                        },
+                        || (FileLoc::line(path, lineno), String::new()),
+                    );
                 }
             }
             "vt" | "o" | "g" | "s" => {}
@@ -142,7 +171,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                 if rest.is_empty() {
                     return Err(err("`mtllib` names no file".into()));
                 }
-                load_mtllib(&mut scene, &dir, rest, lineno, &mut material_ids)?;
+                load_mtllib(&mut scene, load, &dir, rest, lineno, &mut material_ids)?;
             }
             "usemtl" => {
                 let name = line.trim_start()[tag.len()..].trim();
@@ -158,7 +187,8 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                 }
             }
             other => {
-                let e = skipped.entry(other.to_string()).or_insert((lineno, 0));
+                // Shortened as the key, so that a huge garbage "word" is not copied whole.
+                let e = skipped.entry(shorten(other)).or_insert((lineno, 0));
                 e.1 += 1;
             }
         }
@@ -175,13 +205,11 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
         };
         scene.warn(
             FileLoc::line(path, line),
-            format!(
-                "`{}` ({what}) is not supported: {n} line(s) skipped",
-                shorten(&tag)
-            ),
+            format!("`{}` ({what}) is not supported: {n} line(s) skipped", tag),
         );
     }
-    if scene.shapes.is_empty() {
+    // Faces that were all degenerate are reported by `Scene::finish`, which names them.
+    if scene.shapes.is_empty() && scene.dropped_degenerate() == 0 {
         return Err(SceneError::file(path, "no faces (`f` lines) in the file"));
     }
     Ok(scene)
@@ -248,6 +276,7 @@ impl BufRead for LineCounter<'_> {
 
 fn load_mtllib(
     scene: &mut Scene,
+    load: &Load,
     dir: &Path,
     names: &str,
     obj_line: usize,
@@ -279,7 +308,13 @@ fn load_mtllib(
                 ),
             );
         }
-        let data = super::read_file(&mtl_path)?;
+        load.check_include(&mtl_path).map_err(|m| {
+            SceneError::new(
+                FileLoc::line(&obj_path, obj_line),
+                format!("mtllib `{}` {m}", shorten(name)),
+            )
+        })?;
+        let data = super::read_text_file(&mtl_path)?;
         let mut reader = LineCounter {
             data: super::skip_bom(&data),
             pos: 0,

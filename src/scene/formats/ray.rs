@@ -7,6 +7,7 @@
 //! current group. The camera's height angle is the full vertical angle in radians. `//` starts a
 //! comment that runs to the end of the line.
 
+use super::Load;
 use super::tokens::{Token, Tokens, shorten};
 use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape};
 use crate::error::{FileLoc, SceneError};
@@ -20,9 +21,14 @@ pub const MAX_PRIMITIVES: usize = 50_000_000;
 
 /// Parse a `.ray` scene from `bytes`, read from `path` (includes resolve beside it).
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
+    parse_with(path, bytes, &Load::new(path, &Default::default()))
+}
+
+/// [`parse`] within a [`Load`], whose include rule `#ray_file` follows.
+pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, SceneError> {
     let mut scene = Scene::empty(path);
     let mut stack = Vec::new();
-    let file = parse_text(path, bytes, &mut scene, &mut stack, true)?;
+    let file = parse_text(path, bytes, &mut scene, &mut stack, true, load)?;
     scene.shapes = file.shapes;
     Ok(scene)
 }
@@ -38,9 +44,10 @@ fn parse_file(
     path: &Path,
     scene: &mut Scene,
     stack: &mut Vec<PathBuf>,
+    load: &Load,
 ) -> Result<RayFile, SceneError> {
-    let bytes = super::read_file(path)?;
-    parse_text(path, super::skip_bom(&bytes), scene, stack, false)
+    let bytes = super::read_text_file(path)?;
+    parse_text(path, super::skip_bom(&bytes), scene, stack, false, load)
 }
 
 /// Parse one file. Header values (camera, background, ambient, lights) count only in the top
@@ -51,6 +58,7 @@ fn parse_text(
     scene: &mut Scene,
     stack: &mut Vec<PathBuf>,
     top: bool,
+    load: &Load,
 ) -> Result<RayFile, SceneError> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
         SceneError::new(
@@ -63,7 +71,7 @@ fn parse_text(
     }
     let canonical = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
     stack.push(canonical);
-    let result = Parser::new(path, text, scene, top).run(stack);
+    let result = Parser::new(path, text, scene, top, load).run(stack);
     stack.pop();
     result
 }
@@ -72,6 +80,9 @@ struct Parser<'a, 's> {
     t: Tokens<'a>,
     scene: &'s mut Scene,
     top: bool,
+    load: &'s Load,
+    /// The line of the command being read.
+    line: usize,
     /// Scene material index of each of this file's materials.
     materials: Vec<u32>,
     material_num: Option<(usize, usize)>,
@@ -90,12 +101,14 @@ struct Parser<'a, 's> {
 }
 
 impl<'a, 's> Parser<'a, 's> {
-    fn new(path: &Path, text: &'a str, scene: &'s mut Scene, top: bool) -> Self {
+    fn new(path: &Path, text: &'a str, scene: &'s mut Scene, top: bool, load: &'s Load) -> Self {
         Parser {
             // `//` comments: the 2016 UVA and 2025 JHU format pages allow them.
             t: Tokens::new(path, text, Some("//")),
             scene,
             top,
+            load,
+            line: 1,
             materials: Vec::new(),
             material_num: None,
             vertices: Vec::new(),
@@ -189,6 +202,7 @@ impl<'a, 's> Parser<'a, 's> {
         stack: &mut Vec<PathBuf>,
     ) -> Result<(), SceneError> {
         let line = tok.line;
+        self.line = line;
         match word {
             "camera" => {
                 let eye = self.t.vec3("camera position")?;
@@ -421,7 +435,11 @@ impl<'a, 's> Parser<'a, 's> {
                         ),
                     ));
                 }
-                let file = parse_file(&path, self.scene, stack)?;
+                self.load.check_include(&path).map_err(|m| {
+                    self.t
+                        .error(line, format!("#ray_file `{}` {m}", shorten(name.text)))
+                })?;
+                let file = parse_file(&path, self.scene, stack, self.load)?;
                 self.files.push(file);
             }
             "ray_file_instance" => {
@@ -517,13 +535,6 @@ impl<'a, 's> Parser<'a, 's> {
                                 ),
                             )
                         })?;
-                }
-                if idx[0] == idx[1] || idx[1] == idx[2] || idx[0] == idx[2] {
-                    self.warn(
-                        line,
-                        format!("triangle {idx:?} repeats a vertex; it has no area and is skipped"),
-                    );
-                    return Ok(());
                 }
                 let p = idx.map(|i| self.vertices[i].0);
                 let ns = idx.map(|i| self.vertices[i].1);
@@ -630,10 +641,14 @@ impl<'a, 's> Parser<'a, 's> {
                 .error(line, format!("more than {MAX_PRIMITIVES} primitives")));
         }
         let m = self.current();
-        self.shapes.push(Shape {
-            geometry: geometry.transformed(&m),
-            material,
-        });
+        let geometry = geometry.transformed(&m);
+        // After the transform, which can flatten (a zero scale) or overflow what was fine.
+        if geometry.is_degenerate() {
+            let loc = self.t.loc(self.line);
+            self.scene.drop_degenerate(|| (loc, String::new()));
+            return Ok(());
+        }
+        self.shapes.push(Shape { geometry, material });
         Ok(())
     }
 

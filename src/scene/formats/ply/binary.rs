@@ -1,24 +1,25 @@
 //! The binary data sections, little- and big-endian.
 
+use super::input::Input;
 use super::*;
 
-pub(super) struct Binary<'a> {
+pub(super) struct Binary<'a, 'i> {
     pub(super) ctx: Ctx<'a>,
-    pub(super) data: &'a [u8],
+    pub(super) input: &'i mut Input<'a>,
     pub(super) pos: usize,
     pub(super) big: bool,
     /// Where the last value started.
     pub(super) last: usize,
 }
 
-impl Data for Binary<'_> {
+impl Data for Binary<'_, '_> {
     fn start_item(&mut self, _: &Element, _: u64) -> Result<(), SceneError> {
         Ok(())
     }
 
     fn value(&mut self, ty: Scalar, e: &Element, i: u64, prop: &str) -> Result<f64, SceneError> {
         let n = ty.size();
-        let Some(bytes) = self.data.get(self.pos..self.pos + n) else {
+        if !self.input.ensure(self.ctx, self.pos, n)? {
             return Err(self.ctx.err(
                 Pos::Byte(self.pos as u64),
                 format!(
@@ -28,10 +29,11 @@ impl Data for Binary<'_> {
                     shorten(prop)
                 ),
             ));
-        };
+        }
+        let v = ty.decode(self.input.get(self.pos, n), self.big);
         self.last = self.pos;
         self.pos += n;
-        Ok(ty.decode(bytes, self.big))
+        Ok(v)
     }
 
     fn list_len(
@@ -54,7 +56,7 @@ impl Data for Binary<'_> {
             ));
         }
         let n = n as u64;
-        let left = (self.data.len() - self.pos) as u64;
+        let left = self.input.bound_after(self.pos);
         if n.saturating_mul(item.size() as u64) > left {
             return Err(self.ctx.err(
                 Pos::Byte(self.last as u64),
@@ -76,13 +78,19 @@ impl Data for Binary<'_> {
         Pos::Byte(self.last as u64)
     }
 
-    fn trailing(&mut self) -> Option<(Pos, String)> {
-        let left = self.data.len() - self.pos;
-        (left > 0).then(|| {
-            (
-                Pos::Byte(self.pos as u64),
-                format!("{left} byte(s) after the last element are ignored"),
+    fn trailing(&mut self) -> Result<Option<(Pos, String)>, SceneError> {
+        let ahead = self.input.upto(self.ctx, self.pos, TRAILING_PEEK)?.len();
+        if ahead == 0 {
+            return Ok(None);
+        }
+        let msg = if ahead < TRAILING_PEEK || !self.input.is_gz() {
+            let left = self.input.bound_after(self.pos);
+            format!("{left} byte(s) after the last element are ignored")
+        } else {
+            format!(
+                "the data goes on after the last element (more than {ahead} bytes): ignored, and not inflated further"
             )
-        })
+        };
+        Ok(Some((Pos::Byte(self.pos as u64), msg)))
     }
 }

@@ -30,7 +30,7 @@
 //! up to [`MAX_INFLATED_BYTES`]; lines and offsets then refer to the decompressed data, and the
 //! messages say so.
 
-use super::{Geometry, Scene, Shape, ray::MAX_PRIMITIVES, tokens::shorten};
+use super::{Geometry, Kind, Load, Scene, Shape, ray::MAX_PRIMITIVES, tokens::shorten};
 use crate::error::{FileLoc, Pos, SceneError};
 use glam::DVec3;
 use std::io::Read;
@@ -39,55 +39,52 @@ use std::path::Path;
 mod ascii;
 mod binary;
 mod header;
+mod input;
 
 use ascii::Ascii;
 use binary::Binary;
 use header::{Element, Format, Scalar, Ty, header};
+use input::Input;
 
-/// The largest decompressed size accepted from a gzipped PLY file (4 GiB). Larger is refused
-/// rather than allowed to exhaust memory: the full Stanford dragon inflates to about 30 MB.
+/// The largest decompressed size accepted from a gzipped PLY file (4 GiB), a ceiling above
+/// the bound the header's counts set: the full Stanford dragon inflates to about 30 MB.
 pub const MAX_INFLATED_BYTES: u64 = 4 << 30;
+
+/// The longest header inflated from a gzipped file (1 MiB, thousands of comment lines).
+const MAX_GZ_HEADER: usize = 1 << 20;
+
+/// How far past the last element the reader looks, to warn about what follows it (64 KiB).
+const TRAILING_PEEK: usize = 64 << 10;
 
 /// The two bytes every gzip stream starts with.
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
 /// Parse a PLY file's `bytes` (gzipped or not), read from `path`.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
-    if bytes.starts_with(&GZIP_MAGIC) {
-        let data = inflate(path, bytes)?;
-        parse_ply(Ctx { path, gz: true }, &data)
-    } else {
-        parse_ply(Ctx { path, gz: false }, bytes)
-    }
+    parse_with(path, bytes, &Load::new(path, &Default::default()))
 }
 
-/// Inflate a whole gzip file (several members, as `cat a.gz b.gz` makes, are one stream).
-fn inflate(path: &Path, bytes: &[u8]) -> Result<Vec<u8>, SceneError> {
-    let mut decoder = flate2::bufread::MultiGzDecoder::new(bytes);
-    let mut out = Vec::new();
-    let result = (&mut decoder)
-        .take(MAX_INFLATED_BYTES + 1)
-        .read_to_end(&mut out);
-    // The decoder reads from the slice itself, so what is left of it says how far it got.
-    let consumed = (bytes.len() - decoder.get_ref().len()) as u64;
-    match result {
-        Ok(_) if out.len() as u64 > MAX_INFLATED_BYTES => Err(SceneError::new(
-            FileLoc::byte(path, consumed),
-            format!(
-                "the gzip data inflates to more than {} GiB, pinhole's limit for a PLY file",
-                MAX_INFLATED_BYTES >> 30
-            ),
-        )),
-        Ok(_) => Ok(out),
-        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(SceneError::new(
-            FileLoc::byte(path, bytes.len() as u64),
-            "the gzip data ends early (the file is truncated)",
-        )),
-        Err(e) => Err(SceneError::new(
-            FileLoc::byte(path, consumed),
-            format!("the gzip data is corrupt: {e}"),
-        )),
+/// [`parse`] within a [`Load`], whose GPU buffer limit bounds the face count.
+///
+/// Gzip is inflated as the reader goes, never further than the elements the header declares
+/// need (and [`TRAILING_PEEK`] past them, to warn about what follows), several gzip members
+/// (`cat a.gz b.gz`) being one stream.
+pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, SceneError> {
+    let gz = bytes.starts_with(&GZIP_MAGIC);
+    let mut input = Input::new(bytes, gz);
+    parse_ply(Ctx { path, gz }, &mut input, load)
+}
+
+/// The length of the header in `data`: through the newline after its `end_header` line.
+fn header_end(data: &[u8]) -> Option<usize> {
+    let mut start = 0;
+    while let Some(i) = data[start..].iter().position(|&b| b == b'\n') {
+        if data[start..start + i].trim_ascii() == b"end_header" {
+            return Some(start + i + 1);
+        }
+        start += i + 1;
     }
+    None
 }
 
 /// Where errors go: the file, and whether positions are inside inflated data.
@@ -130,6 +127,8 @@ enum Role {
     Position(usize),
     Normal(usize),
     Indices,
+    /// A triangle strip's vertex indices, -1 restarting the strip.
+    Strip,
     Ignore,
 }
 
@@ -153,17 +152,35 @@ trait Data {
     /// Where the last value read starts.
     fn pos(&self) -> Pos;
     /// Something after the last element, for a warning.
-    fn trailing(&mut self) -> Option<(Pos, String)>;
+    fn trailing(&mut self) -> Result<Option<(Pos, String)>, SceneError>;
 }
 
 fn item_name(e: &Element, i: u64) -> String {
     format!("{} {i}", shorten(&e.name))
 }
 
-fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
-    let h = header(ctx, data)?;
+fn parse_ply<'a>(ctx: Ctx<'a>, input: &mut Input<'a>, load: &Load) -> Result<Scene, SceneError> {
+    let h = match input.plain() {
+        Some(data) => header(ctx, data)?,
+        None => {
+            // Inflate the header alone first: the counts in it say how much data may follow.
+            let mut want = 4096;
+            loop {
+                let got = input.upto(ctx, 0, want)?.len();
+                let data = input.upto(ctx, 0, got)?;
+                if let Some(end) = header_end(data) {
+                    break header(ctx, &data[..end])?;
+                }
+                if got < want || want >= MAX_GZ_HEADER {
+                    // The header does not end: `header` says so, on its last line.
+                    break header(ctx, data)?;
+                }
+                want = (want * 4).min(MAX_GZ_HEADER);
+            }
+        }
+    };
     let mut scene = Scene::empty(ctx.path);
-    let available = (data.len() - h.data_start) as u64;
+    let available = input.bound_after(h.data_start);
 
     // Refuse counts the data cannot hold before allocating anything for them.
     let mut need = 0u64;
@@ -185,10 +202,17 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
         };
         need = need.saturating_add(e.count.saturating_mul(min));
         if need > available {
+            let what = if ctx.gz {
+                format!(
+                    "the {available} bytes that the rest of the gzip data can inflate to at most"
+                )
+            } else {
+                format!("the {available} bytes of data after the header")
+            };
             return Err(ctx.line(
                 e.line,
                 format!(
-                    "element `{}` declares {} items, more than the {available} bytes of data after the header can hold (each takes at least {min} byte{})",
+                    "element `{}` declares {} items, more than {what} can hold (each takes at least {min} byte{})",
                     shorten(&e.name),
                     e.count,
                     if min == 1 { "" } else { "s" }
@@ -202,17 +226,24 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
         .iter()
         .position(|e| e.name == "vertex")
         .ok_or_else(|| ctx.line(h.lines, "the header declares no `vertex` element"))?;
-    let face = h
-        .elements
-        .iter()
-        .position(|e| e.name == "face")
-        .ok_or_else(|| {
-            ctx.line(
-                h.lines,
-                "the header declares no `face` element (point clouds are not supported)",
-            )
-        })?;
-    let roles = assign_roles(ctx, &h.elements, vertex, face, &mut scene)?;
+    let face = h.elements.iter().position(|e| e.name == "face");
+    let strips = h.elements.iter().position(|e| e.name == "tristrips");
+    if face.is_none() && strips.is_none() {
+        return Err(ctx.line(
+            h.lines,
+            "the header declares no `face` or `tristrips` element (point clouds are not supported)",
+        ));
+    }
+    // Every face is at least one triangle: refuse what the GPU cannot hold before reading it.
+    if let Some(f) = face {
+        let e = &h.elements[f];
+        load.check_gpu_fit(ctx.loc(Pos::Line(e.line)), "faces", Kind::Triangle, e.count)?;
+    }
+    let max_triangles = MAX_PRIMITIVES.min(
+        (load.options.max_buffer_bytes / crate::gpu::pack::element_size(Kind::Triangle) as u64)
+            as usize,
+    );
+    let roles = assign_roles(ctx, &h.elements, vertex, face, strips, &mut scene)?;
     let vertex_count = h.elements[vertex].count;
     if vertex_count > u32::MAX as u64 {
         return Err(ctx.line(
@@ -222,34 +253,43 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
     }
     let has_normals = roles[vertex].iter().any(|r| matches!(r, Role::Normal(_)));
 
-    // Bounded by the check above: each item takes at least one byte of the file.
-    let mut positions: Vec<DVec3> = Vec::with_capacity(vertex_count as usize);
+    // Bounded by the check above for a plain file (each item takes at least one of its bytes);
+    // gzip's bound is looser, so there the vectors grow with what is really read.
+    let reserve = |n: u64| {
+        if ctx.gz {
+            n.min(1 << 16) as usize
+        } else {
+            n as usize
+        }
+    };
+    let mut positions: Vec<DVec3> = Vec::with_capacity(reserve(vertex_count));
     let mut normals: Vec<DVec3> = Vec::with_capacity(if has_normals {
-        vertex_count as usize
+        reserve(vertex_count)
     } else {
         0
     });
-    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(h.elements[face].count as usize);
+    let mut triangles: Vec<[u32; 3]> =
+        Vec::with_capacity(reserve(face.map_or(0, |f| h.elements[f].count)));
 
-    let body = &data[h.data_start..];
     let mut ascii;
     let mut binary;
     let cursor: &mut dyn Data = match h.format {
         Format::Ascii => {
             ascii = Ascii {
                 ctx,
-                data: body,
-                pos: 0,
+                input,
+                pos: h.data_start,
                 next_line: h.lines + 1,
                 line: h.lines + 1,
-                words: "".split_ascii_whitespace(),
+                text: String::new(),
+                word: 0,
             };
             &mut ascii
         }
         Format::Binary { big } => {
             binary = Binary {
                 ctx,
-                data,
+                input,
                 pos: h.data_start,
                 big,
                 last: h.data_start,
@@ -258,7 +298,8 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
         }
     };
 
-    let mut corners: Vec<u32> = Vec::new();
+    let mut corners: Vec<i64> = Vec::new();
+    let mut new: Vec<[u32; 3]> = Vec::new();
     for (ei, e) in h.elements.iter().enumerate() {
         let roles = &roles[ei];
         for i in 0..e.count {
@@ -288,23 +329,49 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
                     (Ty::Scalar(s), _) => {
                         cursor.value(s, e, i, &prop.name)?;
                     }
-                    (Ty::List { len, item }, role) => {
+                    (Ty::List { len, item }, role @ (Role::Indices | Role::Strip)) => {
+                        let strip = role == Role::Strip;
                         let count = cursor.list_len(len, item, e, i, &prop.name)?;
-                        if role == Role::Indices {
-                            corners.clear();
-                            for _ in 0..count {
-                                let v = cursor.value(item, e, i, &prop.name)?;
-                                if v < 0.0 || v >= vertex_count as f64 {
-                                    return Err(ctx.err(
-                                        cursor.pos(),
-                                        format!(
-                                            "{}: vertex index {v} is out of range (the file declares {vertex_count} vertices)",
-                                            item_name(e, i)
-                                        ),
-                                    ));
-                                }
-                                corners.push(v as u32);
+                        // A face or strip of n corners is at most n - 2 triangles.
+                        if triangles.len() as u64 + count.saturating_sub(2) > max_triangles as u64 {
+                            load.check_gpu_fit(
+                                ctx.loc(cursor.pos()),
+                                "triangles",
+                                Kind::Triangle,
+                                triangles.len() as u64 + count.saturating_sub(2),
+                            )?;
+                            return Err(ctx.err(
+                                cursor.pos(),
+                                format!("more than {MAX_PRIMITIVES} triangles"),
+                            ));
+                        }
+                        corners.clear();
+                        for _ in 0..count {
+                            let v = cursor.value(item, e, i, &prop.name)?;
+                            let restart = strip && v == -1.0;
+                            if !restart && (v < 0.0 || v >= vertex_count as f64) {
+                                return Err(ctx.err(
+                                    cursor.pos(),
+                                    format!(
+                                        "{}: vertex index {v} is out of range (the file declares {vertex_count} vertices{})",
+                                        item_name(e, i),
+                                        if strip { "; -1 restarts a strip" } else { "" }
+                                    ),
+                                ));
                             }
+                            corners.push(v as i64);
+                        }
+                        new.clear();
+                        if strip {
+                            // Each run between -1s is a strip: triangle k is (v_k, v_k+1,
+                            // v_k+2), every second one reversed so that all face one way.
+                            for run in corners.split(|&c| c == -1) {
+                                for k in 0..run.len().saturating_sub(2) {
+                                    let t = [run[k], run[k + 1], run[k + 2]].map(|c| c as u32);
+                                    new.push(if k % 2 == 0 { t } else { [t[1], t[0], t[2]] });
+                                }
+                            }
+                        } else {
                             if corners.len() < 3 {
                                 return Err(ctx.err(
                                     cursor.pos(),
@@ -315,19 +382,29 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
                                     ),
                                 ));
                             }
-                            if triangles.len() + corners.len() - 2 > MAX_PRIMITIVES {
-                                return Err(ctx.err(
-                                    cursor.pos(),
-                                    format!("more than {MAX_PRIMITIVES} triangles"),
-                                ));
-                            }
                             for k in 1..corners.len() - 1 {
-                                triangles.push([corners[0], corners[k], corners[k + 1]]);
+                                new.push(
+                                    [corners[0], corners[k], corners[k + 1]].map(|c| c as u32),
+                                );
                             }
-                        } else {
-                            for _ in 0..count {
-                                cursor.value(item, e, i, &prop.name)?;
+                        }
+                        for &t in &new {
+                            // Vertices come first in every file we know; where they do not, the
+                            // triangles are checked once the vertices are read, below.
+                            if ei > vertex
+                                && super::is_degenerate_polygon(&t.map(|c| positions[c as usize]))
+                            {
+                                let pos = cursor.pos();
+                                scene.drop_degenerate(|| (ctx.loc(pos), item_name(e, i)));
+                            } else {
+                                triangles.push(t);
                             }
+                        }
+                    }
+                    (Ty::List { len, item }, _) => {
+                        let count = cursor.list_len(len, item, e, i, &prop.name)?;
+                        for _ in 0..count {
+                            cursor.value(item, e, i, &prop.name)?;
                         }
                     }
                 }
@@ -341,15 +418,16 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
             }
         }
     }
-    if let Some((pos, msg)) = cursor.trailing() {
+    if let Some((pos, msg)) = cursor.trailing()? {
         scene.warn(ctx.loc(pos), msg);
     }
-    if triangles.is_empty() {
-        return Err(ctx.line(h.elements[face].line, "the file has no faces to render"));
+    let mesh_line = face.or(strips).map_or(h.lines, |f| h.elements[f].line);
+    if triangles.is_empty() && scene.dropped_degenerate() == 0 {
+        return Err(ctx.line(mesh_line, "the file has no faces to render"));
     }
 
     scene.shapes.reserve_exact(triangles.len());
-    for t in &triangles {
+    for (k, t) in triangles.iter().enumerate() {
         let p = t.map(|i| positions[i as usize]);
         let n = if has_normals {
             let ns = t.map(|i| normals[i as usize]);
@@ -357,10 +435,19 @@ fn parse_ply(ctx: Ctx, data: &[u8]) -> Result<Scene, SceneError> {
         } else {
             None
         };
-        scene.shapes.push(Shape {
-            geometry: Geometry::Triangle { p, n },
-            material: 0,
-        });
+        // Only triangles read before the vertices are left to check here.
+        scene.push_shape(
+            Shape {
+                geometry: Geometry::Triangle { p, n },
+                material: 0,
+            },
+            || {
+                (
+                    ctx.loc(Pos::Line(mesh_line)),
+                    format!("triangle {k} of the mesh"),
+                )
+            },
+        );
     }
     Ok(scene)
 }
@@ -370,7 +457,8 @@ fn assign_roles(
     ctx: Ctx,
     elements: &[Element],
     vertex: usize,
-    face: usize,
+    face: Option<usize>,
+    strips: Option<usize>,
     scene: &mut Scene,
 ) -> Result<Vec<Vec<Role>>, SceneError> {
     let mut roles: Vec<Vec<Role>> = elements
@@ -414,32 +502,43 @@ fn assign_roles(
         ),
     }
 
-    let f = &elements[face];
-    let Some(at) = f.prop("vertex_indices").or_else(|| f.prop("vertex_index")) else {
-        return Err(ctx.line(f.line, "element `face` has no `vertex_indices` list"));
-    };
-    match f.props[at].ty {
-        Ty::List { item, .. } if item.is_int() => roles[face][at] = Role::Indices,
-        Ty::List { item, .. } => {
+    for (mesh, role) in [(face, Role::Indices), (strips, Role::Strip)] {
+        let Some(mesh) = mesh else { continue };
+        let f = &elements[mesh];
+        let Some(at) = f.prop("vertex_indices").or_else(|| f.prop("vertex_index")) else {
             return Err(ctx.line(
                 f.line,
-                format!(
-                    "face property `{}` holds {}, not integers",
-                    f.props[at].name,
-                    item.name()
-                ),
+                format!("element `{}` has no `vertex_indices` list", f.name),
             ));
-        }
-        Ty::Scalar(_) => {
-            return Err(ctx.line(
-                f.line,
-                format!("face property `{}` is not a list", f.props[at].name),
-            ));
+        };
+        match f.props[at].ty {
+            Ty::List { item, .. } if item.is_int() => roles[mesh][at] = role,
+            Ty::List { item, .. } => {
+                return Err(ctx.line(
+                    f.line,
+                    format!(
+                        "{} property `{}` holds {}, not integers",
+                        f.name,
+                        shorten(&f.props[at].name),
+                        item.name()
+                    ),
+                ));
+            }
+            Ty::Scalar(_) => {
+                return Err(ctx.line(
+                    f.line,
+                    format!(
+                        "{} property `{}` is not a list",
+                        f.name,
+                        shorten(&f.props[at].name)
+                    ),
+                ));
+            }
         }
     }
 
     for (ei, e) in elements.iter().enumerate() {
-        if ei != vertex && ei != face {
+        if ei != vertex && Some(ei) != face && Some(ei) != strips {
             if e.count > 0 {
                 scene.warn(
                     ctx.loc(Pos::Line(e.line)),

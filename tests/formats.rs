@@ -55,7 +55,16 @@ fn full_dragon_from_its_three_parts() {
         triangles(&s),
         t.elapsed()
     );
-    assert_eq!(triangles(&s), 871_414);
+    // 871,414 faces, of which 108 have no area (repeated or collinear corners): dropped, and
+    // reported in one warning.
+    assert_eq!(triangles(&s), 871_306);
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.message.starts_with("108 degenerate triangles")),
+        "{:?}",
+        s.warnings
+    );
     // The dragon is about 0.2 units long (metres in the scanner's frame).
     let d = s.bounds().diagonal();
     assert!(d.x > 0.15 && d.x < 0.25, "{d}");

@@ -174,7 +174,8 @@ fn full_stanford_dragon() {
     }
     let scene = pinhole::scene::Scene::from_bytes(&dir.join("dragon_vrip.ply.gz"), &bytes)
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(scene.shapes.len(), 871_414);
+    // 871,414 faces less the 108 degenerate ones the reader drops.
+    assert_eq!(scene.shapes.len(), 871_306);
     let a = gpu_vs_cpu(&scene, &opts(640, 480));
     assert_agrees("dragon", &a, AGREE, T_P50);
 }

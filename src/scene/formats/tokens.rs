@@ -144,7 +144,10 @@ impl<'a> Tokens<'a> {
                 if v.is_finite() {
                     Ok(v)
                 } else {
-                    Err(self.error(t.line, format!("{what} is not finite: `{}`", t.text)))
+                    Err(self.error(
+                        t.line,
+                        format!("{what} is not finite: `{}`", shorten(t.text)),
+                    ))
                 }
             })
     }
@@ -200,15 +203,21 @@ pub fn parse_f64(s: &str) -> Option<f64> {
     s.parse::<f64>().ok()
 }
 
-/// A token cut to a length fit for an error message (binary garbage can be one huge "word").
+/// A token cut to a length fit for an error message (binary garbage can be one huge "word"):
+/// at most 40 characters of printable text, control and other unprintable characters escaped
+/// (`\n`, `\u{202e}`) and counted as written, `...` marking a cut.
 pub fn shorten(s: &str) -> String {
     const MAX: usize = 40;
-    if s.chars().count() <= MAX {
-        s.escape_debug().to_string()
-    } else {
-        let head: String = s.chars().take(MAX).collect();
-        format!("{}...", head.escape_debug())
+    let mut out = String::new();
+    for c in s.chars() {
+        let e = c.escape_debug().to_string();
+        if out.chars().count() + e.chars().count() > MAX {
+            out.push_str("...");
+            return out;
+        }
+        out.push_str(&e);
     }
+    out
 }
 
 #[cfg(test)]
@@ -245,6 +254,16 @@ mod tests {
         assert!(e.contains("expected radius"), "{e}");
         let e = t.f64("radius").unwrap_err().to_string();
         assert!(e.contains("end of file"), "{e}");
+    }
+
+    #[test]
+    fn excerpts_are_short_and_printable() {
+        assert_eq!(shorten("abc"), "abc");
+        let long = shorten(&"x".repeat(1000));
+        assert_eq!(long, format!("{}...", "x".repeat(40)));
+        let nasty = shorten(&"\u{202e}\u{1b}[2J\n".repeat(50));
+        assert!(nasty.chars().count() <= 43, "{nasty}");
+        assert!(nasty.chars().all(|c| !c.is_control() && c != '\u{202e}'), "{nasty}");
     }
 
     #[test]

@@ -287,3 +287,219 @@ fn warning_only_files_load_and_say_why() {
     }
     assert!(failures.is_empty(), "\n{}", failures.join("\n"));
 }
+
+/// Issue 12's inputs, generated in a temporary folder (some are large, or sparse), each run
+/// through `pinhole info` with its time and peak RSS measured as above.
+mod issue_12 {
+    use super::*;
+    use std::io::Write;
+
+    /// Peak RSS bound for the large inputs: the binary (about 10 MB), plus for a text file the
+    /// file itself held in memory (1 byte per input byte), plus 40 MB of slack.
+    fn rss_bound_kb(held_bytes: u64) -> i64 {
+        (held_bytes / 1000) as i64 + 50_000
+    }
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pinhole-issue12-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn error_line(r: &Run) -> String {
+        r.stderr
+            .lines()
+            .find(|l| l.starts_with("error: "))
+            .unwrap_or_else(|| panic!("no error line in:\n{}", r.stderr))
+            .to_string()
+    }
+
+    fn report(name: &str, r: &Run) {
+        eprintln!(
+            "{name}: exit {:?}, {:?}, peak RSS {} kB",
+            r.code, r.elapsed, r.max_rss_kb
+        );
+    }
+
+    #[test]
+    fn gzip_padding_is_not_inflated() {
+        use flate2::{Compression, write::GzEncoder};
+        let d = dir("gz");
+        let path = d.join("padded.ply.gz");
+        let body = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        let member = |data: &[u8]| {
+            let mut e = GzEncoder::new(Vec::new(), Compression::best());
+            e.write_all(data).unwrap();
+            e.finish().unwrap()
+        };
+        // Concatenated gzip members are one stream: 1024 of a MiB of zeros inflate to 1 GiB.
+        let zeros = member(&vec![0u8; 1 << 20]);
+        let mut f = std::fs::File::create(&path).unwrap();
+        f.write_all(&member(body.as_bytes())).unwrap();
+        for _ in 0..1024 {
+            f.write_all(&zeros).unwrap();
+        }
+        drop(f);
+        let r = run(&path);
+        report("1 GiB of gzip padding", &r);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        assert!(
+            r.stderr.contains("padded.ply.gz:14")
+                && r.stderr.contains("text after the last element is ignored"),
+            "{}",
+            r.stderr
+        );
+        assert!(
+            r.max_rss_kb < rss_bound_kb(0),
+            "peak RSS {} kB",
+            r.max_rss_kb
+        );
+        assert!(r.elapsed < TIME_LIMIT, "{:?}", r.elapsed);
+        // The binary twin: the padding follows the last face's bytes.
+        let bin = d.join("padded-bin.ply.gz");
+        let mut data = body
+            .replace("ascii", "binary_little_endian")
+            .split("end_header\n")
+            .next()
+            .unwrap()
+            .to_string()
+            .into_bytes();
+        data.extend_from_slice(b"end_header\n");
+        for v in [[0f32, 0., 0.], [1., 0., 0.], [0., 1., 0.]] {
+            for c in v {
+                data.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        data.push(3);
+        for i in 0i32..3 {
+            data.extend_from_slice(&i.to_le_bytes());
+        }
+        let mut f = std::fs::File::create(&bin).unwrap();
+        f.write_all(&member(&data)).unwrap();
+        for _ in 0..1024 {
+            f.write_all(&zeros).unwrap();
+        }
+        drop(f);
+        let r = run(&bin);
+        report("1 GiB of gzip padding, binary", &r);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        assert!(r.stderr.contains("not inflated further"), "{}", r.stderr);
+        assert!(
+            r.max_rss_kb < rss_bound_kb(0),
+            "peak RSS {} kB",
+            r.max_rss_kb
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn ten_million_obj_faces_are_refused_before_parsing() {
+        let d = dir("obj-faces");
+        let path = d.join("faces.obj");
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        f.write_all(b"v 0 0 0\n").unwrap();
+        for _ in 0..10_000_000 {
+            f.write_all(b"f 1 1 1\n").unwrap();
+        }
+        drop(f);
+        let size = std::fs::metadata(&path).unwrap().len();
+        let r = run(&path);
+        report("10 M faces `f 1 1 1`", &r);
+        assert_eq!(r.code, Some(1), "{}", r.stderr);
+        let e = error_line(&r);
+        assert!(
+            e.contains("faces.obj: 10000000 faces")
+                && e.contains("134217728-byte storage buffer limit"),
+            "{e}"
+        );
+        assert!(
+            r.max_rss_kb < rss_bound_kb(size),
+            "peak RSS {} kB",
+            r.max_rss_kb
+        );
+        assert!(r.elapsed < TIME_LIMIT * 3, "{:?}", r.elapsed);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_sparse_obj_is_refused_at_its_first_zero() {
+        let d = dir("sparse");
+        let path = d.join("sparse.obj");
+        let f = std::fs::File::create(&path).unwrap();
+        f.set_len(2 << 30).unwrap();
+        drop(f);
+        let r = run(&path);
+        report("2 GB sparse OBJ", &r);
+        assert_eq!(r.code, Some(1), "{}", r.stderr);
+        let e = error_line(&r);
+        assert!(e.contains("sparse.obj: byte 0: a NUL byte"), "{e}");
+        assert!(
+            r.max_rss_kb < rss_bound_kb(0),
+            "peak RSS {} kB",
+            r.max_rss_kb
+        );
+        assert!(r.elapsed < TIME_LIMIT, "{:?}", r.elapsed);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_obj_of_degenerate_triangles_is_an_error() {
+        let d = dir("degenerate");
+        let path = d.join("flat.obj");
+        std::fs::write(
+            &path,
+            "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\nf 1 1 2\nf 3 3 3\n",
+        )
+        .unwrap();
+        let r = run(&path);
+        assert_eq!(r.code, Some(1), "{}", r.stderr);
+        let e = error_line(&r);
+        assert!(
+            e.contains("flat.obj: the scene has no shapes to render: all 3 of its triangles")
+                && e.contains("degenerate")
+                && e.contains("the first at ")
+                && e.contains("flat.obj:4"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn ply_tristrips_are_read() {
+        let d = dir("strips");
+        let path = d.join("strip.ply");
+        std::fs::write(
+            &path,
+            "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n1 1 0\n4 0 1 2 3\n",
+        )
+        .unwrap();
+        let r = run(&path);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn includes_out_of_the_folder_are_refused() {
+        let d = dir("include");
+        std::fs::write(
+            d.join("secret.ray"),
+            format!("{}\n", "root:x:0:0:".repeat(20)),
+        )
+        .unwrap();
+        let sub = d.join("scene");
+        std::fs::create_dir_all(&sub).unwrap();
+        let path = sub.join("top.ray");
+        std::fs::write(&path, "#ray_file ../secret.ray\n").unwrap();
+        let r = run(&path);
+        assert_eq!(r.code, Some(1), "{}", r.stderr);
+        let e = error_line(&r);
+        assert!(
+            e.contains("top.ray:1: #ray_file `../secret.ray`")
+                && e.contains("outside the scene's folder")
+                && !e.contains("root:x"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -263,7 +263,10 @@ mod tests {
         assert_eq!(long, format!("{}...", "x".repeat(40)));
         let nasty = shorten(&"\u{202e}\u{1b}[2J\n".repeat(50));
         assert!(nasty.chars().count() <= 43, "{nasty}");
-        assert!(nasty.chars().all(|c| !c.is_control() && c != '\u{202e}'), "{nasty}");
+        assert!(
+            nasty.chars().all(|c| !c.is_control() && c != '\u{202e}'),
+            "{nasty}"
+        );
     }
 
     #[test]

@@ -158,8 +158,9 @@ pub fn is_degenerate(points: &[DVec3]) -> bool {
     let size = Aabb::from_points(points.iter().copied())
         .diagonal()
         .length();
-    // `!(a > b)` so that a NaN (an overflowing product) counts as degenerate too.
-    !(n.length() > 1e-12 * size * size)
+    // A NaN (an overflowing product) counts as degenerate too.
+    let len = n.length();
+    len.is_nan() || len <= 1e-12 * size * size
 }
 
 /// Newell's method: the normal of a planar polygon scaled by twice its area, robust for concave

@@ -532,7 +532,7 @@ pub struct Scene {
     pub warnings: Vec<Warning>,
     /// The image size the file asks for (NFF's `resolution`), if it does.
     pub resolution: Option<(u32, u32)>,
-    /// Degenerate triangles the readers dropped, reported once by [`Scene::finish`].
+    /// Degenerate triangles the readers dropped, reported once when loading finishes.
     dropped: Dropped,
 }
 
@@ -606,7 +606,7 @@ impl Scene {
 
     /// Note a degenerate triangle or polygon (see [`Geometry::is_degenerate`]) that a reader
     /// dropped, at `loc` (`item` names it further where the location cannot, as in glTF).
-    /// [`Scene::finish`] reports them all in one warning with the first one's place.
+    /// Loading reports them all in one warning with the first one's place.
     pub fn drop_degenerate(&mut self, loc: impl FnOnce() -> (FileLoc, String)) {
         if self.dropped.first.is_none() {
             self.dropped.first = Some(loc());

@@ -67,7 +67,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
 /// [`parse`] within a [`Load`], whose GPU buffer limit bounds the face count.
 ///
 /// Gzip is inflated as the reader goes, never further than the elements the header declares
-/// need (and [`TRAILING_PEEK`] past them, to warn about what follows), several gzip members
+/// need (and 64 KiB past them, to warn about what follows), several gzip members
 /// (`cat a.gz b.gz`) being one stream.
 pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, SceneError> {
     let gz = bytes.starts_with(&GZIP_MAGIC);

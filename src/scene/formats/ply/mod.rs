@@ -601,7 +601,7 @@ mod tests {
         let text = QUAD
             .replace("element face 1", "element tristrips 1")
             .replace("list uchar int", "list int int")
-            .replace("4 0 1 2 3\n", "8 0 1 2 3 -1 3 2 0\n");
+            .replace("4 0 1 2 3\n", "8 0 1 3 2 -1 3 2 0\n");
         let s = parse_str(&text).unwrap();
         let tris: Vec<[DVec3; 3]> = s
             .shapes
@@ -612,10 +612,10 @@ mod tests {
             })
             .collect();
         let v = [DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0), DVec3::Y];
-        // (0 1 2), then (1 2 3) reversed to (2 1 3); after the restart, (3 2 0).
+        // (0 1 3), then (1 3 2) with its first two swapped, (3 1 2); after the restart, (3 2 0).
         assert_eq!(
             tris,
-            vec![[v[0], v[1], v[2]], [v[2], v[1], v[3]], [v[3], v[2], v[0]]]
+            vec![[v[0], v[1], v[3]], [v[3], v[1], v[2]], [v[3], v[2], v[0]]]
         );
         // The strip's second triangle faces the same way as the first.
         let n = |t: &[DVec3; 3]| (t[1] - t[0]).cross(t[2] - t[0]).z;

@@ -22,19 +22,20 @@ fn artifact(name: &str) -> Vec<u8> {
 /// (x = 2.7e37). The framing camera's absolute 1e-6 radius floor vanished into the rounding of
 /// the eye position, the eye landed on the point it looked at, and `framing_camera` panicked
 /// ("framing camera is not degenerate"). The floor is now relative to the scene's position.
+/// Since issue 12 that triangle, having no area, is dropped and the scene refused by name;
+/// `speck_far_from_the_origin_in_every_format` keeps the framing case with a real triangle.
 #[test]
 fn gltf_speck_far_from_the_origin_is_framed() {
-    let s = parse("fuzz.gltf", &artifact("gltf-crash-c79244a4.glb")).unwrap();
-    assert_eq!(s.shapes.len(), 1);
-    let c = s.framing_camera();
-    assert!(c.eye.is_finite() && (c.eye - s.bounds().center()).length() > 0.0);
+    let e = parse("fuzz.gltf", &artifact("gltf-crash-c79244a4.glb")).unwrap_err();
+    assert!(e.contains("fuzz.gltf") && e.contains("degenerate"), "{e}");
 }
 
 /// The same failure through the text formats: any reader could hand `finish` such a speck.
 #[test]
 fn speck_far_from_the_origin_in_every_format() {
-    let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n1e12 0 1e12\n1e12 0 1e12\n1e12 0 1e12\n3 0 1 2\n";
-    let obj = "v 1e12 0 1e12\nv 1e12 0 1e12\nv 1e12 0 1e12\nf 1 2 3\n";
+    let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n1e12 0 1e12\n1.000000000001e12 0 1e12\n1e12 1 1e12\n3 0 1 2\n";
+    // A triangle of size 1 at 1e12: far below the framing camera's relative floor (1e6).
+    let obj = "v 1e12 0 1e12\nv 1.000000000001e12 0 1e12\nv 1e12 1 1e12\nf 1 2 3\n";
     for (name, text) in [("a.ply", ply), ("a.obj", obj)] {
         let s = parse(name, text.as_bytes()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(s.camera.eye.is_finite(), "{name}");
@@ -52,7 +53,7 @@ fn coordinates_that_overflow_under_a_transform_are_refused() {
         e.contains("a.ray") && e.contains("beyond the f32 range"),
         "{e}"
     );
-    let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n-1e300 0 0\n1e300 0 0\n0 1 0\n3 0 1 2\n";
+    let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n-1e39 0 0\n1e39 0 0\n0 1e39 0\n3 0 1 2\n";
     let e = parse("a.ply", ply.as_bytes()).unwrap_err();
     assert!(
         e.contains("a.ply") && e.contains("beyond the f32 range"),

@@ -468,7 +468,9 @@ fn huge_scenes_render_as_their_unit_twins() {
         )
     };
     let wide = |s: f64| format!("v -{s:e} -{s:e} 0\nv {s:e} -{s:e} 0\nv 0 {s:e} 0\nf 1 2 3\n");
-    let cases: [(&str, &dyn Fn(f64) -> String, f64); 3] = [
+    // Each case: its file name, its text at a given unit, the unit of the huge one.
+    type Text<'a> = &'a dyn Fn(f64) -> String;
+    let cases: [(&str, Text, f64); 3] = [
         ("edges.obj", &obj, 1e13),
         ("planet.nff", &nff, 1e20),
         ("edge_of_f32.obj", &wide, 3e38),

@@ -37,6 +37,9 @@ fn cast_rays(
     // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
     let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
     let o = frame.eye + d * t0;
+    // #if RESUME
+    walk_may_spill = true;
+    // #endif
     let hit = trace(o, d, MISS);
     // #if RESUME
     if walk_unfinished && spill_ray(px, t0, hit) {
@@ -47,12 +50,13 @@ fn cast_rays(
 }
 
 // #if RESUME
+// Write the head of the spill record the walk took (its own state is written already), or
+// return false when it took none (the spill buffer was full).
 fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
-    let i = atomicAdd(&status[1], 1u);
-    if i >= arrayLength(&spill_out) / SPILL_STRIDE {
+    if walk_spill_record == 0xffffffffu {
         return false;
     }
-    let base = i * SPILL_STRIDE;
+    let base = walk_spill_record * SPILL_STRIDE;
     spill_out[base] = px.x;
     spill_out[base + 1u] = px.y;
     spill_out[base + 2u] = bitcast<u32>(t0);
@@ -64,7 +68,6 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
     spill_out[base + 7u] = cost_stack;
     spill_out[base + 8u] = cost_overflows;
     // #endif
-    accel_spill(base + SPILL_HEAD);
     return true;
 }
 
@@ -85,9 +88,10 @@ fn resume_ray(i: u32) {
     let d = camera_dir(px);
     let o = frame.eye + d * t0;
     setup_ray(o, d);
-    hit = accel_resume(base + SPILL_HEAD, o, d, safe_inverse(d), hit);
     // The renderer's last resume pass (tile.origin.x = 1) finishes every walk as it stands.
-    if walk_unfinished && tile.origin.x == 0u && spill_ray(px, t0, hit) {
+    walk_may_spill = tile.origin.x == 0u;
+    hit = accel_resume(i, o, d, safe_inverse(d), hit);
+    if walk_unfinished && spill_ray(px, t0, hit) {
         return;
     }
     finish_pixel(px, o, d, t0, hit);

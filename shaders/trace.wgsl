@@ -12,9 +12,14 @@
 // Both test primitives through `closer` below, which calls `intersect_slot(slot, o, d, t_max)`
 // from the generated dispatch, so primitive code is shared by every structure. Needs ray.wgsl.
 
-// Whether the last walk stopped at its budget with work left (only the BVH has a budget; its
-// state then stays in bvh.wgsl's private variables for the cast kernel to spill and resume).
+// Whether the last walk stopped at its budget with work left (only the BVH has a budget; a
+// camera ray's walk then spills its state for the cast kernel to resume).
 var<private> walk_unfinished: bool;
+// Whether the camera ray's walk may spill its state when it runs out of budget (set by the cast
+// entry point; probe and shadow rays never spill), and the spill record it took (all ones: none,
+// or the spill buffer was full).
+var<private> walk_may_spill: bool;
+var<private> walk_spill_record: u32;
 // Whether anything this invocation computed is known to be incomplete: a shadow ray that ran
 // out of budget, a ray that could not be spilled, or llvmpipe's loop limit (loops_intact). The
 // entry point counts such rays in `status[0]`; the renderer reports them and the command line
@@ -95,6 +100,7 @@ fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
     }
     // #endif
     walk_unfinished = false;
+    walk_spill_record = 0xffffffffu;
     // #if ACCEL
     hit = accel_trace(o, d, safe_inverse(d), hit);
     // #endif

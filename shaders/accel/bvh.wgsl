@@ -34,121 +34,131 @@ fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
 // the shader and decremented on each back-edge, gallivm/lp_bld_ir_common.c lp_exec_endloop),
 // silently: a ray that needs more simply stops with what it has. With one flat loop, a group's
 // iterations are the most any of its lanes needs, so a per-lane budget bounds the group's too.
-// A walk that runs out of budget leaves its state below (walk_unfinished is set), for the cast
-// kernel to spill and a later dispatch, with a fresh count, to resume (cast.wgsl).
+// A camera ray's walk that runs out of budget writes its state into a spill record
+// (walk_spill_record) for a later dispatch, with a fresh count, to resume (cast.wgsl). The state
+// stays in function variables: module-scope (private) arrays made the walk several times slower
+// on llvmpipe.
 const BVH_NO_NODE: u32 = 0xffffffffu;
-var<private> bvh_stack_node: array<u32, STACK_SIZE>;
-var<private> bvh_stack_t: array<f32, STACK_SIZE>;
-var<private> bvh_sp: u32;
-// The next node to visit, or BVH_NO_NODE when the next step pops the stack.
-var<private> bvh_index: u32;
-// The current leaf's slots not yet tested: bvh_leaf..bvh_leaf_end.
-var<private> bvh_leaf: u32;
-var<private> bvh_leaf_end: u32;
+// No spill record: the walk took none (it finished, may not spill, or the buffer was full).
+const BVH_NO_RECORD: u32 = 0xffffffffu;
 
-fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32) -> Hit {
-    bvh_sp = 0u;
-    bvh_leaf = 0u;
-    bvh_leaf_end = 0u;
-    bvh_index = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit_in.t) < MISS);
-    return bvh_continue(o, d, inv_d, hit_in, any_hit, budget);
+fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
+    let root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit_in.t) < MISS);
+    return bvh_continue(o, d, inv_d, hit_in, any_hit, budget, may_spill, root, BVH_NO_RECORD);
 }
 
-fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32) -> Hit {
+// Walk from `root` (a fresh walk) or from the state in spill_in at `resume` (a resumed one).
+fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool, root: u32, resume: u32) -> Hit {
     var hit = hit_in;
     var left = budget;
+    var stack_node: array<u32, STACK_SIZE>;
+    var stack_t: array<f32, STACK_SIZE>;
+    var sp = 0u;
+    // The next node to visit, or BVH_NO_NODE when the next step pops the stack.
+    var index = root;
+    // The current leaf's slots not yet tested: leaf..leaf_end.
+    var leaf = 0u;
+    var leaf_end = 0u;
+    // #if RESUME
+    if resume != BVH_NO_RECORD {
+        sp = min(spill_in[resume], STACK_SIZE);
+        index = spill_in[resume + 1u];
+        leaf = spill_in[resume + 2u];
+        leaf_end = spill_in[resume + 3u];
+        for (var i = 0u; i < sp; i++) {
+            stack_node[i] = spill_in[resume + 4u + 2u * i];
+            stack_t[i] = bitcast<f32>(spill_in[resume + 5u + 2u * i]);
+        }
+    }
+    // #endif
     walk_unfinished = false;
+    walk_spill_record = BVH_NO_RECORD;
     loop {
-        if bvh_leaf < bvh_leaf_end {
-            let slot = bvh_leaf;
-            bvh_leaf += 1u;
+        if leaf < leaf_end {
+            let slot = leaf;
+            leaf += 1u;
             if closer(slot, o, d, &hit) && any_hit {
-                bvh_leaf_end = bvh_leaf;
-                bvh_index = BVH_NO_NODE;
-                bvh_sp = 0u;
                 break;
             }
-        } else if bvh_index != BVH_NO_NODE {
-            let node = nodes[bvh_index];
+        } else if index != BVH_NO_NODE {
+            let node = nodes[index];
             // #if COST
             cost_steps += 1u;
             // #endif
             if node.count > 0u {
-                bvh_leaf = node.index;
-                bvh_leaf_end = node.index + node.count;
-                bvh_index = BVH_NO_NODE;
+                leaf = node.index;
+                leaf_end = node.index + node.count;
+                index = BVH_NO_NODE;
             } else {
-                let a = bvh_index + 1u;
+                let a = index + 1u;
                 let b = node.index;
                 let ta = bvh_enter(a, o, inv_d, hit.t);
                 let tb = bvh_enter(b, o, inv_d, hit.t);
                 let a_first = ta <= tb;
                 let t_near = min(ta, tb);
                 let t_far = max(ta, tb);
-                bvh_index = BVH_NO_NODE;
+                index = BVH_NO_NODE;
                 if t_near < MISS {
                     if t_far < MISS {
-                        if bvh_sp < STACK_SIZE {
-                            bvh_stack_node[bvh_sp] = select(a, b, a_first);
-                            bvh_stack_t[bvh_sp] = t_far;
-                            bvh_sp += 1u;
-                            stack_pushed(bvh_sp);
+                        if sp < STACK_SIZE {
+                            stack_node[sp] = select(a, b, a_first);
+                            stack_t[sp] = t_far;
+                            sp += 1u;
+                            stack_pushed(sp);
                         } else {
                             stack_overflowed();
                         }
                     }
-                    bvh_index = select(b, a, a_first);
+                    index = select(b, a, a_first);
                 }
             }
         } else {
-            if bvh_sp == 0u {
+            if sp == 0u {
                 break;
             }
             // Pop the nearest pending node; it is visited only if it can still hold a closer hit.
-            bvh_sp -= 1u;
-            if bvh_stack_t[bvh_sp] < hit.t {
-                bvh_index = bvh_stack_node[bvh_sp];
+            sp -= 1u;
+            if stack_t[sp] < hit.t {
+                index = stack_node[sp];
             }
         }
         left -= 1u;
         if left == 0u {
-            walk_unfinished = bvh_leaf < bvh_leaf_end || bvh_index != BVH_NO_NODE || bvh_sp > 0u;
+            walk_unfinished = leaf < leaf_end || index != BVH_NO_NODE || sp > 0u;
             break;
         }
     }
+    // #if RESUME
+    if walk_unfinished && may_spill {
+        let record = atomicAdd(&status[1], 1u);
+        if record < arrayLength(&spill_out) / SPILL_STRIDE {
+            walk_spill_record = record;
+            let base = record * SPILL_STRIDE + SPILL_HEAD;
+            spill_out[base] = sp;
+            spill_out[base + 1u] = index;
+            spill_out[base + 2u] = leaf;
+            spill_out[base + 3u] = leaf_end;
+            for (var i = 0u; i < sp; i++) {
+                spill_out[base + 4u + 2u * i] = stack_node[i];
+                spill_out[base + 5u + 2u * i] = bitcast<u32>(stack_t[i]);
+            }
+        }
+    }
+    // #endif
     return hit;
 }
 
 fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
-    return bvh_walk(o, d, inv_d, hit, false, WALK_BUDGET);
+    return bvh_walk(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill);
 }
 
 fn accel_occluded(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> bool {
-    return bvh_walk(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET).slot != NO_HIT;
+    return bvh_walk(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, false).slot != NO_HIT;
 }
 
 // #if RESUME
-// The walk's state as words of a spill record (cast.wgsl), ACCEL_SPILL_WORDS of them.
-fn accel_spill(base: u32) {
-    spill_out[base] = bvh_sp;
-    spill_out[base + 1u] = bvh_index;
-    spill_out[base + 2u] = bvh_leaf;
-    spill_out[base + 3u] = bvh_leaf_end;
-    for (var i = 0u; i < bvh_sp; i++) {
-        spill_out[base + 4u + 2u * i] = bvh_stack_node[i];
-        spill_out[base + 5u + 2u * i] = bitcast<u32>(bvh_stack_t[i]);
-    }
-}
-
-fn accel_resume(base: u32, o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
-    bvh_sp = min(spill_in[base], STACK_SIZE);
-    bvh_index = spill_in[base + 1u];
-    bvh_leaf = spill_in[base + 2u];
-    bvh_leaf_end = spill_in[base + 3u];
-    for (var i = 0u; i < bvh_sp; i++) {
-        bvh_stack_node[i] = spill_in[base + 4u + 2u * i];
-        bvh_stack_t[i] = bitcast<f32>(spill_in[base + 5u + 2u * i]);
-    }
-    return bvh_continue(o, d, inv_d, hit, false, WALK_BUDGET);
+// Continue the walk in spill_in's record `record` (cast.wgsl resume_ray).
+fn accel_resume(record: u32, o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
+    return bvh_continue(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill, BVH_NO_NODE, record * SPILL_STRIDE + SPILL_HEAD);
 }
 // #endif

@@ -23,28 +23,53 @@ fn cast_rays(
     @builtin(local_invocation_index) lane: u32,
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
+    var px: vec2<u32>;
+    var t0: f32;
     // #if RESUME
+    // Both modes reach the one call of the walk and of finish_pixel below, so that the kernel
+    // holds each once (two copies of the inlined walk and shading doubled llvmpipe's compile).
+    var hit = Hit(MISS, NO_HIT);
+    var record = 0xffffffffu;
+    walk_may_spill = true;
     if tile.size.y == 0u {
-        resume_ray(group.x * 64u + lane);
-        return;
+        let i = group.x * 64u + lane;
+        if i >= tile.size.x {
+            return;
+        }
+        let base = i * SPILL_STRIDE;
+        px = vec2<u32>(spill_in[base], spill_in[base + 1u]);
+        t0 = bitcast<f32>(spill_in[base + 2u]);
+        hit = Hit(bitcast<f32>(spill_in[base + 3u]), spill_in[base + 4u]);
+        // #if COST
+        cost_steps = spill_in[base + 5u];
+        cost_tests = spill_in[base + 6u];
+        cost_stack = spill_in[base + 7u];
+        cost_overflows = spill_in[base + 8u];
+        // #endif
+        // The renderer's last resume pass (tile.origin.x = 1) finishes every walk as it stands.
+        walk_may_spill = tile.origin.x == 0u;
+        record = i;
+    } else {
+    // #endif
+        if gid.x >= tile.size.x || gid.y >= tile.size.y {
+            return;
+        }
+        px = tile.origin + gid.xy;
+        // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
+        let d0 = camera_dir(px);
+        t0 = select(0.0, frame.near / dot(d0, frame.towards), frame.near > 0.0);
+    // #if RESUME
     }
     // #endif
-    if gid.x >= tile.size.x || gid.y >= tile.size.y {
-        return;
-    }
-    let px = tile.origin + gid.xy;
     let d = camera_dir(px);
-    // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
-    let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
     let o = frame.eye + d * t0;
     // #if RESUME
-    walk_may_spill = true;
-    // #endif
-    let hit = trace(o, d, MISS);
-    // #if RESUME
+    hit = trace_from(o, d, hit, record);
     if walk_unfinished && spill_ray(px, t0, hit) {
         return;
     }
+    // #else
+    let hit = trace(o, d, MISS);
     // #endif
     finish_pixel(px, o, d, t0, hit);
 }
@@ -71,31 +96,6 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
     return true;
 }
 
-fn resume_ray(i: u32) {
-    if i >= tile.size.x {
-        return;
-    }
-    let base = i * SPILL_STRIDE;
-    let px = vec2<u32>(spill_in[base], spill_in[base + 1u]);
-    let t0 = bitcast<f32>(spill_in[base + 2u]);
-    var hit = Hit(bitcast<f32>(spill_in[base + 3u]), spill_in[base + 4u]);
-    // #if COST
-    cost_steps = spill_in[base + 5u];
-    cost_tests = spill_in[base + 6u];
-    cost_stack = spill_in[base + 7u];
-    cost_overflows = spill_in[base + 8u];
-    // #endif
-    let d = camera_dir(px);
-    let o = frame.eye + d * t0;
-    setup_ray(o, d);
-    // The renderer's last resume pass (tile.origin.x = 1) finishes every walk as it stands.
-    walk_may_spill = tile.origin.x == 0u;
-    hit = accel_resume(i, o, d, safe_inverse(d), hit);
-    if walk_unfinished && spill_ray(px, t0, hit) {
-        return;
-    }
-    finish_pixel(px, o, d, t0, hit);
-}
 // #endif
 
 // Shade and write one pixel whose closest hit is known (or, if ray_unfinished, is not).

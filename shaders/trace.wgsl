@@ -85,9 +85,9 @@ fn closer(slot: u32, o: vec3<f32>, d: vec3<f32>, hit: ptr<function, Hit>) -> boo
     return false;
 }
 
-fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
-    var hit = Hit(t_max, NO_HIT);
-    setup_ray(o, d);
+// The planes (unbounded, outside every structure), each tested against the closest hit so far.
+fn trace_planes(o: vec3<f32>, d: vec3<f32>, hit_in: Hit) -> Hit {
+    var hit = hit_in;
     // #if PLANE
     for (var i = 0u; i < PLANE_COUNT; i++) {
         let t = plane_intersect(i, o, d, hit.t);
@@ -99,6 +99,12 @@ fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
         }
     }
     // #endif
+    return hit;
+}
+
+fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
+    setup_ray(o, d);
+    var hit = trace_planes(o, d, Hit(t_max, NO_HIT));
     walk_unfinished = false;
     walk_spill_record = 0xffffffffu;
     // #if ACCEL
@@ -106,6 +112,21 @@ fn trace(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> Hit {
     // #endif
     return hit;
 }
+
+// #if RESUME
+// trace(o, d, MISS) when `record` is all ones; else the continuation, with the hit so far, of
+// the walk spilled in spill_in's record `record` (cast.wgsl).
+fn trace_from(o: vec3<f32>, d: vec3<f32>, hit_in: Hit, record: u32) -> Hit {
+    setup_ray(o, d);
+    var hit = hit_in;
+    if record == 0xffffffffu {
+        hit = trace_planes(o, d, hit);
+    }
+    walk_unfinished = false;
+    walk_spill_record = 0xffffffffu;
+    return accel_trace_from(o, d, safe_inverse(d), hit, record);
+}
+// #endif
 
 fn occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
     setup_ray(o, d);

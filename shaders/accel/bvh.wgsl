@@ -157,8 +157,16 @@ fn accel_occluded(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> b
 }
 
 // #if RESUME
-// Continue the walk in spill_in's record `record` (cast.wgsl resume_ray).
-fn accel_resume(record: u32, o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
-    return bvh_continue(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill, BVH_NO_NODE, record * SPILL_STRIDE + SPILL_HEAD);
+// A fresh walk (record all ones), or the continuation of the one in spill_in's record `record`:
+// one call of the walk for both (cast.wgsl says why).
+fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, record: u32) -> Hit {
+    var root = BVH_NO_NODE;
+    var at = BVH_NO_RECORD;
+    if record == BVH_NO_RECORD {
+        root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit.t) < MISS);
+    } else {
+        at = record * SPILL_STRIDE + SPILL_HEAD;
+    }
+    return bvh_continue(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill, root, at);
 }
 // #endif

@@ -283,9 +283,14 @@ struct ViewArgs {
     // The colouring and routines to start with.
     #[command(flatten)]
     look: LookArgs,
-    /// Cast at this fraction of the 3D area's resolution and scale up (0.1 to 1).
+    /// Cast still frames at this fraction of the 3D area's resolution and scale up (0.1 to 1);
+    /// moving frames get at most this.
     #[arg(long, default_value_t = 1.0)]
     scale: f32,
+    /// While the camera moves, cast at the resolution that holds this frame interval (ms);
+    /// 0 casts every frame at --scale.
+    #[arg(long, default_value_t = pinhole::viewer::DEFAULT_TARGET_MS)]
+    target_ms: f64,
     /// Scripted mode: cast this many frames (every one, moving or not), then close.
     #[arg(long)]
     frames: Option<u32>,
@@ -311,6 +316,9 @@ fn view(a: &ViewArgs) -> Result<()> {
     use pinhole::viewer::{Script, ViewOptions, path::CameraPath};
     if !(a.scale > 0.0 && a.scale <= 1.0) {
         bail!("--scale must be in (0, 1], not {}", a.scale);
+    }
+    if !(a.target_ms.is_finite() && a.target_ms >= 0.0) {
+        bail!("--target-ms must be 0 (off) or a positive number of milliseconds");
     }
     if a.frames == Some(0) {
         bail!("--frames must be at least 1");
@@ -338,6 +346,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         precision: a.accel.precision,
         offset: a.moved.offset.map(|V3(v)| v),
         scale: a.scale,
+        target_ms: a.target_ms,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
             frames,

@@ -311,6 +311,78 @@ fn scripted_screenshot_matches_the_headless_render() {
     );
 }
 
+/// Adaptive resolution end to end: with a target interval no cast can meet, the moving frames
+/// of a path drop to a lower scale at once, and the path's last frame, where the camera stops,
+/// is cast at full scale and matches the headless render to the byte.
+#[test]
+fn moving_frames_drop_resolution_and_the_still_one_is_full() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("adaptive");
+    let scene = scene_file("ray/snowman.ray");
+    let path = dir.join("path.json");
+    std::fs::write(
+        &path,
+        r#"[
+            {"eye": [0, 2.6, 10.5], "look_at": [0, 2, 0], "up": [0, 1, 0], "fov": 35},
+            {"eye": [3, 3, 8], "look_at": [0, 1.8, 0], "up": [0, 1, 0], "fov": 38}
+        ]"#,
+    )
+    .unwrap();
+    let shot = dir.join("window.png");
+    let layout = dir.join("layout.json");
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "320x240",
+            "--frames",
+            "6",
+            "--camera-path",
+            path.to_str().unwrap(),
+            // 0.05 ms: every moving frame is too slow.
+            "--target-ms",
+            "0.05",
+            "--screenshot",
+            shot.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+            "--print-frame-times",
+        ],
+    );
+    succeed("pinhole view", &out);
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let l = read_json(&layout);
+    let scales: Vec<f64> = serde_json::from_value(l["cast_scales"].clone()).unwrap();
+    assert_eq!(scales.len(), 6, "{l}");
+    assert_eq!(
+        scales[0], 1.0,
+        "the first moving frame starts from full scale: {scales:?}"
+    );
+    assert!(
+        scales[1..5].iter().all(|&s| s < 1.0) && scales[4] < scales[1],
+        "the moving frames go down: {scales:?}"
+    );
+    assert_eq!(
+        scales[5], 1.0,
+        "the still frame is at full scale: {scales:?}"
+    );
+    assert_eq!(l["render_size"], serde_json::json!([320, 240]));
+    assert_eq!(l["idle_casts"], 0, "nothing is cast once still: {l}");
+    let (window, w, h) = crop(&rgba(&shot), &l);
+    let expected = headless(&scene, &l, &dir.join("headless.png"));
+    assert_images_close(
+        "viewer-vs-headless-adaptive",
+        &window,
+        expected.as_raw(),
+        w,
+        h,
+        1,
+        0.001,
+    );
+}
+
 /// Flying inside the far sphere (`gen:sphere` moved to 1.5·10⁵, where world f32 coordinates
 /// agree with f64 on 88.5 % of pixels): the window casts with the same precision strategy as the
 /// headless render its copied command makes, so the two agree to the byte along the flight.

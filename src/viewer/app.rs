@@ -61,11 +61,7 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
                         .wgpu_render_state
                         .clone()
                         .ok_or("eframe started without its wgpu renderer")?;
-                    let loaded = Loaded {
-                        scene,
-                        caster,
-                        generation: 0,
-                    };
+                    let loaded = Loaded::new(scene, caster, 0);
                     let viewer =
                         Viewer::new(cc, rs, gpu, loaded, app_opts, app_restart, app_outcome);
                     Ok(Box::new(viewer))
@@ -100,6 +96,7 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
                 opts.methods = r.methods;
                 opts.accel = r.accel;
                 opts.scale = r.scale;
+                opts.target_ms = r.target_ms;
                 restart = Restart {
                     fly: Some(r.fly),
                     cost_scale: Some(r.cost_scale),
@@ -131,6 +128,7 @@ pub(super) struct Resume {
     pub(super) methods: Methods,
     pub(super) accel: AccelChoice,
     pub(super) scale: f32,
+    pub(super) target_ms: f64,
     pub(super) cost_scale: f32,
     pub(super) losses: u32,
 }
@@ -184,7 +182,10 @@ impl Viewer {
             cost_scale: restart
                 .cost_scale
                 .unwrap_or(RenderOptions::default().cost_scale),
-            scale: opts.scale.clamp(0.05, 1.0),
+            scale: opts.scale.clamp(adapt::MIN_SCALE, 1.0),
+            target_ms: opts.target_ms,
+            adapt: adapt::ScaleController::new(opts.target_ms, opts.scale),
+            cast_scale: opts.scale.clamp(adapt::MIN_SCALE, 1.0),
             smooth_upscale: true,
             view: None,
             last_key: None,
@@ -192,7 +193,12 @@ impl Viewer {
             history: VecDeque::new(),
             casts: 0,
             last_cast_at: None,
-            last_move: None,
+            flight: camera::FlightClock::default(),
+            epoch: Instant::now(),
+            moving_cast_at: None,
+            panel_shown: true,
+            help_shown: false,
+            overlay_shown: opts.script.is_none(),
             cast_error: None,
             device_lost: None,
             load_error: None,
@@ -257,6 +263,7 @@ impl Viewer {
             methods: self.methods,
             accel: self.accel,
             scale: self.scale,
+            target_ms: self.target_ms,
             cost_scale: self.cost_scale,
             losses: self.losses,
         };

@@ -188,6 +188,68 @@ impl FlyCamera {
     }
 }
 
+/// Longest gap between two moving frames that still counts as flying time. A longer one is a
+/// pause (the window was dragged, the machine slept, a scene was uploaded): the camera then moves
+/// by one [`NOMINAL_FRAME_S`] instead of jumping. A merely slow frame, even a 500 ms one, is
+/// flown in full, so that the speed shown is the speed flown at any frame rate.
+pub const PAUSE_S: f64 = 1.0;
+
+/// The step of the first moving frame after a pause or an idle spell: one 60 Hz frame.
+pub const NOMINAL_FRAME_S: f64 = 1.0 / 60.0;
+
+/// Turns frame timestamps into the time step a moving camera flies.
+///
+/// Pure, so that the tests can drive it with a simulated clock: timestamps are seconds from
+/// any fixed epoch.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FlightClock {
+    last: Option<f64>,
+}
+
+impl FlightClock {
+    /// The step for a frame at `now` in which the camera is asked to move; `moving == false`
+    /// (nothing held) returns 0 and forgets the last frame, so that the next key press starts
+    /// with a nominal step rather than with the idle time.
+    pub fn step(&mut self, now: f64, moving: bool) -> f64 {
+        if !moving {
+            self.last = None;
+            return 0.0;
+        }
+        let dt = match self.last.replace(now) {
+            Some(t) if now - t > 0.0 && now - t <= PAUSE_S => now - t,
+            // The first frame of a press, a pause, or a clock that went backwards.
+            _ => NOMINAL_FRAME_S,
+        };
+        if dt.is_finite() { dt } else { NOMINAL_FRAME_S }
+    }
+}
+
+/// Speed notches in a frame's mouse-wheel events: one per wheel line, and the same for pixel
+/// (touchpad) deltas counted in lines of `points_per_line` points, egui's own conversion
+/// ([`egui::InputOptions::line_scroll_speed`]); a page is [`LINES_PER_PAGE`] lines. Read from
+/// the raw events rather than egui's smoothed scroll, which spreads one notch over several
+/// frames and scales it by the line speed.
+pub fn wheel_notches(events: &[egui::Event], points_per_line: f32) -> f64 {
+    let per_line = f64::from(points_per_line.max(1.0));
+    events
+        .iter()
+        .map(|e| match e {
+            egui::Event::MouseWheel { unit, delta, .. } => {
+                let y = f64::from(delta.y);
+                match unit {
+                    egui::MouseWheelUnit::Line => y,
+                    egui::MouseWheelUnit::Point => y / per_line,
+                    egui::MouseWheelUnit::Page => y * LINES_PER_PAGE,
+                }
+            }
+            _ => 0.0,
+        })
+        .sum()
+}
+
+/// Lines a wheel "page" counts as (a rare unit; winit never sends it on X11 or Wayland).
+pub const LINES_PER_PAGE: f64 = 10.0;
+
 /// Quote `s` for a POSIX shell if it needs it.
 pub fn shell_quote(s: &str) -> String {
     let plain = !s.is_empty()
@@ -426,5 +488,113 @@ mod tests {
         );
         assert_eq!(shell_quote("my scene's.obj"), r"'my scene'\''s.obj'");
         assert_eq!(shell_quote(""), "''");
+    }
+
+    /// Hold W for `seconds` at `fps` frames per second (with a little jitter), from a standing
+    /// start; return the distance flown.
+    fn hold_forward(seconds: f64, fps: f64) -> f64 {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let start = fly.camera().eye;
+        let mut clock = FlightClock::default();
+        let input = FlyInput {
+            forward: 1.0,
+            ..Default::default()
+        };
+        // The key goes down at t = 0; frames come every 1/fps thereafter.
+        let mut t = 0.0;
+        let mut i = 0u32;
+        while t < seconds {
+            let dt = clock.step(t, true);
+            fly.fly(input, dt);
+            let jitter = if i % 2 == 0 { 0.9 } else { 1.1 };
+            t += jitter / fps;
+            i += 1;
+        }
+        clock.step(t, false);
+        (fly.camera().eye - start).length()
+    }
+
+    #[test]
+    fn flight_covers_the_same_distance_at_any_frame_rate() {
+        // At speed 1 the scene's diagonal (10) takes 1 / SPEED_PER_SCENE_SIZE = 4 s.
+        let seconds = 1.0 / SPEED_PER_SCENE_SIZE;
+        for fps in [60.0, 30.0, 7.0, 4.0, 2.0] {
+            let d = hold_forward(seconds, fps);
+            // The first frame flies one nominal frame, and the last frame lands up to one frame
+            // interval past `seconds`: within 1.1 frame intervals of the scene's size.
+            let slack = 10.0 * SPEED_PER_SCENE_SIZE * (1.1 / fps + NOMINAL_FRAME_S);
+            assert!(
+                (d - 10.0).abs() <= slack,
+                "{fps} fps flew {d} in {seconds} s, not 10 ± {slack}"
+            );
+        }
+        let (fast, slow) = (hold_forward(2.0, 60.0), hold_forward(2.0, 4.0));
+        assert!(
+            (fast - slow).abs() < 0.2 * fast,
+            "60 fps flew {fast}, 4 fps {slow}"
+        );
+    }
+
+    #[test]
+    fn a_pause_is_not_flown() {
+        let mut clock = FlightClock::default();
+        assert_eq!(
+            clock.step(0.0, true),
+            NOMINAL_FRAME_S,
+            "first frame of a press"
+        );
+        assert!(
+            (clock.step(0.5, true) - 0.5).abs() < 1e-12,
+            "a slow frame counts in full"
+        );
+        assert_eq!(
+            clock.step(5.0, true),
+            NOMINAL_FRAME_S,
+            "a 4.5 s pause does not"
+        );
+        assert_eq!(clock.step(5.0, false), 0.0);
+        assert_eq!(
+            clock.step(9.0, true),
+            NOMINAL_FRAME_S,
+            "idle time is not flown"
+        );
+        assert_eq!(
+            clock.step(8.0, true),
+            NOMINAL_FRAME_S,
+            "nor a clock going back"
+        );
+    }
+
+    fn wheel(unit: egui::MouseWheelUnit, y: f32) -> egui::Event {
+        egui::Event::MouseWheel {
+            unit,
+            delta: egui::vec2(0.0, y),
+            phase: egui::TouchPhase::Move,
+            modifiers: egui::Modifiers::NONE,
+            source: egui::MouseWheelSource::Unknown,
+        }
+    }
+
+    #[test]
+    fn one_notch_is_one_scroll_step_in_lines_and_pixels() {
+        use egui::MouseWheelUnit::{Line, Point};
+        let notch = |events: &[egui::Event]| {
+            let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+            fly.scroll(wheel_notches(events, 40.0));
+            fly.speed_factor()
+        };
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(notch(&[wheel(Line, 1.0)]), 1.2));
+        assert!(
+            close(notch(&[wheel(Point, 40.0)]), 1.2),
+            "40 points = 1 line"
+        );
+        // A touchpad spreads a notch's worth over several events.
+        let spread: Vec<_> = (0..8).map(|_| wheel(Point, 5.0)).collect();
+        assert!(close(notch(&spread), 1.2));
+        assert!(close(notch(&[wheel(Line, -1.0)]), 1.0 / 1.2));
+        assert!(close(notch(&[wheel(Line, 1.0), wheel(Line, 1.0)]), 1.44));
+        let other = [egui::Event::PointerGone, wheel(Line, 0.0)];
+        assert_eq!(notch(&other), 1.0);
     }
 }

@@ -23,6 +23,10 @@ pub(super) struct CastRecord {
     /// Wall time since the previous cast began: the frame interval while flying (cast, egui's
     /// own painting and presenting), unless the window sat idle in between.
     pub(super) interval_ms: Option<f64>,
+    /// The resolution scale it was cast at.
+    pub(super) scale: f32,
+    /// Whether the camera was moving (so the scale was the adaptive one).
+    pub(super) moving: bool,
 }
 
 impl CastRecord {
@@ -81,7 +85,7 @@ pub(super) fn render_size(area: PixelRect, scale: f32) -> (u32, u32) {
 
 impl Viewer {
     pub(super) fn filter(&self) -> wgpu::FilterMode {
-        if self.scale < 1.0 && self.smooth_upscale {
+        if self.cast_scale < 1.0 && self.smooth_upscale {
             wgpu::FilterMode::Linear
         } else {
             // At scale 1 every cast pixel is one screen pixel.
@@ -169,8 +173,15 @@ impl Viewer {
         Ok(timing)
     }
 
-    /// Cast if anything changed since the last cast (or `forced`); record the outcome.
-    pub(super) fn maybe_cast(&mut self, ctx: &egui::Context, key: CastKey, forced: bool) {
+    /// Cast if anything changed since the last cast (or `forced`); record the outcome, and
+    /// when the camera is `moving`, tell the resolution controller how long it took.
+    pub(super) fn maybe_cast(
+        &mut self,
+        ctx: &egui::Context,
+        key: CastKey,
+        forced: bool,
+        moving: bool,
+    ) {
         if !forced && self.last_key == Some(key) {
             return;
         }
@@ -189,6 +200,17 @@ impl Viewer {
             .last_cast_at
             .replace(began)
             .map(|t| began.duration_since(t).as_secs_f64() * 1e3);
+        // The frame interval the controller learns from: only between two moving casts, and
+        // not across a pause.
+        let moving_interval_ms = if moving {
+            self.moving_cast_at
+                .replace(began)
+                .map(|t| began.duration_since(t).as_secs_f64() * 1e3)
+                .filter(|&ms| ms <= camera::PAUSE_S * 1e3)
+        } else {
+            self.moving_cast_at = None;
+            None
+        };
         match self.cast(key) {
             Ok(timing) => {
                 self.casts += 1;
@@ -197,13 +219,21 @@ impl Viewer {
                     key,
                     timing,
                     interval_ms,
+                    scale: self.cast_scale,
+                    moving,
                 };
+                if moving {
+                    self.adapt
+                        .observe(self.cast_scale, timing.wall_ms, moving_interval_ms);
+                }
                 if self.print_frame_times {
                     println!(
-                        "cast {:>4}: {}x{} gpu {:8.3} ms  wall {:8.3} ms  {:8.2} Mrays/s  since last cast {}",
+                        "cast {:>4}: {}x{} (scale {:.3}{}) gpu {:8.3} ms  wall {:8.3} ms  {:8.2} Mrays/s  since last cast {}",
                         record.index,
                         key.width,
                         key.height,
+                        record.scale,
+                        if moving { ", moving" } else { "" },
                         timing.gpu_ms,
                         timing.wall_ms,
                         record.mrays_per_s(),

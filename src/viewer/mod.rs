@@ -15,13 +15,16 @@
 //! would decode the bytes to linear and show the picture too dark. Dithering is turned off: the
 //! picture is already 8-bit, and egui's dither noise is the only thing that could move a byte.
 
+mod adapt;
 mod app;
 pub mod camera;
 mod cast;
 mod panels;
 pub mod path;
 mod script;
+pub mod stats;
 
+pub use adapt::DEFAULT_TARGET_MS;
 pub use app::run;
 use app::*;
 use cast::*;
@@ -48,6 +51,26 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
+
+/// Every control the window has, as the help window (F1) lists them.
+const CONTROLS: &[(&str, &str)] = &[
+    ("W / S", "fly forward / back"),
+    ("A / D", "fly left / right"),
+    ("Q / E", "fly down / up"),
+    ("Shift", "fly ×4 faster"),
+    ("right drag", "look around"),
+    ("scroll wheel", "flying speed, ×1.2 a notch"),
+    ("Home", "back to the start camera and speed"),
+    ("Tab", "hide / show the side panel"),
+    ("F1", "this help (Esc closes it)"),
+    ("F3", "hide / show the frame-rate overlay"),
+    ("Ctrl+Q", "quit"),
+    ("drop a file", "open that scene"),
+    (
+        "path field",
+        "takes every key while focused (W/A/S/D type); Enter opens, Esc or a click in the view flies again",
+    ),
+];
 
 /// Casts kept for the frame-time plot.
 const HISTORY: usize = 240;
@@ -77,8 +100,12 @@ pub struct ViewOptions {
     /// How far the scene was moved after loading (`--offset`), for the `pinhole render`
     /// command the window copies.
     pub offset: Option<glam::DVec3>,
-    /// Resolution scale: the image is cast at this fraction of the 3D area and scaled up.
+    /// Resolution scale of still frames (and the most moving ones get): the image is cast at
+    /// this fraction of the 3D area and scaled up.
     pub scale: f32,
+    /// Target frame interval while the camera moves, in milliseconds: moving frames are cast at
+    /// the scale that holds it. 0 turns adaptation off.
+    pub target_ms: f64,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
     pub print_frame_times: bool,
     /// Scripted mode, for tests, CI and measurements.
@@ -99,6 +126,7 @@ impl Default for ViewOptions {
             methods: Methods::default(),
             shadows: true,
             scale: 1.0,
+            target_ms: DEFAULT_TARGET_MS,
             print_frame_times: false,
             script: None,
         }
@@ -132,6 +160,20 @@ struct Loaded {
     caster: Caster,
     /// Changes with every scene, so that a new scene recasts even from the same camera.
     generation: u64,
+    /// The panel's figures, counted once here rather than every frame.
+    info: stats::SceneInfo,
+}
+
+impl Loaded {
+    fn new(scene: Scene, caster: Caster, generation: u64) -> Loaded {
+        let info = stats::SceneInfo::new(&scene, &caster.scene.prepared);
+        Loaded {
+            scene,
+            caster,
+            generation,
+            info,
+        }
+    }
 }
 
 /// What the last frame showed, for the screenshot layout.
@@ -165,7 +207,14 @@ struct Viewer {
     offset: Option<glam::DVec3>,
     shadows: bool,
     cost_scale: f32,
+    /// The user's resolution scale: that of still frames, and the most moving ones get.
     scale: f32,
+    /// The target frame interval while moving (0: no adaptation), as the panel sets it.
+    target_ms: f64,
+    /// Picks the scale of moving frames.
+    adapt: adapt::ScaleController,
+    /// The scale of the frame being cast (or last cast).
+    cast_scale: f32,
     smooth_upscale: bool,
     view: Option<View>,
     /// The key of the last cast attempt, good or bad: a failed cast is not retried until
@@ -176,7 +225,19 @@ struct Viewer {
     history: VecDeque<CastRecord>,
     casts: u64,
     last_cast_at: Option<Instant>,
-    last_move: Option<Instant>,
+    /// Frame timestamps to flight time steps.
+    flight: camera::FlightClock,
+    /// What the flight clock's timestamps count from.
+    epoch: Instant,
+    /// When the last moving cast began, for the controller's frame interval.
+    moving_cast_at: Option<Instant>,
+    /// Whether the side panel is shown (Tab or F1).
+    panel_shown: bool,
+    /// Whether the help window is shown (F1).
+    help_shown: bool,
+    /// Whether the frame-rate overlay is drawn over the 3D area (F3; off in scripted mode, whose
+    /// screenshots are compared with `pinhole render`).
+    overlay_shown: bool,
     cast_error: Option<String>,
     device_lost: Option<String>,
     /// Devices lost before this window (it runs on a replacement when non-zero).
@@ -318,11 +379,7 @@ impl Viewer {
                 .then(|| format!("{} warnings while reading the scene", scene.warnings.len()));
         }
         let generation = self.loaded.generation + 1;
-        self.loaded = Loaded {
-            scene,
-            caster,
-            generation,
-        };
+        self.loaded = Loaded::new(scene, caster, generation);
         self.load_error = None;
     }
 
@@ -335,40 +392,41 @@ impl Viewer {
         }
     }
 
+    /// Keys, drag and wheel over the 3D area. Returns whether the camera is being moved (so
+    /// repaint, and cast at the adaptive scale).
     fn handle_input(&mut self, ctx: &egui::Context, response: &egui::Response, area: Rect) -> bool {
         let mut animating = false;
-        if !ctx.egui_wants_keyboard_input() {
-            let (input, home) = ctx.input(|i| {
-                let axis = |pos: Key, neg: Key| {
-                    f64::from(i8::from(i.key_down(pos)) - i8::from(i.key_down(neg)))
-                };
-                (
-                    FlyInput {
-                        forward: axis(Key::W, Key::S),
-                        right: axis(Key::D, Key::A),
-                        up: axis(Key::E, Key::Q),
-                        fast: i.modifiers.shift,
-                    },
-                    i.key_pressed(Key::Home),
-                )
-            });
-            if home {
-                self.fly.home();
-            }
-            if input.is_moving() {
-                let now = Instant::now();
-                // Time since the last moving frame; the first frame of a key press moves by
-                // one nominal frame rather than by however long the window sat idle.
-                let dt = self
-                    .last_move
-                    .map_or(1.0 / 60.0, |t| now.duration_since(t).as_secs_f64())
-                    .min(0.1);
-                self.last_move = Some(now);
-                self.fly.fly(input, dt);
-                animating = true;
-            } else {
-                self.last_move = None;
-            }
+        if response.is_pointer_button_down_on()
+            && let Some(id) = ctx.memory(|m| m.focused())
+        {
+            // A press in the 3D area takes the keys back from the path field.
+            ctx.memory_mut(|m| m.surrender_focus(id));
+        }
+        // Only a text field keeps the keys; a focused button or slider does not stop flight.
+        let typing = ctx.text_edit_focused();
+        let (input, home) = ctx.input(|i| {
+            let axis = |pos: Key, neg: Key| {
+                f64::from(i8::from(i.key_down(pos)) - i8::from(i.key_down(neg)))
+            };
+            let keys = !typing && !i.modifiers.command;
+            (
+                FlyInput {
+                    forward: if keys { axis(Key::W, Key::S) } else { 0.0 },
+                    right: if keys { axis(Key::D, Key::A) } else { 0.0 },
+                    up: if keys { axis(Key::E, Key::Q) } else { 0.0 },
+                    fast: i.modifiers.shift,
+                },
+                keys && i.key_pressed(Key::Home),
+            )
+        });
+        if home {
+            self.fly.home();
+        }
+        let now = self.epoch.elapsed().as_secs_f64();
+        let dt = self.flight.step(now, input.is_moving());
+        if input.is_moving() {
+            self.fly.fly(input, dt);
+            animating = true;
         }
         if response.dragged_by(PointerButton::Secondary) {
             let d = response.drag_delta();
@@ -382,15 +440,17 @@ impl Viewer {
             animating = true;
         }
         if response.hovered() {
-            let scroll = ctx.input(|i| i.smooth_scroll_delta.y);
-            if scroll != 0.0 {
-                self.fly.scroll(f64::from(scroll) / 50.0);
+            let per_line = ctx.options(|o| o.input_options.line_scroll_speed);
+            let notches = ctx.input(|i| camera::wheel_notches(&i.raw.events, per_line));
+            if notches != 0.0 {
+                self.fly.scroll(notches);
             }
         }
         animating
     }
 
-    /// One step of the scripted mode. Returns whether this frame must cast.
+    /// The 3D area: input, the script's step, the cast (at the adaptive scale while moving, at
+    /// full scale once still), the picture and what is drawn over it.
     fn view_panel(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         let rect = ui.max_rect();
         let response = ui.allocate_rect(rect, Sense::click_and_drag());
@@ -402,9 +462,17 @@ impl Viewer {
         } else {
             self.handle_input(ctx, &response, rect)
         };
-        let forced = self.script_step(ctx, area);
+        let step = self.script_step(ctx, area);
+        let moving = animating || step.moving;
         if area.width > 0 && area.height > 0 {
-            let (width, height) = render_size(area, self.scale);
+            self.adapt.set_max(self.scale);
+            self.adapt.set_target_ms(self.target_ms);
+            let scale = if moving {
+                self.adapt.scale()
+            } else {
+                self.adapt.max()
+            };
+            let (width, height) = render_size(area, scale);
             let key = CastKey {
                 camera: self.fly.camera(),
                 width,
@@ -414,8 +482,13 @@ impl Viewer {
                 cost_scale: self.cost_scale,
                 generation: self.loaded.generation,
             };
+            self.cast_scale = scale;
             self.update_filter();
-            self.maybe_cast(ctx, key, forced);
+            self.maybe_cast(ctx, key, step.cast, moving);
+        }
+        if !moving {
+            // The next moving frame's interval would reach back over the still spell.
+            self.moving_cast_at = None;
         }
 
         let painter = ui.painter_at(rect);
@@ -430,7 +503,6 @@ impl Viewer {
             );
             painter.add(egui::Shape::mesh(mesh));
         }
-        let problem = self.cast_error.clone().or_else(|| self.load_error.clone());
         let mut y = rect.min.y + 8.0;
         if let Some(l) = &self.loading {
             painter.text(
@@ -442,20 +514,41 @@ impl Viewer {
             );
             y += 24.0;
         }
-        if let Some(p) = problem {
+        let problem = match (&self.cast_error, &self.load_error) {
+            (Some(e), _) => Some((e.clone(), true)),
+            (None, Some(e)) => Some((format!("not loaded: {e}"), false)),
+            (None, None) => None,
+        };
+        if let Some((p, is_cast)) = problem {
+            // Room on the right for the dismiss button.
             let galley = painter.layout(
                 p,
                 egui::FontId::proportional(15.0),
                 Color32::from_rgb(255, 110, 110),
-                (rect.width() - 16.0).max(50.0),
+                (rect.width() - 48.0).max(50.0),
             );
             let at = pos2(rect.min.x + 8.0, y);
-            painter.rect_filled(
-                Rect::from_min_size(at, galley.size()).expand(4.0),
-                4.0,
-                Color32::from_black_alpha(200),
-            );
+            let frame = Rect::from_min_size(at, galley.size() + egui::vec2(28.0, 0.0)).expand(4.0);
+            painter.rect_filled(frame, 4.0, Color32::from_black_alpha(200));
             painter.galley(at, galley, Color32::WHITE);
+            let button = Rect::from_min_size(
+                pos2(frame.max.x - 24.0, frame.min.y + 2.0),
+                egui::vec2(20.0, 20.0),
+            );
+            if ui
+                .put(button, egui::Button::new("✕").small())
+                .on_hover_text("dismiss")
+                .clicked()
+            {
+                if is_cast {
+                    self.cast_error = None;
+                } else {
+                    self.load_error = None;
+                }
+            }
+        }
+        if self.overlay_shown {
+            self.stats_overlay(&painter, rect);
         }
 
         self.layout = Some(FrameLayout {
@@ -466,6 +559,93 @@ impl Viewer {
         if animating {
             ctx.request_repaint();
         }
+    }
+
+    /// Frame rate, cast time and scale in the 3D area's top right corner (F3 hides it), and the
+    /// keys that bring the panel and the help back while the panel is hidden.
+    fn stats_overlay(&self, painter: &egui::Painter, rect: Rect) {
+        let mut lines = Vec::new();
+        if let Some(r) = self.history.back() {
+            let rate = match r.interval_ms {
+                Some(ms) if r.moving && ms > 0.0 && ms <= camera::PAUSE_S * 1e3 => {
+                    format!("{:.1} fps", 1e3 / ms)
+                }
+                _ => "still".to_string(),
+            };
+            lines.push(format!("{rate} · cast {:.1} ms", r.timing.wall_ms));
+            lines.push(format!(
+                "scale {:.3}: {}×{}",
+                r.scale, r.key.width, r.key.height
+            ));
+        }
+        if !self.panel_shown {
+            lines.push("Tab: panel · F1: help".to_string());
+        }
+        if lines.is_empty() {
+            return;
+        }
+        let galley = painter.layout_no_wrap(
+            lines.join("\n"),
+            egui::FontId::monospace(13.0),
+            Color32::from_gray(230),
+        );
+        let at = pos2(rect.max.x - galley.size().x - 10.0, rect.min.y + 8.0);
+        painter.rect_filled(
+            Rect::from_min_size(at, galley.size()).expand(4.0),
+            4.0,
+            Color32::from_black_alpha(170),
+        );
+        painter.galley(at, galley, Color32::WHITE);
+    }
+
+    /// Tab (panel), F1 (help), F3 (overlay) and Ctrl+Q (quit), taken before the panels are
+    /// drawn so that Tab does not also move egui's keyboard focus.
+    fn shortcuts(&mut self, ctx: &egui::Context) {
+        let typing = ctx.text_edit_focused();
+        let (tab, f1, f3, quit, esc) = ctx.input_mut(|i| {
+            (
+                !typing && i.consume_key(egui::Modifiers::NONE, Key::Tab),
+                i.consume_key(egui::Modifiers::NONE, Key::F1),
+                i.consume_key(egui::Modifiers::NONE, Key::F3),
+                i.consume_key(egui::Modifiers::COMMAND, Key::Q),
+                !typing && i.key_pressed(Key::Escape),
+            )
+        });
+        if tab {
+            self.panel_shown = !self.panel_shown;
+        }
+        if f1 {
+            self.help_shown = !self.help_shown;
+        } else if esc {
+            self.help_shown = false;
+        }
+        if f3 {
+            self.overlay_shown = !self.overlay_shown;
+        }
+        if quit {
+            // The same as closing the window: a script that is cut short still fails.
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        }
+    }
+
+    /// Every control, in a window over the 3D area (F1).
+    fn help_window(&mut self, ctx: &egui::Context) {
+        let mut open = self.help_shown;
+        egui::Window::new("Controls")
+            .open(&mut open)
+            .collapsible(false)
+            .resizable(false)
+            .anchor(egui::Align2::CENTER_CENTER, egui::Vec2::ZERO)
+            .show(ctx, |ui| {
+                egui::Grid::new("help grid").num_columns(2).show(ui, |ui| {
+                    for (keys, what) in CONTROLS {
+                        ui.strong(*keys);
+                        ui.label(*what);
+                        ui.end_row();
+                    }
+                });
+            });
+        self.help_shown = open;
     }
 }
 
@@ -487,13 +667,20 @@ impl eframe::App for Viewer {
         self.poll_loading(&ctx);
         self.follow_eye(&ctx);
         self.handle_drops(&ctx);
-        egui::Panel::left("controls")
-            .resizable(true)
-            .default_size(330.0)
-            .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| self.side_panel(ui, &ctx));
-            });
+        self.shortcuts(&ctx);
+        if self.panel_shown {
+            egui::Panel::left("controls")
+                .resizable(true)
+                .default_size(330.0)
+                .size_range(panels::PANEL_WIDTH.0..=panels::PANEL_WIDTH.1)
+                .show(ui, |ui| {
+                    egui::ScrollArea::vertical().show(ui, |ui| self.side_panel(ui, &ctx));
+                });
+        }
         egui::CentralPanel::no_frame().show(ui, |ui| self.view_panel(ui, &ctx));
+        if self.help_shown {
+            self.help_window(&ctx);
+        }
     }
 
     fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {

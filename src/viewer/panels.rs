@@ -2,9 +2,28 @@
 
 use super::*;
 
+/// Warnings the panel lists; a broken file can have hundreds of thousands.
+const MAX_WARNINGS_LISTED: usize = 200;
+
+/// The side panel's width range: wide enough for its sliders, and bounded so that nothing long
+/// (a path, an error) widens it beyond that.
+pub(super) const PANEL_WIDTH: (f32, f32) = (240.0, 460.0);
+
 impl Viewer {
     pub(super) fn side_panel(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
-        ui.heading("pinhole");
+        ui.horizontal(|ui| {
+            ui.heading("pinhole");
+            if ui.small_button("help (F1)").clicked() {
+                self.help_shown = !self.help_shown;
+            }
+            if ui
+                .small_button("hide (Tab)")
+                .on_hover_text("Tab shows it again")
+                .clicked()
+            {
+                self.panel_shown = false;
+            }
+        });
         self.scene_section(ui, ctx);
         ui.separator();
         self.timing_section(ui);
@@ -12,27 +31,13 @@ impl Viewer {
         self.view_section(ui, ctx);
         ui.separator();
         self.structure_section(ui);
-        ui.separator();
-        ui.collapsing("Controls", |ui| {
-            ui.label(
-                "W/S forward/back, A/D left/right, Q/E down/up\n\
-                 right mouse drag: look around\n\
-                 scroll wheel: speed, Shift: ×4 faster\n\
-                 Home: back to the scene's camera\n\
-                 drop a scene file on the window to open it",
-            );
-        });
     }
 
     pub(super) fn scene_section(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         let scene = &self.loaded.scene;
-        ui.label(format!("scene: {}", scene.path.display()));
-        let kinds: Vec<String> = scene
-            .kind_counts()
-            .iter()
-            .map(|(k, n)| format!("{n} {}s", k.name()))
-            .collect();
-        ui.label(kinds.join(", "));
+        // Wrapped, and the panel's width bounded, so that a long path cannot widen the panel.
+        ui.add(egui::Label::new(format!("scene: {}", scene.path.display())).wrap());
+        ui.label(&self.loaded.info.kinds);
         // Button first, right to left, so the field takes exactly what is left: a field sized
         // from `available_width` beside a button would widen the panel every frame.
         let row = egui::vec2(ui.available_width(), ui.spacing().interact_size.y);
@@ -45,6 +50,7 @@ impl Viewer {
                     let edit = ui.add(
                         egui::TextEdit::singleline(&mut self.path_field)
                             .desired_width(ui.available_width())
+                            .clip_text(true)
                             .hint_text("scene file path"),
                     );
                     let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(Key::Enter));
@@ -52,6 +58,9 @@ impl Viewer {
                 },
             )
             .inner;
+        if ctx.text_edit_focused() {
+            ui.weak("typing: keys go to the field (Esc or a click in the view to fly)");
+        }
         if (open || enter) && self.script.is_none() {
             let path = PathBuf::from(self.path_field.trim());
             self.start_loading(ctx, path);
@@ -59,15 +68,58 @@ impl Viewer {
         if let Some(l) = &self.loading {
             ui.horizontal(|ui| {
                 ui.spinner();
-                ui.label(format!("loading {}", l.path.display()));
+                ui.add(egui::Label::new(format!("loading {}", l.path.display())).wrap());
             });
         }
+        let red = Color32::from_rgb(255, 110, 110);
         if let Some(e) = &self.load_error {
-            ui.colored_label(Color32::from_rgb(255, 110, 110), format!("not loaded: {e}"));
+            let mut dismissed = false;
+            ui.horizontal(|ui| {
+                dismissed = ui.small_button("✕").on_hover_text("dismiss").clicked();
+                ui.add(
+                    egui::Label::new(egui::RichText::new(format!("not loaded: {e}")).color(red))
+                        .wrap(),
+                );
+            });
             ui.weak("the previous scene stays open");
+            if dismissed {
+                self.load_error = None;
+            }
         }
         if let Some(e) = &self.cast_error {
-            ui.colored_label(Color32::from_rgb(255, 110, 110), e);
+            let mut dismissed = false;
+            ui.horizontal(|ui| {
+                dismissed = ui.small_button("✕").on_hover_text("dismiss").clicked();
+                ui.add(egui::Label::new(egui::RichText::new(e).color(red)).wrap());
+            });
+            if dismissed {
+                self.cast_error = None;
+            }
+        }
+        let warnings = &self.loaded.info.warnings;
+        if !warnings.is_empty() {
+            egui::CollapsingHeader::new(stats::plural(
+                warnings.len(),
+                "warning while reading the scene",
+                "warnings while reading the scene",
+            ))
+            .id_salt(("warnings", self.loaded.generation))
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical()
+                    .id_salt("warning list")
+                    .max_height(160.0)
+                    .show(ui, |ui| {
+                        for w in warnings.iter().take(MAX_WARNINGS_LISTED) {
+                            ui.add(egui::Label::new(egui::RichText::new(w).small()).wrap());
+                        }
+                        if warnings.len() > MAX_WARNINGS_LISTED {
+                            ui.weak(format!(
+                                "… and {} more (pinhole info lists them all)",
+                                warnings.len() - MAX_WARNINGS_LISTED
+                            ));
+                        }
+                    });
+            });
         }
     }
 
@@ -110,6 +162,9 @@ impl Viewer {
             .allow_boxed_zoom(false)
             .include_y(0.0)
             .y_axis_label("ms")
+            // Room for four digits from the start: the axis otherwise widens only after a frame
+            // whose labels did not fit, and drops them (from about 500 ms) meanwhile.
+            .y_axis_min_width(34.0)
             .legend(egui_plot::Legend::default())
             .show(ui, |p| {
                 // GPU time last, on top: it is the figure that matters, and wall time hugs it.
@@ -121,11 +176,41 @@ impl Viewer {
     pub(super) fn view_section(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         let height = self.shown.map_or(720, |k| k.height);
         ui.add(
-            egui::Slider::new(&mut self.scale, 0.1..=1.0)
+            egui::Slider::new(&mut self.scale, adapt::MIN_SCALE..=1.0)
                 .step_by(0.05)
                 .text("resolution scale"),
-        );
-        if self.scale < 1.0 {
+        )
+        .on_hover_text("of still frames; moving frames get at most this");
+        let mut adaptive = self.target_ms > 0.0;
+        ui.horizontal(|ui| {
+            if ui
+                .checkbox(&mut adaptive, "adapt while moving")
+                .on_hover_text(
+                    "cast moving frames at the resolution that holds the target interval",
+                )
+                .changed()
+            {
+                self.target_ms = if adaptive { DEFAULT_TARGET_MS } else { 0.0 };
+            }
+            if adaptive {
+                ui.add(
+                    egui::DragValue::new(&mut self.target_ms)
+                        .range(5.0..=500.0)
+                        .speed(1.0)
+                        .suffix(" ms"),
+                );
+            }
+        });
+        ui.label(format!(
+            "casting at scale {:.3}{}",
+            self.cast_scale,
+            if self.history.back().is_some_and(|r| r.moving) {
+                " (moving)"
+            } else {
+                " (still)"
+            }
+        ));
+        if self.scale < 1.0 || adaptive {
             ui.checkbox(&mut self.smooth_upscale, "smooth upscaling");
         }
         let mut fov = self.fly.camera().edge_fov_y(height).to_degrees();
@@ -195,10 +280,7 @@ impl Viewer {
     pub(super) fn accel_label(&self) -> String {
         match self.accel.kind() {
             Some(k) => k.describe().to_string(),
-            None => format!(
-                "auto: {}",
-                self.loaded.caster.scene.prepared.accel.kind().describe()
-            ),
+            None => format!("auto: {}", self.loaded.info.accel),
         }
     }
 
@@ -235,8 +317,8 @@ impl Viewer {
             self.start_rebuild(ui.ctx());
         }
         let prepared = &self.loaded.caster.scene.prepared;
-        if let Some(auto) = &prepared.accel.auto {
-            ui.add(egui::Label::new(egui::RichText::new(auto.reason()).small()).wrap());
+        if let Some(reason) = &self.loaded.info.auto_reason {
+            ui.add(egui::Label::new(egui::RichText::new(reason).small()).wrap());
         }
         if prepared.kinds.contains(&Kind::Triangle) {
             egui::ComboBox::from_label("ray–triangle")
@@ -264,8 +346,8 @@ impl Viewer {
                     }
                 });
         }
-        let s = prepared.accel.accel.stats();
-        let build_ms = prepared.accel.build_ms;
+        let s = &self.loaded.info.stats;
+        let build_ms = self.loaded.info.build_ms;
         egui::Grid::new("accel stats")
             .num_columns(2)
             .show(ui, |ui| {

@@ -45,6 +45,15 @@ pub(super) enum ShotPurpose {
     Button,
 }
 
+/// What a scripted frame asks of the cast.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct ScriptStep {
+    /// Cast this frame, whether or not anything changed.
+    pub(super) cast: bool,
+    /// The camera is on its way along the path (cast at the adaptive scale).
+    pub(super) moving: bool,
+}
+
 impl Viewer {
     pub(super) fn take_screenshot(&mut self, ctx: &egui::Context) {
         let Some(image) = self.shot.lock().unwrap_or_else(|p| p.into_inner()).take() else {
@@ -118,6 +127,8 @@ impl Viewer {
             "image_rect": {"x": a.x, "y": a.y, "width": a.width, "height": a.height},
             "render_size": [shown.width, shown.height],
             "scale": self.scale,
+            "target_ms": self.target_ms,
+            "cast_scales": self.script.as_ref().map_or(vec![], |s| s.log.iter().map(|r| r.scale).collect()),
             "scene": self.loaded.scene.path,
             "load_error": self.load_error,
             "camera": {
@@ -137,6 +148,7 @@ impl Viewer {
                 "width": s.width, "height": s.height, "count": s.count, "median_gpu_ms": s.gpu_ms, "median_wall_ms": s.wall_ms,
                 "median_mrays_per_s": s.mrays_per_s,
                 "median_interval_ms": if s.interval_ms.is_finite() { Some(s.interval_ms) } else { None },
+                "median_moving_scale": if s.moving_scale.is_finite() { Some(s.moving_scale) } else { None },
             })),
             "time_source": self.loaded.caster.renderer.time_source(),
             "adapter": self.gpu.adapter_name(),
@@ -176,14 +188,17 @@ impl Viewer {
 
     /// Keys, drag and wheel. Returns whether the camera is being moved (so repaint).
 
-    pub(super) fn script_step(&mut self, ctx: &egui::Context, area: PixelRect) -> bool {
+    /// One step of the scripted mode: whether this frame must cast, and whether the camera is
+    /// moving (a path's frames before its last), so casts at the adaptive scale.
+    pub(super) fn script_step(&mut self, ctx: &egui::Context, area: PixelRect) -> ScriptStep {
         let Some(s) = &self.script else {
-            return false;
+            return ScriptStep::default();
         };
         ctx.request_repaint();
         let frames = s.script.frames;
         let wants_shot = s.script.screenshot.is_some() || s.script.layout.is_some();
         let (mut cast, mut shot, mut done, mut open) = (false, false, false, None);
+        let mut moving = false;
         let mut failure = None;
         let mut idle_casts = None;
         let next = match s.phase {
@@ -238,6 +253,8 @@ impl Viewer {
                     }
                 }
                 cast = true;
+                // The last frame of a path is where the camera comes to rest.
+                moving = s.script.path.is_some() && i + 1 < frames;
                 Phase::Casting { done: i + 1 }
             }
             Phase::Casting { .. } => match &s.script.open {
@@ -304,7 +321,7 @@ impl Viewer {
         }
         if let Some(f) = failure {
             self.finish(ctx, Err(f));
-            return false;
+            return ScriptStep::default();
         }
         if let Some(path) = open {
             self.start_loading(ctx, path);
@@ -315,7 +332,7 @@ impl Viewer {
         if done {
             self.finish(ctx, Ok(()));
         }
-        cast
+        ScriptStep { cast, moving }
     }
 
     pub(super) fn print_summary(&self) {
@@ -323,8 +340,9 @@ impl Viewer {
             return;
         };
         println!(
-            "median of {} frames at {}x{}: gpu {:.3} ms, wall {:.3} ms, {:.2} Mrays/s, \
-             frame interval {:.1} ms ({:?} on {})",
+            "median of {} frames (the last at {}x{}): gpu {:.3} ms, wall {:.3} ms, \
+             {:.2} Mrays/s, frame interval {:.1} ms, scale while moving {:.3} \
+             (target {} ms; {:?} on {})",
             m.count,
             m.width,
             m.height,
@@ -332,6 +350,8 @@ impl Viewer {
             m.wall_ms,
             m.mrays_per_s,
             m.interval_ms,
+            m.moving_scale,
+            self.target_ms,
             self.loaded.caster.renderer.time_source(),
             self.gpu.adapter_name()
         );
@@ -352,37 +372,42 @@ impl Viewer {
 /// Medians of a script's casts.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) struct Summary {
+    /// The last cast's size (the still, full-scale one at a path's end).
     pub(super) width: u32,
     pub(super) height: u32,
+    /// Scripted casts, whatever their scale.
     pub(super) count: usize,
     pub(super) gpu_ms: f64,
     pub(super) wall_ms: f64,
     pub(super) mrays_per_s: f64,
     /// Median interval between consecutive scripted casts (NaN for one frame).
     pub(super) interval_ms: f64,
+    /// Median resolution scale of the moving casts (NaN when none moved).
+    pub(super) moving_scale: f64,
 }
 
 pub(super) fn summarize(log: &[CastRecord]) -> Option<Summary> {
     let last = log.last()?;
-    // Only casts of the final size: a window still settling casts other sizes first.
-    let same: Vec<&CastRecord> = log
+    let of = |f: &dyn Fn(&CastRecord) -> f64| median(&log.iter().map(f).collect::<Vec<_>>());
+    let moving: Vec<f64> = log
         .iter()
-        .filter(|r| (r.key.width, r.key.height) == (last.key.width, last.key.height))
+        .filter(|r| r.moving)
+        .map(|r| f64::from(r.scale))
         .collect();
     Some(Summary {
         width: last.key.width,
         height: last.key.height,
-        count: same.len(),
-        gpu_ms: median(&same.iter().map(|r| r.timing.gpu_ms).collect::<Vec<_>>()),
-        wall_ms: median(&same.iter().map(|r| r.timing.wall_ms).collect::<Vec<_>>()),
-        mrays_per_s: median(&same.iter().map(|r| r.mrays_per_s()).collect::<Vec<_>>()),
+        count: log.len(),
+        gpu_ms: of(&|r| r.timing.gpu_ms),
+        wall_ms: of(&|r| r.timing.wall_ms),
+        mrays_per_s: of(&|r| r.mrays_per_s()),
         // The first scripted cast's interval reaches back into the settling frames.
         interval_ms: median(
-            &same
-                .iter()
+            &log.iter()
                 .skip(1)
                 .filter_map(|r| r.interval_ms)
                 .collect::<Vec<_>>(),
         ),
+        moving_scale: median(&moving),
     })
 }

@@ -445,6 +445,163 @@ fn flying_far_from_the_origin_matches_the_headless_render() {
     );
 }
 
+/// Destroy every top-level window on `display` through Xlib, as `xdotool windowclose` does
+/// (xdotool is not in .ci/setup; libX11 is, for the viewer itself). libX11 is opened with
+/// dlopen, so the tests need no X11 crate. Returns how many windows were destroyed, or `None`
+/// when libX11 cannot be loaded.
+#[cfg(unix)]
+fn destroy_windows(display: &str) -> Option<usize> {
+    use std::ffi::{CString, c_char, c_int, c_uint, c_ulong, c_void};
+    type Display = *mut c_void;
+    unsafe {
+        let lib = libc::dlopen(c"libX11.so.6".as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL);
+        if lib.is_null() {
+            return None;
+        }
+        macro_rules! sym {
+            ($name:literal, $ty:ty) => {{
+                let f = libc::dlsym(lib, $name.as_ptr());
+                assert!(!f.is_null(), "libX11 has no {:?}", $name);
+                std::mem::transmute::<*mut c_void, $ty>(f)
+            }};
+        }
+        let open = sym!(
+            c"XOpenDisplay",
+            unsafe extern "C" fn(*const c_char) -> Display
+        );
+        let root = sym!(
+            c"XDefaultRootWindow",
+            unsafe extern "C" fn(Display) -> c_ulong
+        );
+        let query = sym!(
+            c"XQueryTree",
+            unsafe extern "C" fn(
+                Display,
+                c_ulong,
+                *mut c_ulong,
+                *mut c_ulong,
+                *mut *mut c_ulong,
+                *mut c_uint,
+            ) -> c_int
+        );
+        let destroy = sym!(
+            c"XDestroyWindow",
+            unsafe extern "C" fn(Display, c_ulong) -> c_int
+        );
+        let sync = sym!(c"XSync", unsafe extern "C" fn(Display, c_int) -> c_int);
+        let free = sym!(c"XFree", unsafe extern "C" fn(*mut c_void) -> c_int);
+        let close = sym!(c"XCloseDisplay", unsafe extern "C" fn(Display) -> c_int);
+        let name = CString::new(display).unwrap();
+        let d = open(name.as_ptr());
+        assert!(!d.is_null(), "XOpenDisplay({display}) failed");
+        let (mut r, mut p, mut children, mut n) = (0, 0, std::ptr::null_mut(), 0);
+        query(d, root(d), &mut r, &mut p, &mut children, &mut n);
+        for i in 0..n as usize {
+            destroy(d, *children.add(i));
+        }
+        if !children.is_null() {
+            free(children.cast());
+        }
+        sync(d, 0);
+        close(d);
+        Some(n as usize)
+    }
+}
+
+/// An interactive `pinhole view` on `display`, and a receiver of its stdout lines.
+fn interactive(display: &str) -> (Child, std::sync::mpsc::Receiver<String>) {
+    let mut child = pinhole()
+        .env("DISPLAY", display)
+        .env_remove("WAYLAND_DISPLAY")
+        .env("WINIT_X11_SCALE_FACTOR", "1")
+        .arg("view")
+        .arg(scene_file("meshes/cube.obj"))
+        .args(["--window", "480x320", "--print-frame-times"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    (child, rx)
+}
+
+/// Wait for the first cast, so that the window is up and drawing.
+fn wait_for_a_cast(child: &mut Child, lines: &std::sync::mpsc::Receiver<String>) {
+    let start = Instant::now();
+    loop {
+        match lines.recv_timeout(Duration::from_millis(200)) {
+            Ok(l) if l.starts_with("cast") => return,
+            Ok(_) | Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(e) => panic!("the viewer stopped before its first cast: {e}"),
+        }
+        if start.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("no cast within two minutes");
+        }
+    }
+}
+
+/// Its exit status and stderr, or a kill after `limit`.
+fn wait_exit(mut child: Child, limit: Duration) -> (std::process::ExitStatus, String) {
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("the viewer did not exit within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut err).ok();
+    }
+    (status, err)
+}
+
+#[cfg(unix)]
+#[test]
+fn a_window_destroyed_from_outside_exits_cleanly() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let (mut child, lines) = interactive(&x.display);
+    wait_for_a_cast(&mut child, &lines);
+    let Some(n) = destroy_windows(&x.display) else {
+        let _ = child.kill();
+        skipped("libX11.so.6 could not be loaded to destroy the window");
+        return;
+    };
+    assert!(n > 0, "no window to destroy");
+    let (status, err) = wait_exit(child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
+    assert!(err.contains("closed from outside"), "{err}");
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_exits_cleanly() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let (mut child, lines) = interactive(&x.display);
+    wait_for_a_cast(&mut child, &lines);
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let (status, err) = wait_exit(child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
 #[test]
 fn a_scene_that_fails_to_load_keeps_the_old_one() {
     let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());

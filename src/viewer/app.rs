@@ -17,6 +17,8 @@ pub(super) const LOSE_DEVICE_ENV: &str = "PINHOLE_VIEWER_LOSE_DEVICE_AFTER";
 pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
     let scripted = opts.script.is_some();
     let mut restart = Restart::default();
+    exit::install_panic_hook();
+    exit::install_signal_handlers();
     loop {
         let gpu = Gpu::new()?;
         log::info!("viewer on {}", gpu.adapter_name());
@@ -69,8 +71,17 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
             )
         }));
         let exit = outcome.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let gone = exit::take_window_gone();
         match ran {
             Ok(r) => r.map_err(|e| anyhow!("could not open the viewer window: {e}"))?,
+            // Destroyed from outside: a close, as far as the user is concerned.
+            Err(_) if gone && scripted => {
+                bail!("the window was destroyed before the scripted frames were done")
+            }
+            Err(_) if gone => {
+                eprintln!("the window was closed from outside");
+                return Ok(());
+            }
             Err(_) => match exit {
                 Some(Exit::DeviceLost(r)) => bail!("{}; the window could not go on", r.message),
                 _ => bail!("the viewer window failed (see the message above)"),
@@ -103,6 +114,9 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
                     notice: Some(format!("recovered from a lost device: {}", r.message)),
                     losses,
                 };
+            }
+            None if scripted && exit::interrupted() => {
+                bail!("interrupted before the scripted frames were done")
             }
             None if scripted => bail!("the window was closed before the scripted frames were done"),
             None => return Ok(()),
@@ -168,6 +182,8 @@ impl Viewer {
             .fly
             .unwrap_or_else(|| FlyCamera::new(home, &loaded.scene.bounds()));
         let path_field = loaded.scene.path.display().to_string();
+        let alive = exit::Alive::default();
+        exit::watch_interrupts(cc.egui_ctx.clone(), Arc::downgrade(&alive));
         Viewer {
             gpu,
             rs,
@@ -199,6 +215,7 @@ impl Viewer {
             panel_shown: true,
             help_shown: false,
             overlay_shown: opts.script.is_none(),
+            _alive: alive,
             cast_error: None,
             device_lost: None,
             load_error: None,

@@ -19,6 +19,7 @@ mod adapt;
 mod app;
 pub mod camera;
 mod cast;
+pub mod exit;
 mod panels;
 pub mod path;
 mod script;
@@ -238,6 +239,8 @@ struct Viewer {
     /// Whether the frame-rate overlay is drawn over the 3D area (F3; off in scripted mode, whose
     /// screenshots are compared with `pinhole render`).
     overlay_shown: bool,
+    /// Keeps this window's Ctrl+C watcher running; dropped with the window.
+    _alive: exit::Alive,
     cast_error: Option<String>,
     device_lost: Option<String>,
     /// Devices lost before this window (it runs on a replacement when non-zero).

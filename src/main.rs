@@ -48,6 +48,19 @@ fn parse_v3(s: &str) -> Result<V3, String> {
     pinhole::scene::parse_xyz(s).map(V3)
 }
 
+#[cfg(feature = "viewer")]
+fn parse_pixel(s: &str) -> Result<(u32, u32), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y, found `{s}`"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{v}` is not a pixel coordinate"))
+    };
+    Ok((p(x)?, p(y)?))
+}
+
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once(['x', 'X'])
@@ -306,6 +319,10 @@ struct ViewArgs {
     /// Scripted mode: after the frames, open this scene as if typed into the path field.
     #[arg(long, requires = "frames")]
     open: Option<PathBuf>,
+    /// Scripted mode: after the frames, pick pixel X,Y of the image on screen (as a left click
+    /// would); the layout file reports the primitive, t, point and normal.
+    #[arg(long, requires = "frames", value_parser = parse_pixel)]
+    pick: Option<(u32, u32)>,
     /// Print each cast's GPU and wall time, and the medians at the end of a script.
     #[arg(long)]
     print_frame_times: bool,
@@ -354,6 +371,7 @@ fn view(a: &ViewArgs) -> Result<()> {
             layout: a.screenshot_layout.clone(),
             path,
             open: a.open.clone(),
+            pick: a.pick,
         }),
     };
     pinhole::viewer::run(scene, opts)

@@ -383,6 +383,72 @@ fn moving_frames_drop_resolution_and_the_still_one_is_full() {
     );
 }
 
+/// A pick (here the script's `--pick`, what a left click does) names the primitive that
+/// `pinhole render --aov-dir`'s `primitive.exr` has at that pixel, at the distance `depth.exr`
+/// has.
+#[test]
+fn a_pick_agrees_with_the_primitive_aov() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("pick");
+    let scene = scene_file("ray/snowman.ray");
+    let layout = dir.join("layout.json");
+    let (px, py) = (160u32, 150u32);
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "320x240",
+            "--frames",
+            "1",
+            "--pick",
+            &format!("{px},{py}"),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+    );
+    succeed("pinhole view", &out);
+    let l = read_json(&layout);
+    let pick = &l["pick"];
+    assert_eq!(pick["pixel"], serde_json::json!([px, py]), "{l}");
+    let hit = &pick["hit"];
+    assert!(
+        hit.is_object(),
+        "the middle of the snowman is not background: {l}"
+    );
+
+    let args: Vec<String> = l["render_args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
+    let aov = dir.join("aov");
+    let o = pinhole()
+        .arg("render")
+        .arg(&scene)
+        .arg("-o")
+        .arg(dir.join("headless.png"))
+        .arg("--aov-dir")
+        .arg(&aov)
+        .args(&args)
+        .output()
+        .unwrap();
+    succeed("pinhole render --aov-dir", &o);
+    let (w, _, prim) = pinhole::output::read_exr_channel(&aov.join("primitive.exr"), "Y").unwrap();
+    let (_, _, depth) = pinhole::output::read_exr_channel(&aov.join("depth.exr"), "Z").unwrap();
+    let i = py as usize * w + px as usize;
+    assert_eq!(
+        hit["index"].as_f64().unwrap(),
+        f64::from(prim[i]),
+        "pick {hit} vs primitive.exr"
+    );
+    let t = hit["t"].as_f64().unwrap();
+    let d = f64::from(depth[i]);
+    assert!((t - d).abs() <= 1e-4 * d, "pick t {t} vs depth.exr {d}");
+}
+
 /// Flying inside the far sphere (`gen:sphere` moved to 1.5·10⁵, where world f32 coordinates
 /// agree with f64 on 88.5 % of pixels): the window casts with the same precision strategy as the
 /// headless render its copied command makes, so the two agree to the byte along the flight.

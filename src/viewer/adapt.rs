@@ -94,7 +94,8 @@ impl ScaleController {
     /// start of the previous cast to the start of this one, `interval_ms` (unknown for the first
     /// frame after a stop, or when it spans a pause). Returns the next scale.
     pub fn observe(&mut self, scale: f32, cast_ms: f64, interval_ms: Option<f64>) -> f32 {
-        if !self.adapts() || !(cast_ms.is_finite() && cast_ms > 0.0) || !(scale > 0.0) {
+        let usable = self.adapts() && cast_ms.is_finite() && cast_ms > 0.0 && scale > 0.0;
+        if !usable {
             return self.scale();
         }
         // What the frame spends outside the cast; an interval shorter than its cast (a clock

@@ -214,6 +214,8 @@ impl Viewer {
             moving_cast_at: None,
             panel_shown: true,
             help_shown: false,
+            tab_pressed: false,
+            picked: None,
             overlay_shown: opts.script.is_none(),
             _alive: alive,
             cast_error: None,

@@ -506,7 +506,7 @@ mod tests {
         while t < seconds {
             let dt = clock.step(t, true);
             fly.fly(input, dt);
-            let jitter = if i % 2 == 0 { 0.9 } else { 1.1 };
+            let jitter = if i.is_multiple_of(2) { 0.9 } else { 1.1 };
             t += jitter / fps;
             i += 1;
         }

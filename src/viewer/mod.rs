@@ -22,6 +22,7 @@ mod cast;
 pub mod exit;
 mod panels;
 pub mod path;
+pub mod pick;
 mod script;
 pub mod stats;
 
@@ -65,6 +66,10 @@ const CONTROLS: &[(&str, &str)] = &[
     ("Tab", "hide / show the side panel"),
     ("F1", "this help (Esc closes it)"),
     ("F3", "hide / show the frame-rate overlay"),
+    (
+        "left click",
+        "pick: what the pixel shows (primitive, t, point, normal)",
+    ),
     ("Ctrl+Q", "quit"),
     ("drop a file", "open that scene"),
     (
@@ -149,6 +154,9 @@ pub struct Script {
     /// After the frames, open this scene as if it had been typed into the path field, so that
     /// the screenshot shows how loading it went (the new scene, or the error over the old one).
     pub open: Option<PathBuf>,
+    /// After the frames, pick this pixel (column, row) of the image on screen, as a click
+    /// would; the layout file reports what it hit.
+    pub pick: Option<(u32, u32)>,
 }
 
 /// How far (as a fraction of its distance to the scene) the eye may fly from the origin of a
@@ -234,6 +242,10 @@ struct Viewer {
     moving_cast_at: Option<Instant>,
     /// Whether the side panel is shown (Tab or F1).
     panel_shown: bool,
+    /// The last pick (left click in the 3D area, or the script's `--pick`).
+    picked: Option<pick::Pick>,
+    /// Tab was pressed (outside a text field) since the last frame.
+    tab_pressed: bool,
     /// Whether the help window is shown (F1).
     help_shown: bool,
     /// Whether the frame-rate overlay is drawn over the 3D area (F3; off in scripted mode, whose
@@ -465,6 +477,14 @@ impl Viewer {
         } else {
             self.handle_input(ctx, &response, rect)
         };
+        if self.script.is_none()
+            && response.clicked_by(PointerButton::Primary)
+            && let Some(pos) = response.interact_pointer_pos()
+            && let Some(key) = self.shown
+            && let Some((x, y)) = pick::pixel_under(pos, ppp, area, key.width, key.height)
+        {
+            self.pick_shown(ctx, x, y);
+        }
         let step = self.script_step(ctx, area);
         let moving = animating || step.moving;
         if area.width > 0 && area.height > 0 {
@@ -601,13 +621,13 @@ impl Viewer {
         painter.galley(at, galley, Color32::WHITE);
     }
 
-    /// Tab (panel), F1 (help), F3 (overlay) and Ctrl+Q (quit), taken before the panels are
-    /// drawn so that Tab does not also move egui's keyboard focus.
+    /// Tab (panel, taken out of egui's input by `raw_input_hook`), F1 (help), F3 (overlay) and
+    /// Ctrl+Q (quit), before the panels are drawn.
     fn shortcuts(&mut self, ctx: &egui::Context) {
         let typing = ctx.text_edit_focused();
-        let (tab, f1, f3, quit, esc) = ctx.input_mut(|i| {
+        let tab = std::mem::take(&mut self.tab_pressed);
+        let (f1, f3, quit, esc) = ctx.input_mut(|i| {
             (
-                !typing && i.consume_key(egui::Modifiers::NONE, Key::Tab),
                 i.consume_key(egui::Modifiers::NONE, Key::F1),
                 i.consume_key(egui::Modifiers::NONE, Key::F3),
                 i.consume_key(egui::Modifiers::COMMAND, Key::Q),
@@ -684,6 +704,29 @@ impl eframe::App for Viewer {
         if self.help_shown {
             self.help_window(&ctx);
         }
+    }
+
+    /// Tab toggles the panel. Taken out of the input before egui sees it, because egui would
+    /// also move its keyboard focus, and sooner or later into the path field, which then keeps
+    /// the keys. Inside a text field Tab stays egui's.
+    fn raw_input_hook(&mut self, ctx: &egui::Context, raw_input: &mut egui::RawInput) {
+        if ctx.text_edit_focused() {
+            return;
+        }
+        raw_input.events.retain(|e| match e {
+            egui::Event::Key {
+                key: Key::Tab,
+                pressed,
+                modifiers,
+                ..
+            } if modifiers.is_none() => {
+                if *pressed {
+                    self.tab_pressed = true;
+                }
+                false
+            }
+            _ => true,
+        });
     }
 
     fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {

@@ -272,6 +272,21 @@ impl Viewer {
                 self.request_screenshot(ctx, ShotPurpose::Button);
             }
         });
+        if let Some(p) = &self.picked {
+            let mut dismissed = false;
+            ui.horizontal(|ui| {
+                dismissed = ui
+                    .small_button("✕")
+                    .on_hover_text("forget the pick")
+                    .clicked();
+                ui.add(egui::Label::new(egui::RichText::new(p.describe()).monospace()).wrap());
+            });
+            if dismissed {
+                self.picked = None;
+            }
+        } else {
+            ui.weak("left click in the view: pick");
+        }
         if let Some(s) = &self.status {
             ui.add(egui::Label::new(egui::RichText::new(s).small()).wrap());
         }

@@ -144,6 +144,7 @@ impl Viewer {
             "casts": self.casts,
             "device_losses": self.losses,
             "idle_casts": self.script.as_ref().map_or(0, |s| s.idle_casts),
+            "pick": self.picked,
             "frames": summary.map(|s| serde_json::json!({
                 "width": s.width, "height": s.height, "count": s.count, "median_gpu_ms": s.gpu_ms, "median_wall_ms": s.wall_ms,
                 "median_mrays_per_s": s.mrays_per_s,
@@ -186,8 +187,6 @@ impl Viewer {
         words.join(" ")
     }
 
-    /// Keys, drag and wheel. Returns whether the camera is being moved (so repaint).
-
     /// One step of the scripted mode: whether this frame must cast, and whether the camera is
     /// moving (a path's frames before its last), so casts at the adaptive scale.
     pub(super) fn script_step(&mut self, ctx: &egui::Context, area: PixelRect) -> ScriptStep {
@@ -199,6 +198,7 @@ impl Viewer {
         let wants_shot = s.script.screenshot.is_some() || s.script.layout.is_some();
         let (mut cast, mut shot, mut done, mut open) = (false, false, false, None);
         let mut moving = false;
+        let mut pick = None;
         let mut failure = None;
         let mut idle_casts = None;
         let next = match s.phase {
@@ -294,6 +294,7 @@ impl Viewer {
             },
             Phase::Idle { casts, .. } => {
                 idle_casts = Some(self.casts - casts);
+                pick = s.script.pick;
                 if wants_shot {
                     shot = true;
                     Phase::Screenshot { waited: 0 }
@@ -325,6 +326,10 @@ impl Viewer {
         }
         if let Some(path) = open {
             self.start_loading(ctx, path);
+        }
+        if let Some((x, y)) = pick {
+            // A probe, not a cast: the idle frames stay cast-free.
+            self.pick_shown(ctx, x, y);
         }
         if shot {
             self.request_screenshot(ctx, ShotPurpose::Script);

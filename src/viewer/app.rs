@@ -216,6 +216,8 @@ impl Viewer {
             help_shown: false,
             tab_pressed: false,
             picked: None,
+            bookmarks: [None; 9],
+            orbit_mode: false,
             overlay_shown: opts.script.is_none(),
             _alive: alive,
             cast_error: None,

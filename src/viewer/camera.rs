@@ -15,6 +15,9 @@ pub const FAST_FACTOR: f64 = 4.0;
 /// Speed factor change per scroll-wheel notch.
 pub const SCROLL_STEP: f64 = 1.2;
 
+/// In orbit mode, the factor one scroll notch multiplies the distance to the pivot by.
+pub const DOLLY_STEP: f64 = 1.0 / 1.2;
+
 /// Range of the speed factor, so that scrolling cannot make the camera stop or vanish.
 pub const SPEED_FACTOR_RANGE: (f64, f64) = (1e-3, 1e3);
 
@@ -179,6 +182,56 @@ impl FlyCamera {
         true
     }
 
+    /// Orbit about `pivot`: turn by `yaw` radians about the world up and `pitch` radians about
+    /// the camera's right, both through `pivot`. Eye and view turn together, so the pivot stays
+    /// where it is on screen (and at the same distance); pitch stops at [`MAX_ELEVATION`] as in
+    /// [`look`](Self::look).
+    pub fn orbit(&mut self, pivot: DVec3, yaw: f64, pitch: f64) -> bool {
+        let before = self.camera;
+        if !self.look(yaw, pitch) {
+            return false;
+        }
+        // The rotation that took the old frame to the new one, applied to the eye's offset.
+        let from = DQuat::from_mat3(&glam::DMat3::from_cols(
+            before.towards,
+            before.up,
+            before.right(),
+        ));
+        let to = DQuat::from_mat3(&glam::DMat3::from_cols(
+            self.camera.towards,
+            self.camera.up,
+            self.camera.right(),
+        ));
+        let q = to * from.inverse();
+        let eye = pivot + q * (before.eye - pivot);
+        if !eye.is_finite() {
+            self.camera = before;
+            return false;
+        }
+        self.camera.eye = eye;
+        true
+    }
+
+    /// Slide the camera sideways by `right` and along its up by `up`, in scene units.
+    pub fn pan(&mut self, right: f64, up: f64) {
+        let d = self.camera.right() * right + self.camera.up * up;
+        if d.is_finite() {
+            self.camera.eye += d;
+        }
+    }
+
+    /// Move towards `pivot` by [`DOLLY_STEP`] of the distance per notch (away for negative
+    /// notches), never reaching it.
+    pub fn dolly(&mut self, pivot: DVec3, notches: f64) {
+        let offset = self.camera.eye - pivot;
+        let f = DOLLY_STEP.powf(notches);
+        let eye = pivot + offset * f;
+        // Not closer than a millionth of the scene, so that the pivot is never reached.
+        if eye.is_finite() && (eye - pivot).length() > self.scene_size * 1e-6 {
+            self.camera.eye = eye;
+        }
+    }
+
     /// Set the full vertical field of view (edges of the image), in radians.
     pub fn set_fov(&mut self, fov_y: f64) {
         if fov_y.is_finite() && fov_y > 0.0 && fov_y < std::f64::consts::PI * 0.99 {
@@ -249,6 +302,96 @@ pub fn wheel_notches(events: &[egui::Event], points_per_line: f32) -> f64 {
 
 /// Lines a wheel "page" counts as (a rare unit; winit never sends it on X11 or Wayland).
 pub const LINES_PER_PAGE: f64 = 10.0;
+
+/// Split a command line into words as a POSIX shell would for the quoting [`shell_quote`]
+/// produces (and double quotes and backslashes besides); `None` for an unterminated quote.
+pub fn shell_words(text: &str) -> Option<Vec<String>> {
+    let mut words = Vec::new();
+    let mut word = String::new();
+    let mut in_word = false;
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        match c {
+            '\'' => {
+                in_word = true;
+                loop {
+                    match chars.next()? {
+                        '\'' => break,
+                        c => word.push(c),
+                    }
+                }
+            }
+            '"' => {
+                in_word = true;
+                loop {
+                    match chars.next()? {
+                        '"' => break,
+                        '\\' => word.push(chars.next()?),
+                        c => word.push(c),
+                    }
+                }
+            }
+            '\\' => {
+                in_word = true;
+                // A backslash-newline continues the line.
+                match chars.next() {
+                    Some('\n') | None => {}
+                    Some(c) => word.push(c),
+                }
+            }
+            c if c.is_whitespace() => {
+                if in_word {
+                    words.push(std::mem::take(&mut word));
+                    in_word = false;
+                }
+            }
+            c => {
+                in_word = true;
+                word.push(c);
+            }
+        }
+    }
+    if in_word {
+        words.push(word);
+    }
+    Some(words)
+}
+
+/// The camera of a `pinhole render …` command (what Copy camera puts on the clipboard, or one
+/// typed by hand): `--eye` and `--look-at` are needed, `--up` defaults to `up` and `--fov`
+/// (the full vertical angle between the image's edges, in degrees) to `fov_y` (radians). Other
+/// arguments are ignored.
+pub fn camera_from_command(text: &str, up: DVec3, fov_y: f64) -> Result<Camera, String> {
+    let words = shell_words(text).ok_or("unterminated quote")?;
+    let value = |flag: &str| -> Option<String> {
+        let eq = format!("{flag}=");
+        words.iter().enumerate().rev().find_map(|(i, w)| {
+            if w == flag {
+                words.get(i + 1).cloned()
+            } else {
+                w.strip_prefix(&eq).map(str::to_string)
+            }
+        })
+    };
+    let vector = |flag: &str, v: Option<String>| -> Result<Option<DVec3>, String> {
+        v.map(|v| crate::scene::parse_xyz(&v).map_err(|e| format!("{flag} {v}: {e}")))
+            .transpose()
+    };
+    let eye = vector("--eye", value("--eye"))?.ok_or("no --eye in the command")?;
+    let at = vector("--look-at", value("--look-at"))?.ok_or("no --look-at in the command")?;
+    let up = vector("--up", value("--up"))?.unwrap_or(up);
+    let fov_y = match value("--fov") {
+        Some(f) => f
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|f| f.is_finite() && *f > 0.0 && *f < 180.0)
+            .ok_or_else(|| format!("--fov {f}: not an angle in degrees"))?
+            .to_radians(),
+        None => fov_y,
+    };
+    Camera::look_at(eye, at, up, fov_y)
+}
 
 /// Quote `s` for a POSIX shell if it needs it.
 pub fn shell_quote(s: &str) -> String {
@@ -596,5 +739,98 @@ mod tests {
         assert!(close(notch(&[wheel(Line, 1.0), wheel(Line, 1.0)]), 1.44));
         let other = [egui::Event::PointerGone, wheel(Line, 0.0)];
         assert_eq!(notch(&other), 1.0);
+    }
+
+    #[test]
+    fn a_copied_command_pastes_back() {
+        let c = Camera::look_at(
+            DVec3::new(1.5, -2.25, 1e5 + 0.125),
+            DVec3::new(0.0, 0.5, 0.0),
+            DVec3::Z,
+            33f64.to_radians(),
+        )
+        .unwrap();
+        let mut words = vec![
+            "pinhole".to_string(),
+            "render".into(),
+            shell_quote("my scenes/it's.obj"),
+        ];
+        words.extend(render_args(&c, 640, 480).iter().map(|w| shell_quote(w)));
+        words.push("--shade".into());
+        words.push("normal".into());
+        let text = words.join(" ");
+        let p = camera_from_command(&text, DVec3::Y, 1.0).unwrap();
+        assert!((p.eye - c.eye).length() < 1e-9, "{text}");
+        assert!((p.towards - c.towards).length() < 1e-9, "{text}");
+        assert!((p.up - c.up).length() < 1e-9);
+        assert!((p.edge_fov_y(480) - c.edge_fov_y(480)).abs() < 1e-12);
+        // `--flag=value`, a line continuation, and defaults for up and fov.
+        let p = camera_from_command(
+            "pinhole render x.ray --eye=0,0,5 \\\n --look-at 0,0,0",
+            DVec3::Y,
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(p.eye, DVec3::new(0.0, 0.0, 5.0));
+        assert!((p.edge_fov_y(100) - 0.5).abs() < 1e-12);
+        assert!(camera_from_command("pinhole render x.ray --eye 0,0,5", DVec3::Y, 0.5).is_err());
+        assert!(camera_from_command("--eye 1,2 --look-at 0,0,0", DVec3::Y, 0.5).is_err());
+        assert!(camera_from_command("--eye 'oops", DVec3::Y, 0.5).is_err());
+        assert_eq!(
+            shell_words(r#"a 'b c' "d\"e" f\ g"#).unwrap(),
+            ["a", "b c", "d\"e", "f g"]
+        );
+    }
+
+    #[test]
+    fn orbit_keeps_the_pivot_in_place() {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        // A pivot off the view's centre.
+        let pivot = DVec3::new(0.5, 0.8, 0.0);
+        let c0 = fly.camera();
+        let seen = |c: &Camera| {
+            let d = pivot - c.eye;
+            (d.length(), d.dot(c.towards), d.dot(c.right()), d.dot(c.up))
+        };
+        let before = seen(&c0);
+        assert!(fly.orbit(pivot, 0.7, 0.3));
+        let c1 = fly.camera();
+        let after = seen(&c1);
+        assert!((before.0 - after.0).abs() < 1e-9, "same distance");
+        assert!((before.1 - after.1).abs() < 1e-9, "same place on screen");
+        assert!((before.2 - after.2).abs() < 1e-9);
+        assert!((before.3 - after.3).abs() < 1e-9);
+        assert!((c1.eye - c0.eye).length() > 0.5, "the eye moved");
+        // Level stays level: no roll about the view direction.
+        assert!(c1.right().dot(fly.world_up()).abs() < 1e-9);
+        // A full turn about the up axis comes back.
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        for _ in 0..8 {
+            fly.orbit(pivot, std::f64::consts::FRAC_PI_4, 0.0);
+        }
+        assert!((fly.camera().eye - c0.eye).length() < 1e-9);
+    }
+
+    #[test]
+    fn dolly_and_pan() {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let pivot = DVec3::new(0.0, 1.0, 0.0);
+        let d0 = (fly.camera().eye - pivot).length();
+        fly.dolly(pivot, 1.0);
+        let d1 = (fly.camera().eye - pivot).length();
+        assert!((d1 - d0 / 1.2).abs() < 1e-12);
+        fly.dolly(pivot, -1.0);
+        assert!(((fly.camera().eye - pivot).length() - d0).abs() < 1e-12);
+        fly.dolly(pivot, 1e4);
+        assert!(
+            (fly.camera().eye - pivot).length() > 0.0,
+            "never reaches the pivot"
+        );
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let (e, t) = (fly.camera().eye, fly.camera().towards);
+        fly.pan(1.0, 2.0);
+        let c = fly.camera();
+        assert!((c.eye - e - c.right() - c.up * 2.0).length() < 1e-12);
+        assert_eq!(c.towards, t, "panning does not turn");
     }
 }

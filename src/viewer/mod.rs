@@ -61,6 +61,10 @@ const CONTROLS: &[(&str, &str)] = &[
     ("Q / E", "fly down / up"),
     ("Shift", "fly ×4 faster"),
     ("right drag", "look around"),
+    (
+        "O",
+        "orbit mode on / off: left drag orbits the picked point (else the scene's centre), middle drag pans, the wheel dollies",
+    ),
     ("scroll wheel", "flying speed, ×1.2 a notch"),
     ("Home", "back to the start camera and speed"),
     ("Tab", "hide / show the side panel"),
@@ -242,6 +246,10 @@ struct Viewer {
     moving_cast_at: Option<Instant>,
     /// Whether the side panel is shown (Tab or F1).
     panel_shown: bool,
+    /// Orbit mode (O): left drag orbits the pivot, middle drag pans, the wheel dollies.
+    orbit_mode: bool,
+    /// Cameras saved with Ctrl+1 … Ctrl+9.
+    bookmarks: [Option<Camera>; 9],
     /// The last pick (left click in the 3D area, or the script's `--pick`).
     picked: Option<pick::Pick>,
     /// Tab was pressed (outside a text field) since the last frame.
@@ -437,10 +445,40 @@ impl Viewer {
         if home {
             self.fly.home();
         }
+        self.bookmarks_and_paste(ctx, typing);
         let now = self.epoch.elapsed().as_secs_f64();
         let dt = self.flight.step(now, input.is_moving());
         if input.is_moving() {
             self.fly.fly(input, dt);
+            animating = true;
+        }
+        if ctx.input(|i| !typing && !i.modifiers.command && i.key_pressed(Key::O)) {
+            self.orbit_mode = !self.orbit_mode;
+        }
+        let pivot = self.pivot();
+        // Radians per point of drag: one view height turns by one field of view.
+        let h = self
+            .shown
+            .map_or(area.height().max(1.0) as u32, |k| k.height);
+        let fov = self.fly.camera().edge_fov_y(h);
+        let per_point = fov / f64::from(area.height().max(1.0));
+        if self.orbit_mode && response.dragged_by(PointerButton::Primary) {
+            let d = response.drag_delta();
+            // Grab and turn: dragging right shows the pivot's left side.
+            self.fly.orbit(
+                pivot,
+                f64::from(d.x) * per_point,
+                f64::from(d.y) * per_point,
+            );
+            animating = true;
+        }
+        if self.orbit_mode && response.dragged_by(PointerButton::Middle) {
+            let d = response.drag_delta();
+            // The plane through the pivot follows the mouse.
+            let dist = (pivot - self.fly.camera().eye).length();
+            let per_unit = 2.0 * dist * (fov * 0.5).tan() / f64::from(area.height().max(1.0));
+            self.fly
+                .pan(-f64::from(d.x) * per_unit, f64::from(d.y) * per_unit);
             animating = true;
         }
         if response.dragged_by(PointerButton::Secondary) {
@@ -457,11 +495,79 @@ impl Viewer {
         if response.hovered() {
             let per_line = ctx.options(|o| o.input_options.line_scroll_speed);
             let notches = ctx.input(|i| camera::wheel_notches(&i.raw.events, per_line));
-            if notches != 0.0 {
+            if notches != 0.0 && self.orbit_mode {
+                self.fly.dolly(pivot, notches);
+                animating = true;
+            } else if notches != 0.0 {
                 self.fly.scroll(notches);
             }
         }
         animating
+    }
+
+    /// What orbit mode turns about: the picked point, else the scene's centre.
+    fn pivot(&self) -> glam::DVec3 {
+        match self.picked.as_ref().and_then(|p| p.hit.as_ref()) {
+            Some(h) => glam::DVec3::from_array(h.point),
+            None => self.loaded.scene.bounds().center(),
+        }
+    }
+
+    /// Number keys recall bookmarks and Ctrl+number saves them; Ctrl+V outside a text field
+    /// pastes a camera from a `pinhole render` command (Copy camera's, say).
+    fn bookmarks_and_paste(&mut self, ctx: &egui::Context, typing: bool) {
+        if typing {
+            return;
+        }
+        const DIGITS: [Key; 9] = [
+            Key::Num1,
+            Key::Num2,
+            Key::Num3,
+            Key::Num4,
+            Key::Num5,
+            Key::Num6,
+            Key::Num7,
+            Key::Num8,
+            Key::Num9,
+        ];
+        let (pressed, save, pasted) = ctx.input(|i| {
+            let pressed = DIGITS.iter().position(|&k| i.key_pressed(k));
+            let pasted = i.events.iter().find_map(|e| match e {
+                egui::Event::Paste(t) => Some(t.clone()),
+                _ => None,
+            });
+            (pressed, i.modifiers.command, pasted)
+        });
+        if let Some(n) = pressed {
+            if save {
+                self.bookmarks[n] = Some(self.fly.camera());
+                self.status = Some(format!(
+                    "bookmark {} saved (press {} to return)",
+                    n + 1,
+                    n + 1
+                ));
+            } else if let Some(c) = self.bookmarks[n] {
+                self.fly.set_camera(c);
+                self.status = Some(format!("bookmark {}", n + 1));
+            } else {
+                self.status = Some(format!(
+                    "no bookmark {} yet (Ctrl+{} saves one)",
+                    n + 1,
+                    n + 1
+                ));
+            }
+        }
+        if let Some(text) = pasted {
+            let c = self.fly.camera();
+            let height = self.shown.map_or(720, |k| k.height);
+            match camera::camera_from_command(&text, self.fly.world_up(), c.edge_fov_y(height)) {
+                Ok(c) => {
+                    self.fly.set_camera(c);
+                    self.status = Some("camera pasted".into());
+                }
+                Err(e) => self.status = Some(format!("not a camera to paste: {e}")),
+            }
+        }
     }
 
     /// The 3D area: input, the script's step, the cast (at the adaptive scale while moving, at

@@ -272,6 +272,20 @@ impl Viewer {
                 self.request_screenshot(ctx, ShotPurpose::Button);
             }
         });
+        ui.horizontal(|ui| {
+            ui.label("mouse:");
+            ui.selectable_value(&mut self.orbit_mode, false, "fly")
+                .on_hover_text("right drag looks around, the wheel sets the speed");
+            ui.selectable_value(&mut self.orbit_mode, true, "orbit (O)")
+                .on_hover_text("left drag orbits the pick (else the scene's centre), middle drag pans, the wheel dollies");
+        });
+        let saved: Vec<String> = (1..=9)
+            .filter(|&n| self.bookmarks[n - 1].is_some())
+            .map(|n| n.to_string())
+            .collect();
+        if !saved.is_empty() {
+            ui.weak(format!("bookmarks: {} (number keys)", saved.join(" ")));
+        }
         if let Some(p) = &self.picked {
             let mut dismissed = false;
             ui.horizontal(|ui| {

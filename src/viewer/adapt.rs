@@ -11,7 +11,8 @@
 //! smoothed in log space (quickly down, so that a slow scene stops stuttering within a few
 //! frames; slowly up, so that one fast frame does not bring a slow one back), clamped, and
 //! rounded to steps of [`SCALE_STEP`] so that the cast target is not reallocated every frame for
-//! a change nobody can see.
+//! a change nobody can see. Still casts are observed too (their interval unknown, the last
+//! measured overhead standing in), so a movement's first frame already fits the target.
 
 /// Default target frame interval while moving, in milliseconds (30 fps).
 pub const DEFAULT_TARGET_MS: f64 = 33.0;
@@ -41,6 +42,9 @@ pub struct ScaleController {
     max: f32,
     /// The unrounded scale, in (MIN_SCALE, max].
     level: f64,
+    /// The last measured time a frame spends outside its cast, for casts whose frame interval
+    /// is unknown (the first of a movement, and still ones).
+    overhead_ms: f64,
 }
 
 impl ScaleController {
@@ -52,6 +56,7 @@ impl ScaleController {
             target_ms: sanitize_target(target_ms),
             max,
             level: f64::from(max),
+            overhead_ms: 0.0,
         }
     }
 
@@ -90,9 +95,11 @@ impl ScaleController {
         stepped.clamp(MIN_SCALE.min(self.max), self.max)
     }
 
-    /// Learn from a moving frame: its cast took `cast_ms` at `scale`, and the frame, from the
-    /// start of the previous cast to the start of this one, `interval_ms` (unknown for the first
-    /// frame after a stop, or when it spans a pause). Returns the next scale.
+    /// Learn from a cast: it took `cast_ms` at `scale`, and its frame, from the start of the
+    /// previous cast to the start of this one, `interval_ms` (unknown for the first frame of a
+    /// movement, a still frame, or one after a pause: the last known overhead stands in). Still
+    /// casts count too, so that the first frame of a movement already gets a scale that fits.
+    /// Returns the next scale.
     pub fn observe(&mut self, scale: f32, cast_ms: f64, interval_ms: Option<f64>) -> f32 {
         let usable = self.adapts() && cast_ms.is_finite() && cast_ms > 0.0 && scale > 0.0;
         if !usable {
@@ -100,9 +107,13 @@ impl ScaleController {
         }
         // What the frame spends outside the cast; an interval shorter than its cast (a clock
         // artefact) means none.
-        let overhead = interval_ms
-            .filter(|f| f.is_finite())
-            .map_or(0.0, |f| (f - cast_ms).max(0.0));
+        let overhead = match interval_ms.filter(|f| f.is_finite()) {
+            Some(f) => {
+                self.overhead_ms = (f - cast_ms).max(0.0);
+                self.overhead_ms
+            }
+            None => self.overhead_ms,
+        };
         let budget = (self.target_ms - overhead).max(MIN_BUDGET_SHARE * self.target_ms);
         let ideal = f64::from(scale) * (budget / cast_ms).sqrt();
         let lo = f64::from(MIN_SCALE.min(self.max));
@@ -208,6 +219,19 @@ mod tests {
         assert!(
             c.observe(1.0, 100.0, None) < 1.0,
             "no interval: the cast alone"
+        );
+        // A still cast at full scale seeds the first moving frame's scale.
+        let mut fresh = ScaleController::new(33.0, 1.0);
+        fresh.observe(1.0, 200.0, None);
+        assert!(fresh.scale() < 0.6, "{}", fresh.scale());
+        // And the overhead measured before counts when the interval is unknown.
+        let mut seen = ScaleController::new(33.0, 1.0);
+        seen.observe(1.0, 200.0, Some(230.0));
+        let mut unseen = ScaleController::new(33.0, 1.0);
+        unseen.observe(1.0, 200.0, Some(200.0));
+        assert!(
+            seen.observe(0.5, 50.0, None) < unseen.observe(0.5, 50.0, None),
+            "30 ms of overhead leave less for the cast"
         );
         c.set_target_ms(0.0);
         assert_eq!(

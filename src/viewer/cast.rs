@@ -222,10 +222,9 @@ impl Viewer {
                     scale: self.cast_scale,
                     moving,
                 };
-                if moving {
-                    self.adapt
-                        .observe(self.cast_scale, timing.wall_ms, moving_interval_ms);
-                }
+                // Still casts too: their time seeds the scale of the next movement's first frame.
+                self.adapt
+                    .observe(self.cast_scale, timing.wall_ms, moving_interval_ms);
                 if self.print_frame_times {
                     println!(
                         "cast {:>4}: {}x{} (scale {:.3}{}) gpu {:8.3} ms  wall {:8.3} ms  {:8.2} Mrays/s  since last cast {}",

@@ -71,6 +71,16 @@ const CONTROLS: &[(&str, &str)] = &[
     ("F1", "this help (Esc closes it)"),
     ("F3", "hide / show the frame-rate overlay"),
     (
+        "F12",
+        "screenshot of the window (PNG in the current folder), as the panel's button",
+    ),
+    ("1 … 9", "back to a bookmarked camera"),
+    ("Ctrl+1 … Ctrl+9", "bookmark the camera"),
+    (
+        "Ctrl+V",
+        "paste a camera from a pinhole render command (outside a text field)",
+    ),
+    (
         "left click",
         "pick: what the pixel shows (primitive, t, point, normal)",
     ),
@@ -665,7 +675,7 @@ impl Viewer {
                 egui::vec2(20.0, 20.0),
             );
             if ui
-                .put(button, egui::Button::new("✕").small())
+                .put(button, egui::Button::new("×").small())
                 .on_hover_text("dismiss")
                 .clicked()
             {
@@ -727,15 +737,16 @@ impl Viewer {
         painter.galley(at, galley, Color32::WHITE);
     }
 
-    /// Tab (panel, taken out of egui's input by `raw_input_hook`), F1 (help), F3 (overlay) and
-    /// Ctrl+Q (quit), before the panels are drawn.
+    /// Tab (panel, taken out of egui's input by `raw_input_hook`), F1 (help), F3 (overlay), F12
+    /// (screenshot) and Ctrl+Q (quit), before the panels are drawn.
     fn shortcuts(&mut self, ctx: &egui::Context) {
         let typing = ctx.text_edit_focused();
         let tab = std::mem::take(&mut self.tab_pressed);
-        let (f1, f3, quit, esc) = ctx.input_mut(|i| {
+        let (f1, f3, f12, quit, esc) = ctx.input_mut(|i| {
             (
                 i.consume_key(egui::Modifiers::NONE, Key::F1),
                 i.consume_key(egui::Modifiers::NONE, Key::F3),
+                i.consume_key(egui::Modifiers::NONE, Key::F12),
                 i.consume_key(egui::Modifiers::COMMAND, Key::Q),
                 !typing && i.key_pressed(Key::Escape),
             )
@@ -750,6 +761,9 @@ impl Viewer {
         }
         if f3 {
             self.overlay_shown = !self.overlay_shown;
+        }
+        if f12 && self.script.is_none() {
+            self.request_screenshot(ctx, ShotPurpose::Button);
         }
         if quit {
             // The same as closing the window: a script that is cut short still fails.

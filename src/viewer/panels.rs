@@ -36,7 +36,7 @@ impl Viewer {
     pub(super) fn scene_section(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         let scene = &self.loaded.scene;
         // Wrapped, and the panel's width bounded, so that a long path cannot widen the panel.
-        ui.add(egui::Label::new(format!("scene: {}", scene.path.display())).wrap());
+        long_label(ui, format!("scene: {}", scene.path.display()));
         ui.label(&self.loaded.info.kinds);
         // Button first, right to left, so the field takes exactly what is left: a field sized
         // from `available_width` beside a button would widen the panel every frame.
@@ -68,17 +68,17 @@ impl Viewer {
         if let Some(l) = &self.loading {
             ui.horizontal(|ui| {
                 ui.spinner();
-                ui.add(egui::Label::new(format!("loading {}", l.path.display())).wrap());
+                long_label(ui, format!("loading {}", l.path.display()));
             });
         }
         let red = Color32::from_rgb(255, 110, 110);
         if let Some(e) = &self.load_error {
             let mut dismissed = false;
             ui.horizontal(|ui| {
-                dismissed = ui.small_button("✕").on_hover_text("dismiss").clicked();
-                ui.add(
-                    egui::Label::new(egui::RichText::new(format!("not loaded: {e}")).color(red))
-                        .wrap(),
+                dismissed = ui.small_button("×").on_hover_text("dismiss").clicked();
+                long_label(
+                    ui,
+                    egui::RichText::new(format!("not loaded: {e}")).color(red),
                 );
             });
             ui.weak("the previous scene stays open");
@@ -89,8 +89,8 @@ impl Viewer {
         if let Some(e) = &self.cast_error {
             let mut dismissed = false;
             ui.horizontal(|ui| {
-                dismissed = ui.small_button("✕").on_hover_text("dismiss").clicked();
-                ui.add(egui::Label::new(egui::RichText::new(e).color(red)).wrap());
+                dismissed = ui.small_button("×").on_hover_text("dismiss").clicked();
+                long_label(ui, egui::RichText::new(e).color(red));
             });
             if dismissed {
                 self.cast_error = None;
@@ -110,7 +110,7 @@ impl Viewer {
                     .max_height(160.0)
                     .show(ui, |ui| {
                         for w in warnings.iter().take(MAX_WARNINGS_LISTED) {
-                            ui.add(egui::Label::new(egui::RichText::new(w).small()).wrap());
+                            long_label(ui, egui::RichText::new(w).small());
                         }
                         if warnings.len() > MAX_WARNINGS_LISTED {
                             ui.weak(format!(
@@ -290,7 +290,7 @@ impl Viewer {
             let mut dismissed = false;
             ui.horizontal(|ui| {
                 dismissed = ui
-                    .small_button("✕")
+                    .small_button("×")
                     .on_hover_text("forget the pick")
                     .clicked();
                 ui.add(egui::Label::new(egui::RichText::new(p.describe()).monospace()).wrap());
@@ -302,7 +302,7 @@ impl Viewer {
             ui.weak("left click in the view: pick");
         }
         if let Some(s) = &self.status {
-            ui.add(egui::Label::new(egui::RichText::new(s).small()).wrap());
+            long_label(ui, egui::RichText::new(s).small());
         }
     }
 
@@ -399,7 +399,10 @@ impl Viewer {
                     ),
                 );
             });
-        ui.weak(format!("adapter: {}", self.gpu.adapter_name()));
+        long_label(
+            ui,
+            egui::RichText::new(format!("adapter: {}", self.gpu.adapter_name())).weak(),
+        );
     }
 }
 
@@ -412,4 +415,17 @@ pub(super) fn shade_label(m: ShadeMode) -> &'static str {
         ShadeMode::Id => "primitive id",
         ShadeMode::Cost => "traversal cost",
     }
+}
+
+/// A label that wraps anywhere, not only between words: paths and some errors are one long
+/// word, which a plain label lets stick out and the panel then widens to fit.
+pub(super) fn long_label(ui: &mut egui::Ui, text: impl Into<egui::RichText>) {
+    let job = egui::WidgetText::from(text.into()).into_layout_job(
+        ui.style(),
+        egui::FontSelection::Default,
+        egui::Align::LEFT,
+    );
+    let mut job = Arc::unwrap_or_clone(job);
+    job.wrap.break_anywhere = true;
+    ui.add(egui::Label::new(job).wrap());
 }

@@ -519,7 +519,7 @@ impl Viewer {
     fn pivot(&self) -> glam::DVec3 {
         match self.picked.as_ref().and_then(|p| p.hit.as_ref()) {
             Some(h) => glam::DVec3::from_array(h.point),
-            None => self.loaded.scene.bounds().center(),
+            None => self.loaded.info.centre,
         }
     }
 

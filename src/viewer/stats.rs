@@ -38,6 +38,9 @@ pub struct SceneInfo {
     pub auto_reason: Option<String>,
     /// How long the build took.
     pub build_ms: f64,
+    /// The centre of the scene's bounds: orbit mode's pivot when nothing is picked
+    /// ([`Scene::bounds`] walks every shape, so not every frame).
+    pub centre: glam::DVec3,
 }
 
 impl SceneInfo {
@@ -61,6 +64,14 @@ impl SceneInfo {
             accel: prepared.accel.kind().describe().to_string(),
             auto_reason: prepared.accel.auto.as_ref().map(|a| a.reason()),
             build_ms: prepared.accel.build_ms,
+            centre: {
+                let b = scene.bounds();
+                if b.is_empty() {
+                    glam::DVec3::ZERO
+                } else {
+                    b.center()
+                }
+            },
         }
     }
 }

@@ -48,6 +48,19 @@ fn parse_v3(s: &str) -> Result<V3, String> {
     pinhole::scene::parse_xyz(s).map(V3)
 }
 
+#[cfg(feature = "viewer")]
+fn parse_pixel(s: &str) -> Result<(u32, u32), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y, found `{s}`"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{v}` is not a pixel coordinate"))
+    };
+    Ok((p(x)?, p(y)?))
+}
+
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once(['x', 'X'])
@@ -295,9 +308,14 @@ struct ViewArgs {
     // The colouring and routines to start with.
     #[command(flatten)]
     look: LookArgs,
-    /// Cast at this fraction of the 3D area's resolution and scale up (0.1 to 1).
+    /// Cast still frames at this fraction of the 3D area's resolution and scale up (0.1 to 1);
+    /// moving frames get at most this.
     #[arg(long, default_value_t = 1.0)]
     scale: f32,
+    /// While the camera moves, cast at the resolution that holds this frame interval (ms);
+    /// 0 casts every frame at --scale.
+    #[arg(long, default_value_t = pinhole::viewer::DEFAULT_TARGET_MS)]
+    target_ms: f64,
     /// Scripted mode: cast this many frames (every one, moving or not), then close.
     #[arg(long)]
     frames: Option<u32>,
@@ -313,6 +331,10 @@ struct ViewArgs {
     /// Scripted mode: after the frames, open this scene as if typed into the path field.
     #[arg(long, requires = "frames")]
     open: Option<PathBuf>,
+    /// Scripted mode: after the frames, pick pixel X,Y of the image on screen (as a left click
+    /// would); the layout file reports the primitive, t, point and normal.
+    #[arg(long, requires = "frames", value_parser = parse_pixel)]
+    pick: Option<(u32, u32)>,
     /// Print each cast's GPU and wall time, and the medians at the end of a script.
     #[arg(long)]
     print_frame_times: bool,
@@ -323,6 +345,9 @@ fn view(a: &ViewArgs) -> Result<()> {
     use pinhole::viewer::{Script, ViewOptions, path::CameraPath};
     if !(a.scale > 0.0 && a.scale <= 1.0) {
         bail!("--scale must be in (0, 1], not {}", a.scale);
+    }
+    if !(a.target_ms.is_finite() && a.target_ms >= 0.0) {
+        bail!("--target-ms must be 0 (off) or a positive number of milliseconds");
     }
     if a.frames == Some(0) {
         bail!("--frames must be at least 1");
@@ -350,6 +375,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         precision: a.accel.precision,
         offset: a.moved.offset.map(|V3(v)| v),
         scale: a.scale,
+        target_ms: a.target_ms,
         print_frame_times: a.print_frame_times,
         script: a.frames.map(|frames| Script {
             frames,
@@ -357,6 +383,7 @@ fn view(a: &ViewArgs) -> Result<()> {
             layout: a.screenshot_layout.clone(),
             path,
             open: a.open.clone(),
+            pick: a.pick,
         }),
     };
     pinhole::viewer::run(scene, opts)

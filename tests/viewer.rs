@@ -311,6 +311,141 @@ fn scripted_screenshot_matches_the_headless_render() {
     );
 }
 
+/// Adaptive resolution end to end: with a target interval no cast can meet, the moving frames
+/// of a path drop to a lower scale at once, and the path's last frame, where the camera stops,
+/// is cast at full scale and matches the headless render to the byte.
+#[test]
+fn moving_frames_drop_resolution_and_the_still_one_is_full() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("adaptive");
+    let scene = scene_file("ray/snowman.ray");
+    let path = dir.join("path.json");
+    std::fs::write(
+        &path,
+        r#"[
+            {"eye": [0, 2.6, 10.5], "look_at": [0, 2, 0], "up": [0, 1, 0], "fov": 35},
+            {"eye": [3, 3, 8], "look_at": [0, 1.8, 0], "up": [0, 1, 0], "fov": 38}
+        ]"#,
+    )
+    .unwrap();
+    let shot = dir.join("window.png");
+    let layout = dir.join("layout.json");
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "320x240",
+            "--frames",
+            "6",
+            "--camera-path",
+            path.to_str().unwrap(),
+            // 0.05 ms: every moving frame is too slow.
+            "--target-ms",
+            "0.05",
+            "--screenshot",
+            shot.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+            "--print-frame-times",
+        ],
+    );
+    succeed("pinhole view", &out);
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let l = read_json(&layout);
+    let scales: Vec<f64> = serde_json::from_value(l["cast_scales"].clone()).unwrap();
+    assert_eq!(scales.len(), 6, "{l}");
+    // The first moving frame already learns from the full-scale cast while the window settled.
+    assert!(
+        scales[..5].iter().all(|&s| s < 1.0) && scales[4] <= scales[0],
+        "the moving frames go down: {scales:?}"
+    );
+    assert_eq!(
+        scales[5], 1.0,
+        "the still frame is at full scale: {scales:?}"
+    );
+    assert_eq!(l["render_size"], serde_json::json!([320, 240]));
+    assert_eq!(l["idle_casts"], 0, "nothing is cast once still: {l}");
+    let (window, w, h) = crop(&rgba(&shot), &l);
+    let expected = headless(&scene, &l, &dir.join("headless.png"));
+    assert_images_close(
+        "viewer-vs-headless-adaptive",
+        &window,
+        expected.as_raw(),
+        w,
+        h,
+        1,
+        0.001,
+    );
+}
+
+/// A pick (here the script's `--pick`, what a left click does) names the primitive that
+/// `pinhole render --aov-dir`'s `primitive.exr` has at that pixel, at the distance `depth.exr`
+/// has.
+#[test]
+fn a_pick_agrees_with_the_primitive_aov() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("pick");
+    let scene = scene_file("ray/snowman.ray");
+    let layout = dir.join("layout.json");
+    let (px, py) = (160u32, 150u32);
+    let out = view(
+        &x.display,
+        &scene,
+        &[
+            "--view-size",
+            "320x240",
+            "--frames",
+            "1",
+            "--pick",
+            &format!("{px},{py}"),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ],
+    );
+    succeed("pinhole view", &out);
+    let l = read_json(&layout);
+    let pick = &l["pick"];
+    assert_eq!(pick["pixel"], serde_json::json!([px, py]), "{l}");
+    let hit = &pick["hit"];
+    assert!(
+        hit.is_object(),
+        "the middle of the snowman is not background: {l}"
+    );
+
+    let args: Vec<String> = l["render_args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
+    let aov = dir.join("aov");
+    let o = pinhole()
+        .arg("render")
+        .arg(&scene)
+        .arg("-o")
+        .arg(dir.join("headless.png"))
+        .arg("--aov-dir")
+        .arg(&aov)
+        .args(&args)
+        .output()
+        .unwrap();
+    succeed("pinhole render --aov-dir", &o);
+    let (w, _, prim) = pinhole::output::read_exr_channel(&aov.join("primitive.exr"), "Y").unwrap();
+    let (_, _, depth) = pinhole::output::read_exr_channel(&aov.join("depth.exr"), "Z").unwrap();
+    let i = py as usize * w + px as usize;
+    assert_eq!(
+        hit["index"].as_f64().unwrap(),
+        f64::from(prim[i]),
+        "pick {hit} vs primitive.exr"
+    );
+    let t = hit["t"].as_f64().unwrap();
+    let d = f64::from(depth[i]);
+    assert!((t - d).abs() <= 1e-4 * d, "pick t {t} vs depth.exr {d}");
+}
+
 /// Flying inside the far sphere (`gen:sphere` moved to 1.5·10⁵, where world f32 coordinates
 /// agree with f64 on 88.5 % of pixels): the window casts with the same precision strategy as the
 /// headless render its copied command makes, so the two agree to the byte along the flight.
@@ -371,6 +506,163 @@ fn flying_far_from_the_origin_matches_the_headless_render() {
         1,
         0.001,
     );
+}
+
+/// Destroy every top-level window on `display` through Xlib, as `xdotool windowclose` does
+/// (xdotool is not in .ci/setup; libX11 is, for the viewer itself). libX11 is opened with
+/// dlopen, so the tests need no X11 crate. Returns how many windows were destroyed, or `None`
+/// when libX11 cannot be loaded.
+#[cfg(unix)]
+fn destroy_windows(display: &str) -> Option<usize> {
+    use std::ffi::{CString, c_char, c_int, c_uint, c_ulong, c_void};
+    type Display = *mut c_void;
+    unsafe {
+        let lib = libc::dlopen(c"libX11.so.6".as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL);
+        if lib.is_null() {
+            return None;
+        }
+        macro_rules! sym {
+            ($name:literal, $ty:ty) => {{
+                let f = libc::dlsym(lib, $name.as_ptr());
+                assert!(!f.is_null(), "libX11 has no {:?}", $name);
+                std::mem::transmute::<*mut c_void, $ty>(f)
+            }};
+        }
+        let open = sym!(
+            c"XOpenDisplay",
+            unsafe extern "C" fn(*const c_char) -> Display
+        );
+        let root = sym!(
+            c"XDefaultRootWindow",
+            unsafe extern "C" fn(Display) -> c_ulong
+        );
+        let query = sym!(
+            c"XQueryTree",
+            unsafe extern "C" fn(
+                Display,
+                c_ulong,
+                *mut c_ulong,
+                *mut c_ulong,
+                *mut *mut c_ulong,
+                *mut c_uint,
+            ) -> c_int
+        );
+        let destroy = sym!(
+            c"XDestroyWindow",
+            unsafe extern "C" fn(Display, c_ulong) -> c_int
+        );
+        let sync = sym!(c"XSync", unsafe extern "C" fn(Display, c_int) -> c_int);
+        let free = sym!(c"XFree", unsafe extern "C" fn(*mut c_void) -> c_int);
+        let close = sym!(c"XCloseDisplay", unsafe extern "C" fn(Display) -> c_int);
+        let name = CString::new(display).unwrap();
+        let d = open(name.as_ptr());
+        assert!(!d.is_null(), "XOpenDisplay({display}) failed");
+        let (mut r, mut p, mut children, mut n) = (0, 0, std::ptr::null_mut(), 0);
+        query(d, root(d), &mut r, &mut p, &mut children, &mut n);
+        for i in 0..n as usize {
+            destroy(d, *children.add(i));
+        }
+        if !children.is_null() {
+            free(children.cast());
+        }
+        sync(d, 0);
+        close(d);
+        Some(n as usize)
+    }
+}
+
+/// An interactive `pinhole view` on `display`, and a receiver of its stdout lines.
+fn interactive(display: &str) -> (Child, std::sync::mpsc::Receiver<String>) {
+    let mut child = pinhole()
+        .env("DISPLAY", display)
+        .env_remove("WAYLAND_DISPLAY")
+        .env("WINIT_X11_SCALE_FACTOR", "1")
+        .arg("view")
+        .arg(scene_file("meshes/cube.obj"))
+        .args(["--window", "480x320", "--print-frame-times"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    (child, rx)
+}
+
+/// Wait for the first cast, so that the window is up and drawing.
+fn wait_for_a_cast(child: &mut Child, lines: &std::sync::mpsc::Receiver<String>) {
+    let start = Instant::now();
+    loop {
+        match lines.recv_timeout(Duration::from_millis(200)) {
+            Ok(l) if l.starts_with("cast") => return,
+            Ok(_) | Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(e) => panic!("the viewer stopped before its first cast: {e}"),
+        }
+        if start.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("no cast within two minutes");
+        }
+    }
+}
+
+/// Its exit status and stderr, or a kill after `limit`.
+fn wait_exit(mut child: Child, limit: Duration) -> (std::process::ExitStatus, String) {
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("the viewer did not exit within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut err).ok();
+    }
+    (status, err)
+}
+
+#[cfg(unix)]
+#[test]
+fn a_window_destroyed_from_outside_exits_cleanly() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let (mut child, lines) = interactive(&x.display);
+    wait_for_a_cast(&mut child, &lines);
+    let Some(n) = destroy_windows(&x.display) else {
+        let _ = child.kill();
+        skipped("libX11.so.6 could not be loaded to destroy the window");
+        return;
+    };
+    assert!(n > 0, "no window to destroy");
+    let (status, err) = wait_exit(child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
+    assert!(err.contains("closed from outside"), "{err}");
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_exits_cleanly() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let (mut child, lines) = interactive(&x.display);
+    wait_for_a_cast(&mut child, &lines);
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let (status, err) = wait_exit(child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]

@@ -15,6 +15,9 @@ pub const FAST_FACTOR: f64 = 4.0;
 /// Speed factor change per scroll-wheel notch.
 pub const SCROLL_STEP: f64 = 1.2;
 
+/// In orbit mode, the factor one scroll notch multiplies the distance to the pivot by.
+pub const DOLLY_STEP: f64 = 1.0 / 1.2;
+
 /// Range of the speed factor, so that scrolling cannot make the camera stop or vanish.
 pub const SPEED_FACTOR_RANGE: (f64, f64) = (1e-3, 1e3);
 
@@ -179,6 +182,56 @@ impl FlyCamera {
         true
     }
 
+    /// Orbit about `pivot`: turn by `yaw` radians about the world up and `pitch` radians about
+    /// the camera's right, both through `pivot`. Eye and view turn together, so the pivot stays
+    /// where it is on screen (and at the same distance); pitch stops at [`MAX_ELEVATION`] as in
+    /// [`look`](Self::look).
+    pub fn orbit(&mut self, pivot: DVec3, yaw: f64, pitch: f64) -> bool {
+        let before = self.camera;
+        if !self.look(yaw, pitch) {
+            return false;
+        }
+        // The rotation that took the old frame to the new one, applied to the eye's offset.
+        let from = DQuat::from_mat3(&glam::DMat3::from_cols(
+            before.towards,
+            before.up,
+            before.right(),
+        ));
+        let to = DQuat::from_mat3(&glam::DMat3::from_cols(
+            self.camera.towards,
+            self.camera.up,
+            self.camera.right(),
+        ));
+        let q = to * from.inverse();
+        let eye = pivot + q * (before.eye - pivot);
+        if !eye.is_finite() {
+            self.camera = before;
+            return false;
+        }
+        self.camera.eye = eye;
+        true
+    }
+
+    /// Slide the camera sideways by `right` and along its up by `up`, in scene units.
+    pub fn pan(&mut self, right: f64, up: f64) {
+        let d = self.camera.right() * right + self.camera.up * up;
+        if d.is_finite() {
+            self.camera.eye += d;
+        }
+    }
+
+    /// Move towards `pivot` by [`DOLLY_STEP`] of the distance per notch (away for negative
+    /// notches), never reaching it.
+    pub fn dolly(&mut self, pivot: DVec3, notches: f64) {
+        let offset = self.camera.eye - pivot;
+        let f = DOLLY_STEP.powf(notches);
+        let eye = pivot + offset * f;
+        // Not closer than a millionth of the scene, so that the pivot is never reached.
+        if eye.is_finite() && (eye - pivot).length() > self.scene_size * 1e-6 {
+            self.camera.eye = eye;
+        }
+    }
+
     /// Set the full vertical field of view (edges of the image), in radians.
     pub fn set_fov(&mut self, fov_y: f64) {
         if fov_y.is_finite() && fov_y > 0.0 && fov_y < std::f64::consts::PI * 0.99 {
@@ -186,6 +239,158 @@ impl FlyCamera {
             self.camera.span = FovSpan::Edges;
         }
     }
+}
+
+/// Longest gap between two moving frames that still counts as flying time. A longer one is a
+/// pause (the window was dragged, the machine slept, a scene was uploaded): the camera then moves
+/// by one [`NOMINAL_FRAME_S`] instead of jumping. A merely slow frame, even a 500 ms one, is
+/// flown in full, so that the speed shown is the speed flown at any frame rate.
+pub const PAUSE_S: f64 = 1.0;
+
+/// The step of the first moving frame after a pause or an idle spell: one 60 Hz frame.
+pub const NOMINAL_FRAME_S: f64 = 1.0 / 60.0;
+
+/// Turns frame timestamps into the time step a moving camera flies.
+///
+/// Pure, so that the tests can drive it with a simulated clock: timestamps are seconds from
+/// any fixed epoch.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FlightClock {
+    last: Option<f64>,
+}
+
+impl FlightClock {
+    /// The step for a frame at `now` in which the camera is asked to move; `moving == false`
+    /// (nothing held) returns 0 and forgets the last frame, so that the next key press starts
+    /// with a nominal step rather than with the idle time.
+    pub fn step(&mut self, now: f64, moving: bool) -> f64 {
+        if !moving {
+            self.last = None;
+            return 0.0;
+        }
+        let dt = match self.last.replace(now) {
+            Some(t) if now - t > 0.0 && now - t <= PAUSE_S => now - t,
+            // The first frame of a press, a pause, or a clock that went backwards.
+            _ => NOMINAL_FRAME_S,
+        };
+        if dt.is_finite() { dt } else { NOMINAL_FRAME_S }
+    }
+}
+
+/// Speed notches in a frame's mouse-wheel events: one per wheel line, and the same for pixel
+/// (touchpad) deltas counted in lines of `points_per_line` points, egui's own conversion
+/// ([`egui::InputOptions::line_scroll_speed`]); a page is [`LINES_PER_PAGE`] lines. Read from
+/// the raw events rather than egui's smoothed scroll, which spreads one notch over several
+/// frames and scales it by the line speed.
+pub fn wheel_notches(events: &[egui::Event], points_per_line: f32) -> f64 {
+    let per_line = f64::from(points_per_line.max(1.0));
+    events
+        .iter()
+        .map(|e| match e {
+            egui::Event::MouseWheel { unit, delta, .. } => {
+                let y = f64::from(delta.y);
+                match unit {
+                    egui::MouseWheelUnit::Line => y,
+                    egui::MouseWheelUnit::Point => y / per_line,
+                    egui::MouseWheelUnit::Page => y * LINES_PER_PAGE,
+                }
+            }
+            _ => 0.0,
+        })
+        .sum()
+}
+
+/// Lines a wheel "page" counts as (a rare unit; winit never sends it on X11 or Wayland).
+pub const LINES_PER_PAGE: f64 = 10.0;
+
+/// Split a command line into words as a POSIX shell would for the quoting [`shell_quote`]
+/// produces (and double quotes and backslashes besides); `None` for an unterminated quote.
+pub fn shell_words(text: &str) -> Option<Vec<String>> {
+    let mut words = Vec::new();
+    let mut word = String::new();
+    let mut in_word = false;
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        match c {
+            '\'' => {
+                in_word = true;
+                loop {
+                    match chars.next()? {
+                        '\'' => break,
+                        c => word.push(c),
+                    }
+                }
+            }
+            '"' => {
+                in_word = true;
+                loop {
+                    match chars.next()? {
+                        '"' => break,
+                        '\\' => word.push(chars.next()?),
+                        c => word.push(c),
+                    }
+                }
+            }
+            '\\' => {
+                in_word = true;
+                // A backslash-newline continues the line.
+                match chars.next() {
+                    Some('\n') | None => {}
+                    Some(c) => word.push(c),
+                }
+            }
+            c if c.is_whitespace() => {
+                if in_word {
+                    words.push(std::mem::take(&mut word));
+                    in_word = false;
+                }
+            }
+            c => {
+                in_word = true;
+                word.push(c);
+            }
+        }
+    }
+    if in_word {
+        words.push(word);
+    }
+    Some(words)
+}
+
+/// The camera of a `pinhole render …` command (what Copy camera puts on the clipboard, or one
+/// typed by hand): `--eye` and `--look-at` are needed, `--up` defaults to `up` and `--fov`
+/// (the full vertical angle between the image's edges, in degrees) to `fov_y` (radians). Other
+/// arguments are ignored.
+pub fn camera_from_command(text: &str, up: DVec3, fov_y: f64) -> Result<Camera, String> {
+    let words = shell_words(text).ok_or("unterminated quote")?;
+    let value = |flag: &str| -> Option<String> {
+        let eq = format!("{flag}=");
+        words.iter().enumerate().rev().find_map(|(i, w)| {
+            if w == flag {
+                words.get(i + 1).cloned()
+            } else {
+                w.strip_prefix(&eq).map(str::to_string)
+            }
+        })
+    };
+    let vector = |flag: &str, v: Option<String>| -> Result<Option<DVec3>, String> {
+        v.map(|v| crate::scene::parse_xyz(&v).map_err(|e| format!("{flag} {v}: {e}")))
+            .transpose()
+    };
+    let eye = vector("--eye", value("--eye"))?.ok_or("no --eye in the command")?;
+    let at = vector("--look-at", value("--look-at"))?.ok_or("no --look-at in the command")?;
+    let up = vector("--up", value("--up"))?.unwrap_or(up);
+    let fov_y = match value("--fov") {
+        Some(f) => f
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|f| f.is_finite() && *f > 0.0 && *f < 180.0)
+            .ok_or_else(|| format!("--fov {f}: not an angle in degrees"))?
+            .to_radians(),
+        None => fov_y,
+    };
+    Camera::look_at(eye, at, up, fov_y)
 }
 
 /// Quote `s` for a POSIX shell if it needs it.
@@ -426,5 +631,206 @@ mod tests {
         );
         assert_eq!(shell_quote("my scene's.obj"), r"'my scene'\''s.obj'");
         assert_eq!(shell_quote(""), "''");
+    }
+
+    /// Hold W for `seconds` at `fps` frames per second (with a little jitter), from a standing
+    /// start; return the distance flown.
+    fn hold_forward(seconds: f64, fps: f64) -> f64 {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let start = fly.camera().eye;
+        let mut clock = FlightClock::default();
+        let input = FlyInput {
+            forward: 1.0,
+            ..Default::default()
+        };
+        // The key goes down at t = 0; frames come every 1/fps thereafter.
+        let mut t = 0.0;
+        let mut i = 0u32;
+        while t < seconds {
+            let dt = clock.step(t, true);
+            fly.fly(input, dt);
+            let jitter = if i.is_multiple_of(2) { 0.9 } else { 1.1 };
+            t += jitter / fps;
+            i += 1;
+        }
+        clock.step(t, false);
+        (fly.camera().eye - start).length()
+    }
+
+    #[test]
+    fn flight_covers_the_same_distance_at_any_frame_rate() {
+        // At speed 1 the scene's diagonal (10) takes 1 / SPEED_PER_SCENE_SIZE = 4 s.
+        let seconds = 1.0 / SPEED_PER_SCENE_SIZE;
+        for fps in [60.0, 30.0, 7.0, 4.0, 2.0] {
+            let d = hold_forward(seconds, fps);
+            // The first frame flies one nominal frame, and the last frame lands up to one frame
+            // interval past `seconds`: within 1.1 frame intervals of the scene's size.
+            let slack = 10.0 * SPEED_PER_SCENE_SIZE * (1.1 / fps + NOMINAL_FRAME_S);
+            assert!(
+                (d - 10.0).abs() <= slack,
+                "{fps} fps flew {d} in {seconds} s, not 10 ± {slack}"
+            );
+        }
+        let (fast, slow) = (hold_forward(2.0, 60.0), hold_forward(2.0, 4.0));
+        assert!(
+            (fast - slow).abs() < 0.2 * fast,
+            "60 fps flew {fast}, 4 fps {slow}"
+        );
+    }
+
+    #[test]
+    fn a_pause_is_not_flown() {
+        let mut clock = FlightClock::default();
+        assert_eq!(
+            clock.step(0.0, true),
+            NOMINAL_FRAME_S,
+            "first frame of a press"
+        );
+        assert!(
+            (clock.step(0.5, true) - 0.5).abs() < 1e-12,
+            "a slow frame counts in full"
+        );
+        assert_eq!(
+            clock.step(5.0, true),
+            NOMINAL_FRAME_S,
+            "a 4.5 s pause does not"
+        );
+        assert_eq!(clock.step(5.0, false), 0.0);
+        assert_eq!(
+            clock.step(9.0, true),
+            NOMINAL_FRAME_S,
+            "idle time is not flown"
+        );
+        assert_eq!(
+            clock.step(8.0, true),
+            NOMINAL_FRAME_S,
+            "nor a clock going back"
+        );
+    }
+
+    fn wheel(unit: egui::MouseWheelUnit, y: f32) -> egui::Event {
+        egui::Event::MouseWheel {
+            unit,
+            delta: egui::vec2(0.0, y),
+            phase: egui::TouchPhase::Move,
+            modifiers: egui::Modifiers::NONE,
+            source: egui::MouseWheelSource::Unknown,
+        }
+    }
+
+    #[test]
+    fn one_notch_is_one_scroll_step_in_lines_and_pixels() {
+        use egui::MouseWheelUnit::{Line, Point};
+        let notch = |events: &[egui::Event]| {
+            let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+            fly.scroll(wheel_notches(events, 40.0));
+            fly.speed_factor()
+        };
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(notch(&[wheel(Line, 1.0)]), 1.2));
+        assert!(
+            close(notch(&[wheel(Point, 40.0)]), 1.2),
+            "40 points = 1 line"
+        );
+        // A touchpad spreads a notch's worth over several events.
+        let spread: Vec<_> = (0..8).map(|_| wheel(Point, 5.0)).collect();
+        assert!(close(notch(&spread), 1.2));
+        assert!(close(notch(&[wheel(Line, -1.0)]), 1.0 / 1.2));
+        assert!(close(notch(&[wheel(Line, 1.0), wheel(Line, 1.0)]), 1.44));
+        let other = [egui::Event::PointerGone, wheel(Line, 0.0)];
+        assert_eq!(notch(&other), 1.0);
+    }
+
+    #[test]
+    fn a_copied_command_pastes_back() {
+        let c = Camera::look_at(
+            DVec3::new(1.5, -2.25, 1e5 + 0.125),
+            DVec3::new(0.0, 0.5, 0.0),
+            DVec3::Z,
+            33f64.to_radians(),
+        )
+        .unwrap();
+        let mut words = vec![
+            "pinhole".to_string(),
+            "render".into(),
+            shell_quote("my scenes/it's.obj"),
+        ];
+        words.extend(render_args(&c, 640, 480).iter().map(|w| shell_quote(w)));
+        words.push("--shade".into());
+        words.push("normal".into());
+        let text = words.join(" ");
+        let p = camera_from_command(&text, DVec3::Y, 1.0).unwrap();
+        assert!((p.eye - c.eye).length() < 1e-9, "{text}");
+        assert!((p.towards - c.towards).length() < 1e-9, "{text}");
+        assert!((p.up - c.up).length() < 1e-9);
+        assert!((p.edge_fov_y(480) - c.edge_fov_y(480)).abs() < 1e-12);
+        // `--flag=value`, a line continuation, and defaults for up and fov.
+        let p = camera_from_command(
+            "pinhole render x.ray --eye=0,0,5 \\\n --look-at 0,0,0",
+            DVec3::Y,
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(p.eye, DVec3::new(0.0, 0.0, 5.0));
+        assert!((p.edge_fov_y(100) - 0.5).abs() < 1e-12);
+        assert!(camera_from_command("pinhole render x.ray --eye 0,0,5", DVec3::Y, 0.5).is_err());
+        assert!(camera_from_command("--eye 1,2 --look-at 0,0,0", DVec3::Y, 0.5).is_err());
+        assert!(camera_from_command("--eye 'oops", DVec3::Y, 0.5).is_err());
+        assert_eq!(
+            shell_words(r#"a 'b c' "d\"e" f\ g"#).unwrap(),
+            ["a", "b c", "d\"e", "f g"]
+        );
+    }
+
+    #[test]
+    fn orbit_keeps_the_pivot_in_place() {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        // A pivot off the view's centre.
+        let pivot = DVec3::new(0.5, 0.8, 0.0);
+        let c0 = fly.camera();
+        let seen = |c: &Camera| {
+            let d = pivot - c.eye;
+            (d.length(), d.dot(c.towards), d.dot(c.right()), d.dot(c.up))
+        };
+        let before = seen(&c0);
+        assert!(fly.orbit(pivot, 0.7, 0.3));
+        let c1 = fly.camera();
+        let after = seen(&c1);
+        assert!((before.0 - after.0).abs() < 1e-9, "same distance");
+        assert!((before.1 - after.1).abs() < 1e-9, "same place on screen");
+        assert!((before.2 - after.2).abs() < 1e-9);
+        assert!((before.3 - after.3).abs() < 1e-9);
+        assert!((c1.eye - c0.eye).length() > 0.5, "the eye moved");
+        // Level stays level: no roll about the view direction.
+        assert!(c1.right().dot(fly.world_up()).abs() < 1e-9);
+        // A full turn about the up axis comes back.
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        for _ in 0..8 {
+            fly.orbit(pivot, std::f64::consts::FRAC_PI_4, 0.0);
+        }
+        assert!((fly.camera().eye - c0.eye).length() < 1e-9);
+    }
+
+    #[test]
+    fn dolly_and_pan() {
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let pivot = DVec3::new(0.0, 1.0, 0.0);
+        let d0 = (fly.camera().eye - pivot).length();
+        fly.dolly(pivot, 1.0);
+        let d1 = (fly.camera().eye - pivot).length();
+        assert!((d1 - d0 / 1.2).abs() < 1e-12);
+        fly.dolly(pivot, -1.0);
+        assert!(((fly.camera().eye - pivot).length() - d0).abs() < 1e-12);
+        fly.dolly(pivot, 1e4);
+        assert!(
+            (fly.camera().eye - pivot).length() > 0.0,
+            "never reaches the pivot"
+        );
+        let mut fly = FlyCamera::new(level_camera(), &bounds(10.0));
+        let (e, t) = (fly.camera().eye, fly.camera().towards);
+        fly.pan(1.0, 2.0);
+        let c = fly.camera();
+        assert!((c.eye - e - c.right() - c.up * 2.0).length() < 1e-12);
+        assert_eq!(c.towards, t, "panning does not turn");
     }
 }

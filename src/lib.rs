@@ -19,6 +19,7 @@
 pub mod accel;
 pub mod bench;
 pub mod error;
+pub mod fuzzdiff;
 pub mod geom;
 pub mod gpu;
 pub mod output;

@@ -35,6 +35,9 @@ enum Command {
     /// Measure: GPU time per frame, structure builds, the structures against each other,
     /// generic vs specialised kernel, methods, Embree.
     Bench(BenchArgs),
+    /// Differential fuzzing: random small scenes of every primitive kind, cast on the GPU and
+    /// in the f64 reference; reports rays that disagree beyond the f32 tolerance.
+    FuzzDiff(FuzzDiffArgs),
     /// Fly through a scene in a window (W/A/S/D, Q/E, right mouse drag, scroll wheel, Home).
     #[cfg(feature = "viewer")]
     View(ViewArgs),
@@ -730,6 +733,124 @@ fn info(a: &InfoArgs) -> Result<()> {
     Ok(())
 }
 
+#[derive(Args)]
+struct FuzzDiffArgs {
+    /// Executions (scenes) to run.
+    #[arg(long, default_value_t = 10_000)]
+    execs: u64,
+    /// Seed; execution i of seed s is the same scene and rays every time.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// First execution index (to replay one: `--start I --execs 1`).
+    #[arg(long, default_value_t = 0)]
+    start: u64,
+    /// Magnitudes: `normal` (the kernel's contract) or `extreme` (beyond f32; failures expected).
+    #[arg(long, value_enum, default_value_t = pinhole::fuzzdiff::Mode::Normal)]
+    mode: pinhole::fuzzdiff::Mode,
+    /// Rays per execution.
+    #[arg(long, default_value_t = 8)]
+    rays: usize,
+    /// Executions per batch.
+    #[arg(long, default_value_t = 1024)]
+    batch: usize,
+    /// Stop after this many failing rays (0: run them all).
+    #[arg(long, default_value_t = 0)]
+    stop_after: usize,
+    /// Shrink and print (as Rust literals) up to this many failing executions at the end.
+    #[arg(long, default_value_t = 5)]
+    shrink: usize,
+    /// Append each failure as `MODE SEED INDEX RAY WHAT` to this file.
+    #[arg(long)]
+    corpus: Option<PathBuf>,
+    /// Seconds between progress lines.
+    #[arg(long, default_value_t = 30.0)]
+    every: f64,
+}
+
+fn fuzz_diff(a: &FuzzDiffArgs) -> Result<()> {
+    use pinhole::fuzzdiff::{self, Batcher, DriveOptions};
+    use std::io::Write;
+    let gpu = Gpu::new()?;
+    println!("adapter    {}", gpu.adapter_name());
+    let opts = DriveOptions {
+        seed: a.seed,
+        mode: a.mode,
+        start: a.start,
+        execs: a.execs,
+        rays: a.rays,
+        batch: a.batch,
+        stop_after: a.stop_after,
+    };
+    let mut batcher = Batcher::new();
+    let mut last = 0.0;
+    let tally = fuzzdiff::drive(
+        &gpu.device,
+        &gpu.queue,
+        &mut batcher,
+        &opts,
+        |t, compiled, secs| {
+            if secs - last >= a.every || t.execs >= a.execs {
+                last = secs;
+                println!(
+                    "execs {} rays {} agree {} explained {:?} failures {} | {:.1} s, {:.0} execs/s (kernels compiled {}, {:.1} s)",
+                    t.execs,
+                    t.rays,
+                    t.agree,
+                    t.explained,
+                    t.failures.len(),
+                    secs,
+                    t.execs as f64 / secs.max(1e-9),
+                    compiled.0,
+                    compiled.1,
+                );
+                let _ = std::io::stdout().flush();
+            }
+        },
+    )?;
+    gpu.errors.check("fuzz-diff")?;
+    println!(
+        "done: {} executions, {} rays, {} agree, explained {:?}, {} failing rays; {} kernels compiled in {:.1} s",
+        tally.execs,
+        tally.rays,
+        tally.agree,
+        tally.explained,
+        tally.failures.len(),
+        batcher.compiled.0,
+        batcher.compiled.1
+    );
+    if let Some(path) = &a.corpus {
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        for (seed, index, ray, what) in &tally.failures {
+            writeln!(f, "{} {seed} {index} {ray} {what}", a.mode.name())?;
+        }
+    }
+    let mut shown = std::collections::BTreeSet::new();
+    for (seed, index, ray, what) in &tally.failures {
+        println!("FAIL seed {seed} execution {index} ray {ray}: {what}");
+        if shown.len() < a.shrink && shown.insert(*index) {
+            let case = fuzzdiff::generate(*seed, *index, a.mode, a.rays);
+            let small = fuzzdiff::shrink(&gpu.device, &gpu.queue, &mut batcher, &case, *ray)?;
+            println!("{}", fuzzdiff::case_literal(&small));
+            print!(
+                "{}",
+                fuzzdiff::describe(&gpu.device, &gpu.queue, &mut batcher, &small)?
+            );
+        }
+    }
+    if tally.failures.is_empty() {
+        Ok(())
+    } else {
+        bail!(
+            "{} rays disagree beyond the tolerance",
+            tally.failures.len()
+        )
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
     if matches!(cli.command, Command::Bench(_))
@@ -769,6 +890,7 @@ fn main() {
         Command::Render(a) => render(a),
         Command::Info(a) => info(a),
         Command::Bench(a) => bench(a),
+        Command::FuzzDiff(a) => fuzz_diff(a),
         #[cfg(feature = "viewer")]
         Command::View(a) => view(a),
     };

@@ -472,7 +472,9 @@ pub fn generate(seed: u64, index: u64, mode: Mode, rays: usize) -> Case {
 /// (backward error), times the [`amplification`] `a` of the primitives involved (for affine
 /// quadrics, the condition of their map: the quadratic is solved in object space, where the
 /// error of a thin axis pollutes the others). With
-/// ε = [`Tolerance::C`] · u · S · a, a ray *agrees* when
+/// ε = [`Tolerance::C`] · (u · S · a + u₆₄ · W), where u₆₄ · W is the f64 reference's own rounding
+/// of the world coordinates W it works in (a plane with offset 10⁵ is only known to 10⁻¹¹), a
+/// ray *agrees* when
 ///
 /// - both miss; or both report the same primitive with |t_gpu − t_ref| ≤ ε (equivalently a
 ///   relative t error ≤ C·u·S/t, ≥ 2·10⁻⁶ since S ≥ t); or
@@ -480,8 +482,8 @@ pub fn generate(seed: u64, index: u64, mode: Mode, rays: usize) -> Case {
 ///   max(ε, [`TIE_TOLERANCE`]·t) (a tie, as [`crate::reference::compare`] counts it);
 ///
 /// and it is *explained* (near-grazing, near-tie or ill-conditioned t: not a failure) when the
-/// f64 reference, recast with the origin moved by ε or ε/8 along ±x, ±y, ±z and 8 random
-/// directions, gives the GPU's answer for at least one of them (a hit on the same primitive
+/// f64 reference, recast with the origin moved by ε, ε/8, ε/64 or ε/512 along ±x, ±y, ±z and 8
+/// random directions (or by ≤ ε onto points of the GPU's primitive), gives the GPU's answer for at least one of them (a hit on the same primitive
 /// with the GPU's t within the moved rays' range ± ε; the GPU's hit or miss; the GPU's
 /// primitive). Any-hit rays agree when both say the same, and are explained when the closest
 /// f64 hit lies within ε of `t_max`, or a moved ray agrees. Everything else is a failure.
@@ -497,6 +499,8 @@ impl Tolerance {
     pub const C: f64 = 32.0;
     /// The f32 unit roundoff.
     pub const U: f64 = 1.0 / 16_777_216.0;
+    /// The f64 unit roundoff, for the reference's own error on world coordinates.
+    pub const U64: f64 = f64::EPSILON / 2.0;
 }
 
 /// What the GPU answered for one ray.
@@ -719,7 +723,12 @@ pub fn judge(
             .map_or(1.0, |s| amplification(&s.geometry))
     };
     let s0 = scene_scale(case, origin).max((ray.origin - origin).abs().max_element());
-    let eps_for = |t: f64, a: f64| Tolerance::C * Tolerance::U * s0.max(t) * a;
+    // The reference's own rounding: f64 arithmetic on world coordinates (a plane's offset of
+    // 10⁵ is only known to 10⁻¹¹).
+    let world = scene_scale(case, DVec3::ZERO).max(ray.origin.abs().max_element());
+    let eps_for = |t: f64, a: f64| {
+        Tolerance::C * (Tolerance::U * s0.max(t) * a + Tolerance::U64 * world.max(t))
+    };
     // Moves depend on the ray alone, so that a shrunk case is judged as its original was.
     let ray_seed = [ray.origin, ray.dir]
         .iter()
@@ -739,7 +748,7 @@ pub fn judge(
             dirs.push(rng.unit());
         }
         let mut out = Vec::new();
-        for k in [1.0, 0.125] {
+        for k in [1.0, 0.125, 1.0 / 64.0, 1.0 / 512.0] {
             for d in &dirs {
                 out.push(Ray::new(ray.origin + *d * eps * k, ray.dir));
             }

@@ -585,3 +585,20 @@ fn flat_ellipsoid() -> Case {
         )],
     )
 }
+
+/// `pinhole fuzz-diff` runs, reports and exits 0 when nothing fails.
+#[test]
+fn command_line_runs_a_short_campaign() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_pinhole"))
+        .args(["fuzz-diff", "--execs", "60", "--batch", "30", "--seed", "3"])
+        .env("NODEVICE_SELECT", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("done: 60 executions, 480 rays"), "{stdout}");
+}

@@ -481,12 +481,29 @@ pub fn generate(seed: u64, index: u64, mode: Mode, rays: usize) -> Case {
 /// - they report different primitives whose f64 distances along the ray differ by at most
 ///   max(ε, [`TIE_TOLERANCE`]·t) (a tie, as [`crate::reference::compare`] counts it);
 ///
-/// and it is *explained* (near-grazing, near-tie or ill-conditioned t: not a failure) when the
-/// f64 reference, recast with the origin moved by ε, ε/8, ε/64 or ε/512 along ±x, ±y, ±z and 8
-/// random directions (or by ≤ ε onto points of the GPU's primitive), gives the GPU's answer for at least one of them (a hit on the same primitive
-/// with the GPU's t within the moved rays' range ± ε; the GPU's hit or miss; the GPU's
-/// primitive). Any-hit rays agree when both say the same, and are explained when the closest
-/// f64 hit lies within ε of `t_max`, or a moved ray agrees. Everything else is a failure.
+/// and it is *explained* — the GPU's answer is the f64 answer of a ray or scene moved by about
+/// ε, so not a failure — in these cases (the names are the tally's):
+///
+/// - *moved rays* are the ray with its origin moved by ε, ε/8, ε/64 and ε/512 along ±x, ±y, ±z
+///   and 8 random directions; moved by ≤ ε onto points of the GPU's primitive (corners, edge
+///   midpoints and random points of a triangle or polygon, the centre and random points of
+///   the bounds of the rest: random moves step over a primitive smaller than ε); and moved by
+///   ≤ ε through a point of the primitive's surface within ε of the GPU's hit point (and points
+///   between it and the primitive's centre);
+/// - "ill-conditioned t" (same primitive) and "near-tie" (another primitive): the GPU's t lies
+///   within the range ± 2ε of the f64 distances of the moved rays whose closest hit is the GPU's
+///   primitive (a plane met at a grazing angle moves by ε/cos θ);
+/// - "near-grazing": the GPU hits and a moved ray's closest hit is the GPU's primitive, or the
+///   GPU misses and a moved ray misses;
+/// - "hit within ε of the surface": a moved ray meets the GPU's primitive within 2ε of the
+///   GPU's t, with no f64 hit nearer than that by more than 2ε;
+/// - "ill-conditioned primitive": the triangle's corners moved by ≤ ε give the GPU's answer;
+/// - any-hit rays: the closest f64 hit lies within ε of `t_max` ("any-hit limit at a
+///   surface"), or a moved ray (towards every primitive when the GPU says occluded) gives the
+///   GPU's answer ("near-grazing (any-hit)").
+///
+/// Everything else is a failure. The factor 2 on ε in the range tests allows for the GPU's
+/// own rounding of t on top of the moved ray's.
 ///
 /// The reference is cast on the ray the GPU saw: the origin rounded to f32 in the GPU's frame
 /// and the direction rounded to f32, so that only arithmetic, not input rounding, differs.

@@ -602,3 +602,39 @@ fn command_line_runs_a_short_campaign() {
     );
     assert!(stdout.contains("done: 60 executions, 480 rays"), "{stdout}");
 }
+
+/// Every `explained` execution of `tests/fuzz-diff/corpus.txt` (each a failure under an earlier
+/// tolerance model) is within the current one.
+#[test]
+fn corpus_replays_within_the_tolerance() {
+    let g = gpu();
+    let text = std::fs::read_to_string(common::root().join("tests/fuzz-diff/corpus.txt")).unwrap();
+    let mut cases = Vec::new();
+    let mut rays = Vec::new();
+    for line in text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+    {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let mode = match f[0] {
+            "normal" => Mode::Normal,
+            _ => Mode::Extreme,
+        };
+        if f[4] != "explained" {
+            continue;
+        }
+        let (seed, index, ray): (u64, u64, usize) = (
+            f[1].parse().unwrap(),
+            f[2].parse().unwrap(),
+            f[3].parse().unwrap(),
+        );
+        cases.push(fuzzdiff::generate(seed, index, mode, 8));
+        rays.push((line, ray));
+    }
+    assert!(cases.len() >= 10);
+    let mut batcher = Batcher::new();
+    for (c, (line, ray)) in cases.iter().zip(rays) {
+        let v = fuzzdiff::run_one(&g.device, &g.queue, &mut batcher, c).unwrap();
+        assert!(!matches!(v[ray], Verdict::Fail(_)), "{line}: {:?}", v[ray]);
+    }
+}

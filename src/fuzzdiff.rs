@@ -915,9 +915,15 @@ pub fn judge(
                 return Verdict::Explained("near-grazing (any-hit)");
             }
             Verdict::Fail(format!(
-                "any-hit: GPU {got}, reference {want} (t_max {:e}, closest f64 hit {:?})",
+                "any-hit: GPU {got}, reference {want} (t_max {:e}, closest f64 hit {:?}, S {s0:.1e}, kinds {})",
                 p.t_max,
-                closest.map(|h| (h.t, h.prim))
+                closest.map(|h| (h.t, h.prim)),
+                case.scene
+                    .shapes
+                    .iter()
+                    .map(|s| s.geometry.kind().name())
+                    .collect::<Vec<_>>()
+                    .join("/")
             ))
         }
         GpuAnswer::Closest(got) => {
@@ -1017,9 +1023,15 @@ pub fn judge(
                 (Some(g), Some(w)) if g.1 != w.1 => "primitive",
                 _ => "t",
             };
+            let kinds: Vec<&str> = [got.map(|g| g.1), w.map(|w| w.1)]
+                .into_iter()
+                .flatten()
+                .map(|i| case.scene.shapes[i as usize].geometry.kind().name())
+                .collect();
             Verdict::Fail(format!(
-                "{what}: GPU {got:?}, reference {w:?} (ε {eps:.3e}, t_max {:e})",
-                p.t_max
+                "{what}: GPU {got:?}, reference {w:?} (ε {eps:.3e}, S {s0:.1e}, t_max {:e}, kinds {})",
+                p.t_max,
+                kinds.join("/")
             ))
         }
     }

@@ -638,3 +638,115 @@ fn corpus_replays_within_the_tolerance() {
         assert!(!matches!(v[ray], Verdict::Fail(_)), "{line}: {:?}", v[ray]);
     }
 }
+
+/// Seed 2, execution 3291502 (a kernel finding): a closed cylinder (radius ≈ 1.4·10⁻³), hit
+/// 0.57 away exactly at its bottom rim: in object space the side root has z = 2.9·10⁻⁵ (inside
+/// [0, 1] by that much) and the bottom cap's point has r² = 1 + 3·10⁻⁵ (outside by that much),
+/// both within the f32 rounding of the object-space coordinates (|o| ≈ 550, u·|o| ≈ 3·10⁻⁵).
+/// The kernel's side test rejects the side and its cap test rejects the cap, so the ray slips
+/// through the rim and reports the far (top) cap at t = 0.56981 instead of the rim at 0.56865.
+/// No ray near this one has that answer for a closed convex solid (its entry point moves
+/// continuously), so this is no rounding of the input but a crack between the side and cap
+/// tests. Seed 2 executions 3449490 (side rejected at z = −1.2·10⁻⁵ and cap at r² = 0.99995:
+/// the side's exit reported) and 4070789 (side entry at z = 8·10⁻⁴, cap at r² = 1.003: the
+/// inner wall reported) are the same crack. Clipping the side's root interval by the cap
+/// planes' t interval (one slab test for both, as boxes do) would close it.
+#[test]
+#[ignore = "kernel: rays at a capped cylinder's rim slip between the side and cap tests (see the doc comment)"]
+fn capped_cylinder_rim_is_closed() {
+    let c = case(
+        vec![Geometry::Cylinder {
+            to_world: affine(
+                DVec3::new(
+                    0.00042205532388668495,
+                    -0.001092273495625691,
+                    -0.0007445409639794714,
+                ),
+                DVec3::new(
+                    -0.0015758430002816297,
+                    -0.00046384340402087695,
+                    -0.0002128144443506985,
+                ),
+                DVec3::new(
+                    -3.900896678763353e-5,
+                    0.00043642780615558177,
+                    -0.0006623711674559329,
+                ),
+                DVec3::new(-0.1963261675521908, -5.133741842545063, -2.5400993885203755),
+            ),
+            caps: true,
+        }],
+        vec![closest(
+            DVec3::new(0.2024275728103068, -5.194845628892138, -2.13760603981578),
+            DVec3::new(-0.6985879332596604, 0.1085343696452579, -0.7072447879692736),
+        )],
+    );
+    let want = 0.5686528237866983;
+    let mut got = vec![("generic", gpu_hits(&c)[0])];
+    for k in pinhole::accel::AccelKind::ALL {
+        got.push((k.name(), specialised_hits(&c, k)[0]));
+    }
+    let wrong: Vec<_> = got
+        .iter()
+        .filter(|(_, hit)| !hit.is_some_and(|(t, p)| p == 0 && (t - want).abs() <= 1e-5 * want))
+        .collect();
+    assert!(
+        wrong.is_empty(),
+        "f64 Some(({want}, 0)); GPU kernels: {wrong:?}"
+    );
+}
+
+/// Seed 2, execution 4796759 (a kernel finding): a triangle of size 10⁻³ near the origin
+/// sharing a BVH leaf with a hexagon of size 3·10³. A ray from 1.3·10³ away passes the triangle
+/// by 980 units (f64: no hit at all); the GPU reports the triangle at t = 930.285 (the
+/// triangle's depth along the ray, with its normal) on the BVH, octree and kd-tree and in the
+/// generic kernel. The f32 watertight test translates the corners to the ray origin and shears:
+/// the projected corners are ~980 from the ray and ~10⁻³ apart, so the edge functions
+/// u = cx·by − cy·bx etc. are differences of products of ~10⁶ whose true values are below their
+/// rounding (≈ 0.06): their signs are noise, and about one far ray in four "hits" any such
+/// triangle (one that subtends less than a few f32 ulps from the ray origin) whenever its leaf
+/// is visited. Seed 2 executions 1284366, 4235816, 4395344 and 4680758 are the same. A check
+/// that the hit point lies within the triangle's bounds (padded by the rounding) would reject
+/// these.
+#[test]
+#[ignore = "kernel: f32 watertight test accepts rays far from a tiny triangle (noise edge functions; see the doc comment)"]
+fn tiny_triangle_is_not_hit_from_far_off() {
+    let c = case(
+        vec![
+            Geometry::Triangle {
+                p: [
+                    DVec3::new(-0.33791141266754604, -0.203148533572854, 0.7833582469202413),
+                    DVec3::new(-0.337023800037319, -0.20276964059444946, 0.7828739951400021),
+                    DVec3::new(
+                        -0.33763951374743334,
+                        -0.20317230623895702,
+                        0.7835639863240947,
+                    ),
+                ],
+                n: None,
+            },
+            Geometry::Polygon {
+                points: vec![
+                    DVec3::new(1189.264522071458, -1352.5917928641627, 262.61219989273053),
+                    DVec3::new(1673.6248337529694, 259.3017002871758, -646.2198355781251),
+                    DVec3::new(536.920080795101, 1496.5308752960555, -870.5726514875387),
+                    DVec3::new(-1396.8410657439208, 1161.813303545404, -106.75351795508641),
+                    DVec3::new(-1683.3789917670467, -228.89824542459212, 636.160497882888),
+                    DVec3::new(-456.61477461989324, -1529.6757713271422, 862.1001279477101),
+                ],
+                normal: DVec3::new(0.27316695288050896, 0.4088695834823417, 0.8707499523726395),
+                convex: true,
+            },
+        ],
+        vec![closest(
+            DVec3::new(-908.7465130764679, -470.6575517153329, 728.8511517460081),
+            DVec3::new(0.9764847944170985, 0.08696205886050078, 0.19726897016748446),
+        )],
+    );
+    let mut got = vec![("generic", gpu_hits(&c)[0])];
+    for k in pinhole::accel::AccelKind::ALL {
+        got.push((k.name(), specialised_hits(&c, k)[0]));
+    }
+    let wrong: Vec<_> = got.iter().filter(|(_, hit)| hit.is_some()).collect();
+    assert!(wrong.is_empty(), "f64: no hit; GPU kernels: {wrong:?}");
+}

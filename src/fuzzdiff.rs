@@ -497,6 +497,10 @@ pub fn generate(seed: u64, index: u64, mode: Mode, rays: usize) -> Case {
 ///   GPU misses and a moved ray misses;
 /// - "hit within ε of the surface": a moved ray meets the GPU's primitive within 2ε of the
 ///   GPU's t, with no f64 hit nearer than that by more than 2ε;
+/// - "independent rounding" (another primitive): a moved ray meets the GPU's primitive within
+///   2ε of its t, and each primitive the ray meets nearer is pushed back beyond that (or
+///   missed) by some ray moved by ε — each primitive's f32 data rounds on its own, so no
+///   single moved ray need explain both (a polygon seen edge-on beside a tiny shape);
 /// - "ill-conditioned primitive": the triangle's corners moved by ≤ ε give the GPU's answer;
 /// - any-hit rays: the closest f64 hit lies within ε of `t_max` ("any-hit limit at a
 ///   surface"), or a moved ray (towards every primitive when the GPU says occluded) gives the
@@ -863,6 +867,26 @@ pub fn judge(
                     .is_none_or(|h| h.t >= t - 2.0 * eps)
         })
     };
+    // Each primitive rounds on its own: `prim` is met within 2ε of t by some moved ray, and
+    // every other primitive the ray meets nearer than that is met no nearer (or not at all)
+    // by some ray moved by ε (a polygon seen edge-on next to a tiny shape).
+    let independent = |prim: u32, t: f64, eps: f64, rays: &[Ray]| -> bool {
+        let g = &case.scene.shapes[prim as usize].geometry;
+        let meets = rays.iter().any(|r| {
+            g.intersect(r, REFERENCE_METHODS)
+                .is_some_and(|tt| (tt - t).abs() <= 2.0 * eps && tt < p.t_max)
+        });
+        let moved = jitters(eps);
+        meets
+            && (0..n).filter(|&q| q != prim).all(|q| {
+                let gq = &case.scene.shapes[q as usize].geometry;
+                let before = |r: &Ray| {
+                    gq.intersect(r, REFERENCE_METHODS)
+                        .is_some_and(|tq| tq < p.t_max && tq < t - 2.0 * eps)
+                };
+                !before(&ray) || moved.iter().any(|r| !before(r))
+            })
+    };
     // The GPU's t lies (± 2ε) within the f64 distances of the moved rays whose closest hit is
     // `prim` (and `base`, the unmoved ray's, if any).
     let in_range = |prim: u32, t: f64, eps: f64, rays: &[Ray], base: Option<f64>| -> bool {
@@ -981,6 +1005,9 @@ pub fn judge(
                     }
                     if consistent(pg, tg, eps, &rays) {
                         return Verdict::Explained("hit within ε of the surface");
+                    }
+                    if independent(pg, tg, eps, &rays) {
+                        return Verdict::Explained("independent rounding");
                     }
                     if tg > w.t
                         && wobbled(w.prim, eps)

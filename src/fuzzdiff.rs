@@ -17,6 +17,7 @@
 //! readback per batch.
 
 use crate::Methods;
+use crate::accel::SceneAccel;
 use crate::geom::Ray;
 use crate::gpu::GpuError;
 use crate::gpu::kernel::{Binding, BindingType, Entry, KernelSpec, LightSet, Resource, ShadeMode};
@@ -558,9 +559,9 @@ pub struct Finding {
 }
 
 /// The f32-rounded ray the GPU saw, back in world coordinates, in f64.
-pub fn as_seen(origin_frame: DVec3, p: &Probe) -> Ray {
+pub fn as_seen(accel: &SceneAccel, p: &Probe) -> Ray {
     Ray::new(
-        (p.origin - origin_frame).as_vec3().as_dvec3() + origin_frame,
+        accel.to_world(accel.to_frame(p.origin).as_vec3().as_dvec3()),
         p.dir.as_vec3().as_dvec3(),
     )
 }
@@ -737,7 +738,7 @@ pub fn judge(
     gpu: GpuAnswer,
 ) -> Verdict {
     let p = &case.probes[ray_index];
-    let ray = as_seen(origin, p);
+    let ray = as_seen(reference.accel(), p);
     let n = case.scene.shapes.len() as u32;
     let amp = |prim: Option<u32>| {
         prim.and_then(|i| case.scene.shapes.get(i as usize))
@@ -1388,7 +1389,7 @@ pub fn run_cases(
                     } else if ids[r] == u32::MAX {
                         GpuAnswer::Closest(None)
                     } else {
-                        GpuAnswer::Closest(Some((aov[r].t as f64, ids[r])))
+                        GpuAnswer::Closest(Some((aov[r].t as f64 / p.accel.scale, ids[r])))
                     };
                     judge(case, &reference, p.origin(), r, got)
                 })
@@ -1430,7 +1431,7 @@ pub fn run_one(
             } else if ids[r] == u32::MAX {
                 GpuAnswer::Closest(None)
             } else {
-                GpuAnswer::Closest(Some((aov[r].t as f64, ids[r])))
+                GpuAnswer::Closest(Some((aov[r].t as f64 / p.accel.scale, ids[r])))
             };
             judge(case, &reference, p.origin(), r, got)
         })
@@ -1583,7 +1584,7 @@ pub fn describe(
     let verdicts = run_one(device, queue, batcher, case)?;
     let mut s = String::new();
     for (r, pr) in case.probes.iter().enumerate() {
-        let ray = as_seen(p.origin(), pr);
+        let ray = as_seen(&p.accel, pr);
         if pr.any_hit {
             let _ = writeln!(
                 s,
@@ -1594,7 +1595,8 @@ pub fn describe(
                 verdicts[r]
             );
         } else {
-            let g = (ids[r] != u32::MAX).then(|| (aov[r].t, ids[r], aov[r].normal));
+            let g = (ids[r] != u32::MAX)
+                .then(|| (aov[r].t as f64 / p.accel.scale, ids[r], aov[r].normal));
             let w = reference
                 .cast(&ray, pr.t_max)
                 .map(|h| (h.t, h.prim, h.normal));

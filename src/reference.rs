@@ -123,6 +123,11 @@ pub struct Reference<'a> {
 }
 
 impl<'a> Reference<'a> {
+    /// The structure it walks (whose frame the GPU's coordinates are in).
+    pub fn accel(&self) -> &'a SceneAccel {
+        self.accel
+    }
+
     /// A caster over `scene` (in world coordinates, as loaded), whose bounded primitives
     /// `accel` holds in its own frame (see [`SceneAccel::origin`]).
     pub fn new(scene: &'a Scene, accel: &'a SceneAccel) -> Self {

@@ -1384,14 +1384,13 @@ pub fn run_cases(
             let reference = Reference::new(&case.scene, &p.accel);
             (0..case.probes.len())
                 .map(|r| {
-                    let got = if case.probes[r].any_hit {
-                        GpuAnswer::Occluded(ids[r] == 1)
-                    } else if ids[r] == u32::MAX {
-                        GpuAnswer::Closest(None)
-                    } else {
-                        GpuAnswer::Closest(Some((aov[r].t as f64 / p.accel.scale, ids[r])))
-                    };
-                    judge(case, &reference, p.origin(), r, got)
+                    judge(
+                        case,
+                        &reference,
+                        p.origin(),
+                        r,
+                        gpu_answer(case, p, aov, ids, r),
+                    )
                 })
                 .collect()
         })
@@ -1410,6 +1409,18 @@ pub fn run_cases(
     Ok(())
 }
 
+/// What the GPU answered for ray `r` of `case`, its t back in world units (the structure's
+/// frame may be scaled, [`SceneAccel::scale`]).
+fn gpu_answer(case: &Case, p: &Prepared, aov: &[GpuAov], ids: &[u32], r: usize) -> GpuAnswer {
+    if case.probes[r].any_hit {
+        GpuAnswer::Occluded(ids[r] == 1)
+    } else if ids[r] == u32::MAX {
+        GpuAnswer::Closest(None)
+    } else {
+        GpuAnswer::Closest(Some((aov[r].t as f64 / p.accel.scale, ids[r])))
+    }
+}
+
 /// Cast one case alone and judge each of its rays.
 pub fn run_one(
     device: &wgpu::Device,
@@ -1426,14 +1437,13 @@ pub fn run_one(
     let reference = Reference::new(&case.scene, &p.accel);
     Ok((0..case.probes.len())
         .map(|r| {
-            let got = if case.probes[r].any_hit {
-                GpuAnswer::Occluded(ids[r] == 1)
-            } else if ids[r] == u32::MAX {
-                GpuAnswer::Closest(None)
-            } else {
-                GpuAnswer::Closest(Some((aov[r].t as f64 / p.accel.scale, ids[r])))
-            };
-            judge(case, &reference, p.origin(), r, got)
+            judge(
+                case,
+                &reference,
+                p.origin(),
+                r,
+                gpu_answer(case, &p, &aov, &ids, r),
+            )
         })
         .collect())
 }

@@ -12,10 +12,11 @@ fn camera_dir(px: vec2<u32>) -> vec3<f32> {
 
 // Rays whose BVH walk runs out of its budget (bvh.wgsl says why it has one) are spilled to
 // `spill_out` as records of SPILL_STRIDE words: the pixel, the start offset t0, the hit so far,
-// the cost counters, then the walk's own state (accel_spill). The renderer then dispatches this
+// the cost counters, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
+// shade.wgsl), the colour shaded so far, the shadow counters, then the walk's own state. The renderer then dispatches this
 // same entry point in resume mode (a tile of height 0 whose width is the record count) over
 // `spill_in`, each pass with a fresh loop count, until no ray is left or its pass limit is hit.
-const SPILL_HEAD: u32 = 9u;
+const SPILL_HEAD: u32 = 15u;
 
 @compute @workgroup_size(8, 8, 1)
 fn cast_rays(
@@ -46,6 +47,23 @@ fn cast_rays(
         cost_stack = spill_in[base + 7u];
         cost_overflows = spill_in[base + 8u];
         // #endif
+        // #if SHADOWS
+        // #if COST
+        cost_shadow_rays = spill_in[base + 13u];
+        cost_shadow_blocked = spill_in[base + 14u];
+        // #endif
+        // A shadow walk's record: the camera ray's hit is final; shading resumes at its light.
+        let phase = spill_in[base + 9u];
+        if phase > 0u {
+            shade_from_light = phase;
+            shade_from_color = vec3<f32>(
+                bitcast<f32>(spill_in[base + 10u]),
+                bitcast<f32>(spill_in[base + 11u]),
+                bitcast<f32>(spill_in[base + 12u]),
+            );
+            shade_from_record = i + 1u;
+        }
+        // #endif
         // The renderer's last resume pass (tile.origin.x = 1) finishes every walk as it stands.
         walk_may_spill = tile.origin.x == 0u;
         record = i;
@@ -64,10 +82,17 @@ fn cast_rays(
     let d = camera_dir(px);
     let o = frame.eye + d * t0;
     // #if RESUME
-    hit = trace_from(o, d, hit, record);
-    if walk_unfinished && spill_ray(px, t0, hit) {
-        return;
+    walk_unfinished = false;
+    // #if SHADOWS
+    if shade_from_light == 0u {
+    // #endif
+        hit = trace_from(o, d, hit, record);
+        if walk_unfinished && spill_ray(px, t0, hit, 0u, vec3<f32>(0.0)) {
+            return;
+        }
+    // #if SHADOWS
     }
+    // #endif
     // #else
     let hit = trace(o, d, MISS);
     // #endif
@@ -75,9 +100,10 @@ fn cast_rays(
 }
 
 // #if RESUME
-// Write the head of the spill record the walk took (its own state is written already), or
-// return false when it took none (the spill buffer was full).
-fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
+// Write the head of the spill record the walk took (its own state is written already): the
+// pixel, t0, the camera ray's hit, the counters, `phase` and the colour so far; or return false
+// when it took none (the spill buffer was full).
+fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit, phase: u32, color: vec3<f32>) -> bool {
     if walk_spill_record == 0xffffffffu {
         return false;
     }
@@ -93,6 +119,21 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit) -> bool {
     spill_out[base + 7u] = cost_stack;
     spill_out[base + 8u] = cost_overflows;
     // #endif
+    spill_out[base + 9u] = phase;
+    spill_out[base + 10u] = bitcast<u32>(color.x);
+    spill_out[base + 11u] = bitcast<u32>(color.y);
+    spill_out[base + 12u] = bitcast<u32>(color.z);
+    // #if SHADOWS
+    // #if COST
+    spill_out[base + 13u] = cost_shadow_rays;
+    spill_out[base + 14u] = cost_shadow_blocked;
+    // #endif
+    // #endif
+    // Anything this invocation cut short before the spill (llvmpipe's loop limit) is lost to
+    // the resumed ray: count it now.
+    if !loops_intact(2u + (frame.width >> 31u)) {
+        atomicAdd(&status[0], 1u);
+    }
     return true;
 }
 
@@ -122,6 +163,13 @@ fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit)
         // #endif
         // #if SHADED
         color = shade_surface(info.y, p, normal, d);
+        // #if RESUME
+        // #if SHADOWS
+        if shade_suspended && spill_ray(px, t0, hit_in, shade_suspended_light + 1u, color) {
+            return;
+        }
+        // #endif
+        // #endif
         // #endif
         // #if SHADE_NORMAL
         color = normal * 0.5 + 0.5;

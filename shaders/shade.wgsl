@@ -35,6 +35,18 @@ fn offset_ray(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
 var<private> cost_shadow_rays: u32;
 var<private> cost_shadow_blocked: u32;
 // #endif
+
+// #if RESUME
+// A shadow walk that runs out of budget and is spilled suspends the shading (shade_suspended):
+// cast.wgsl spills the light it was for and the colour so far with it, and a later dispatch
+// resumes there: shade_from_light is that light + 1 (0: shade from the first light), with the
+// colour so far and shade_from_record + 1 the spill record of its walk.
+var<private> shade_from_light: u32;
+var<private> shade_from_color: vec3<f32>;
+var<private> shade_from_record: u32;
+var<private> shade_suspended: bool;
+var<private> shade_suspended_light: u32;
+// #endif
 // #endif
 
 // #if SHADED
@@ -43,10 +55,17 @@ fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
     let n = facing(n_in, d);
     var c = m.base;
     // #if LIGHTS
+    var first = 0u;
     // #if SHADOWS
     let o_shadow = offset_ray(p, n);
+    // #if RESUME
+    if shade_from_light > 0u {
+        first = shade_from_light - 1u;
+        c = shade_from_color;
+    }
     // #endif
-    for (var i = 0u; i < LIGHT_COUNT; i++) {
+    // #endif
+    for (var i = first; i < LIGHT_COUNT; i++) {
         let l = lights[i];
         var to_light: vec3<f32>;
         var intensity = l.color;
@@ -76,10 +95,25 @@ fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
             continue;
         }
         // #if SHADOWS
-        // #if COST
-        cost_shadow_rays += 1u;
+        var blocked: bool;
+        // #if RESUME
+        if i == first && shade_from_record > 0u {
+            blocked = occluded_from(o_shadow, to_light, dist, shade_from_record - 1u);
+        } else {
         // #endif
-        if occluded(o_shadow, to_light, dist) {
+            // #if COST
+            cost_shadow_rays += 1u;
+            // #endif
+            blocked = occluded(o_shadow, to_light, dist);
+        // #if RESUME
+        }
+        if walk_unfinished && walk_spill_record != 0xffffffffu {
+            shade_suspended = true;
+            shade_suspended_light = i;
+            return c;
+        }
+        // #endif
+        if blocked {
             // #if COST
             cost_shadow_blocked += 1u;
             // #endif

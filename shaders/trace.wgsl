@@ -128,8 +128,22 @@ fn trace_from(o: vec3<f32>, d: vec3<f32>, hit_in: Hit, record: u32) -> Hit {
 }
 // #endif
 
+// #if RESUME
+// occluded(), continuing the any-hit walk spilled in spill_in's record `record` (the planes
+// were tested before that walk began).
+fn occluded_from(o: vec3<f32>, d: vec3<f32>, t_max: f32, record: u32) -> bool {
+    setup_ray(o, d);
+    let blocked = accel_occluded_from(o, d, safe_inverse(d), t_max, record);
+    if walk_unfinished && walk_spill_record == 0xffffffffu {
+        ray_unfinished = true;
+    }
+    return blocked;
+}
+// #endif
+
 fn occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
     setup_ray(o, d);
+    walk_spill_record = 0xffffffffu;
     // #if PLANE
     for (var i = 0u; i < PLANE_COUNT; i++) {
         // #if COST
@@ -143,8 +157,9 @@ fn occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
     walk_unfinished = false;
     // #if ACCEL
     let blocked = accel_occluded(o, d, safe_inverse(d), t_max);
-    // A shadow ray is not resumed: one that ran out of budget counts its pixel as unfinished.
-    if walk_unfinished {
+    // A walk out of budget that could not be spilled (a probe ray, the last resume pass, a full
+    // spill buffer) leaves its pixel unfinished; a spilled one is resumed (shade.wgsl).
+    if walk_unfinished && walk_spill_record == 0xffffffffu {
         ray_unfinished = true;
     }
     return blocked;

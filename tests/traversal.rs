@@ -182,3 +182,49 @@ fn million_triangle_fan_renders_as_the_reference() {
         );
     }
 }
+
+/// The urchin as `pinhole render` casts it by default: with its key light and shadows, whose
+/// rays from the quad back through the slivers outrun their budget too; their walks are spilled
+/// and resumed with the shading, and the colours are the f64 shading's.
+#[test]
+fn urchin_with_shadows_shades_as_the_reference() {
+    use pinhole::accel::{AccelChoice, SceneAccel};
+    let scene = urchin();
+    let camera = Camera::look_at(
+        DVec3::new(0.0, 0.0, 5.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        20f64.to_radians(),
+    )
+    .expect("camera");
+    let size = 32;
+    let g = common::gpu();
+    let accel = SceneAccel::build_at(
+        &scene,
+        AccelChoice::Bvh,
+        &BuildParams::default(),
+        DVec3::ZERO,
+    )
+    .0;
+    let frame = camera.frame(size, size);
+    let hits = reference::Reference::new(&scene, &accel).render(&frame);
+    let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap_or_else(|e| panic!("{e}"));
+    let opts = RenderOptions {
+        camera: Some(camera),
+        shadows: true,
+        ..common::opts(size, size)
+    };
+    let out = caster
+        .render(&g.device, &g.queue, &scene, &opts)
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(out.timing.unfinished, 0);
+    assert!(out.timing.resumed > 0);
+    let a = pinhole::bench::colour_accuracy(&g.device, &g.queue, &mut caster, &scene, &opts, &hits)
+        .unwrap_or_else(|e| panic!("{e}"));
+    g.errors
+        .check("test render")
+        .unwrap_or_else(|e| panic!("{e}"));
+    eprintln!("urchin with shadows: {a:?}");
+    assert_eq!(a.unexplained, 0, "{a:?}");
+    assert!(a.within_fraction >= 0.999, "{a:?}");
+}

@@ -34,7 +34,7 @@ fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
 // the shader and decremented on each back-edge, gallivm/lp_bld_ir_common.c lp_exec_endloop),
 // silently: a ray that needs more simply stops with what it has. With one flat loop, a group's
 // iterations are the most any of its lanes needs, so a per-lane budget bounds the group's too.
-// A camera ray's walk that runs out of budget writes its state into a spill record
+// A walk (camera or shadow ray) that runs out of budget writes its state into a spill record
 // (walk_spill_record) for a later dispatch, with a fresh count, to resume (cast.wgsl). The state
 // stays in function variables: module-scope (private) arrays made the walk several times slower
 // on llvmpipe.
@@ -153,7 +153,7 @@ fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
 }
 
 fn accel_occluded(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> bool {
-    return bvh_walk(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, false).slot != NO_HIT;
+    return bvh_walk(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill).slot != NO_HIT;
 }
 
 // #if RESUME
@@ -168,5 +168,11 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
         at = record * SPILL_STRIDE + SPILL_HEAD;
     }
     return bvh_continue(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill, root, at);
+}
+
+// The continuation of the shadow walk spilled in spill_in's record `record`.
+fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32, record: u32) -> bool {
+    let at = record * SPILL_STRIDE + SPILL_HEAD;
+    return bvh_continue(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill, BVH_NO_NODE, at).slot != NO_HIT;
 }
 // #endif

@@ -128,8 +128,9 @@ pub const MAX_STACK: u32 = 256;
 pub const LOOP_LIMIT: u32 = 65_535;
 
 /// Words of a spill record before the walk's own state, kept in sync with shaders/cast.wgsl
-/// SPILL_HEAD: pixel x and y, t0, hit t and slot, four cost counters.
-pub const SPILL_HEAD: u32 = 9;
+/// SPILL_HEAD: pixel x and y, t0, hit t and slot, four cost counters, the phase (0: the camera
+/// ray's walk; k + 1: the shadow walk of light k), the colour shaded so far, two shadow counters.
+pub const SPILL_HEAD: u32 = 15;
 
 /// Bit position of the kind code in a primitive reference (`kind << KIND_SHIFT | local index`).
 pub const KIND_SHIFT: u32 = 28;

@@ -134,6 +134,22 @@ impl Viewer {
                     r.timing.wall_ms,
                     r.mrays_per_s()
                 ));
+                if r.timing.resumed > 0 {
+                    ui.weak(format!(
+                        "{} rays resumed in {} more dispatches",
+                        r.timing.resumed, r.timing.resume_passes
+                    ));
+                }
+                // The picture is not to be trusted there; `pinhole render` would exit 1.
+                if r.timing.unfinished > 0 {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(230, 150, 60),
+                        format!(
+                            "{} rays did not finish: those pixels may be wrong",
+                            r.timing.unfinished
+                        ),
+                    );
+                }
             }
             None => {
                 ui.label("no frame cast yet");

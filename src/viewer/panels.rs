@@ -143,7 +143,7 @@ impl Viewer {
                 // The picture is not to be trusted there; `pinhole render` would exit 1.
                 if r.timing.unfinished > 0 {
                     ui.colored_label(
-                        egui::Color32::from_rgb(230, 150, 60),
+                        Color32::from_rgb(230, 150, 60),
                         format!(
                             "{} rays did not finish: those pixels may be wrong",
                             r.timing.unfinished

@@ -42,6 +42,17 @@ fn urchin() -> Scene {
     Scene::from_bytes(Path::new("urchin.obj"), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// The view of the urchin: `--eye=0,0,5 --look-at=0,0,0 --fov 20`.
+fn urchin_camera() -> Camera {
+    Camera::look_at(
+        DVec3::new(0.0, 0.0, 5.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        20f64.to_radians(),
+    )
+    .expect("camera")
+}
+
 /// `n` triangles around one vertex, a unit disk in z = 0. Boxes of thin sectors overlap most
 /// of the disk, so rays near the centre meet a large share of them.
 fn fan(n: usize) -> Scene {
@@ -128,13 +139,7 @@ fn exact(a: &reference::Agreement) -> bool {
 #[test]
 fn urchin_renders_as_the_reference() {
     let scene = urchin();
-    let camera = Camera::look_at(
-        DVec3::new(0.0, 0.0, 5.0),
-        DVec3::ZERO,
-        DVec3::Y,
-        20f64.to_radians(),
-    )
-    .expect("camera");
+    let camera = urchin_camera();
     let o = cast(&scene, AccelKind::Bvh, camera, 64);
     assert!(
         exact(&o.agreement) && o.unfinished == 0,
@@ -190,13 +195,7 @@ fn million_triangle_fan_renders_as_the_reference() {
 fn urchin_with_shadows_shades_as_the_reference() {
     use pinhole::accel::{AccelChoice, SceneAccel};
     let scene = urchin();
-    let camera = Camera::look_at(
-        DVec3::new(0.0, 0.0, 5.0),
-        DVec3::ZERO,
-        DVec3::Y,
-        20f64.to_radians(),
-    )
-    .expect("camera");
+    let camera = urchin_camera();
     let size = 32;
     let g = common::gpu();
     let accel = SceneAccel::build_at(

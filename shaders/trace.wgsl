@@ -15,13 +15,13 @@
 // Whether the last walk stopped at its budget with work left (only the BVH has a budget; a
 // camera ray's walk then spills its state for the cast kernel to resume).
 var<private> walk_unfinished: bool;
-// Whether the camera ray's walk may spill its state when it runs out of budget (set by the cast
-// entry point; probe and shadow rays never spill), and the spill record it took (all ones: none,
-// or the spill buffer was full).
+// Whether a walk may spill its state when it runs out of budget (set by the cast entry point for
+// its camera and shadow rays, except in the renderer's last resume pass; probe rays never
+// spill), and the spill record the last walk took (all ones: none, or the buffer was full).
 var<private> walk_may_spill: bool;
 var<private> walk_spill_record: u32;
-// Whether anything this invocation computed is known to be incomplete: a shadow ray that ran
-// out of budget, a ray that could not be spilled, or llvmpipe's loop limit (loops_intact). The
+// Whether anything this invocation computed is known to be incomplete: a walk out of budget
+// that could not be spilled, or llvmpipe's loop limit (loops_intact). The
 // entry point counts such rays in `status[0]`; the renderer reports them and the command line
 // exits non-zero.
 var<private> ray_unfinished: bool;

@@ -671,7 +671,7 @@ fn render(a: &RenderArgs) -> Result<()> {
     if out.timing.unfinished > 0 {
         let msg = format!(
             "{} of {rays} rays did not finish (a walk still unfinished after {} resume passes, a \
-             shadow ray past its loop budget, or the driver's loop limit); their pixels in {} may \
+             walk the spill buffer could not take, or the driver's loop limit); their pixels in {} may \
              be wrong",
             out.timing.unfinished,
             pinhole::gpu::renderer::MAX_RESUME_PASSES,

@@ -171,7 +171,7 @@ pub struct RenderStats {
     /// Rays that did not finish; their pixels may be wrong (the render then exits non-zero
     /// unless `--allow-unfinished`).
     pub unfinished_rays: u64,
-    /// Rays whose BVH walk outran one dispatch's loop budget and was resumed in another.
+    /// Pixels whose walk (camera or shadow ray) outran one dispatch's loop budget and was resumed.
     pub resumed_rays: u64,
     /// Resume dispatches the frame needed.
     pub resume_passes: u32,

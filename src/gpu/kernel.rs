@@ -741,8 +741,8 @@ impl KernelSpec {
     /// [`LOOP_LIMIT`] iterations in all (shaders/accel/bvh.wgsl explains it); these keep the
     /// walk, its spill, the light loop and each shadow walk inside it together, with room for
     /// the polygon tests' own loops (polygons are rare and small; `loops_intact` catches the
-    /// rest). A camera ray that needs more is spilled and resumed; a shadow ray is counted as
-    /// unfinished.
+    /// rest). A walk that needs more, camera or shadow ray, is spilled and resumed in another
+    /// dispatch (a probe ray's is counted as unfinished).
     pub fn budgets(&self) -> (u32, u32) {
         let spare = LOOP_LIMIT - 1024 - 2 * MAX_STACK;
         let walk = spare / 2;

@@ -294,11 +294,12 @@ pub struct FrameTiming {
     pub tiles: u32,
     /// The tile edge used ([`tile_edge`] of the one asked for).
     pub tile: u32,
-    /// Rays that did not finish: a walk still unfinished after [`MAX_RESUME_PASSES`], a shadow
-    /// ray out of budget, or llvmpipe's loop limit reached anyway (shaders/trace.wgsl
-    /// `loops_intact`). Their pixels may be wrong; 0 on a correct frame.
+    /// Rays that did not finish: a walk still unfinished after [`MAX_RESUME_PASSES`] or one the
+    /// full spill buffer could not take, or llvmpipe's loop limit reached anyway
+    /// (shaders/trace.wgsl `loops_intact`). Their pixels may be wrong; 0 on a correct frame.
     pub unfinished: u64,
-    /// Camera rays whose walk ran out of its per-dispatch budget and was resumed.
+    /// Pixels whose walk (camera or shadow ray) ran out of its budget in the frame's first
+    /// dispatch and were resumed in later ones.
     pub resumed: u64,
     /// Resume dispatches this frame needed (0 when every walk finished in its first).
     pub resume_passes: u32,

@@ -53,5 +53,21 @@ fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
         return MISS;
     }
     let t = (u * a[kz] + v * b[kz] + w * c[kz]) * wt_s.z / det;
-    return select(MISS, t, t > 0.0 && t < t_max);
+    if !(t > 0.0 && t < t_max) {
+        return MISS;
+    }
+    // A triangle that spans only a few ulps seen from o has edge functions below their own
+    // rounding, whose signs are noise: it would be "hit" by rays passing far from it (found by
+    // pinhole fuzz-diff, tests/fuzz_diff.rs tiny_triangle_is_not_hit_from_far_off). So the hit
+    // point must lie in the triangle's box, padded by 10⁻⁵ of the coordinates' size, about a
+    // hundred times the rounding of the point itself, so that hits on shared edges all stay.
+    let p = o + d * t;
+    let lo = min(min(tri.p0, tri.p1), tri.p2);
+    let hi = max(max(tri.p0, tri.p1), tri.p2);
+    let size = max(max(abs(lo), abs(hi)), abs(o));
+    let pad = 1e-5 * (max(size.x, max(size.y, size.z)) + t);
+    if any(p < lo - vec3<f32>(pad)) || any(p > hi + vec3<f32>(pad)) {
+        return MISS;
+    }
+    return t;
 }

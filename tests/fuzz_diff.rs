@@ -705,11 +705,10 @@ fn capped_cylinder_rim_is_closed() {
 /// u = cx·by − cy·bx etc. are differences of products of ~10⁶ whose true values are below their
 /// rounding (≈ 0.06): their signs are noise, and about one far ray in four "hits" any such
 /// triangle (one that subtends less than a few f32 ulps from the ray origin) whenever its leaf
-/// is visited. Seed 2 executions 1284366, 4235816, 4395344 and 4680758 are the same. A check
-/// that the hit point lies within the triangle's bounds (padded by the rounding) would reject
-/// these.
+/// is visited. Seed 2 executions 1284366, 4235816, 4395344 and 4680758 are the same. Fixed: the
+/// kernel now accepts a hit only where its point lies in the triangle's box, padded by 10⁻⁵ of
+/// the coordinates' size (shaders/triangle_watertight.wgsl).
 #[test]
-#[ignore = "kernel: f32 watertight test accepts rays far from a tiny triangle (noise edge functions; see the doc comment)"]
 fn tiny_triangle_is_not_hit_from_far_off() {
     let c = case(
         vec![

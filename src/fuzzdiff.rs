@@ -1428,6 +1428,23 @@ pub fn run_one(
     batcher: &mut Batcher,
     case: &Case,
 ) -> Result<Vec<Verdict>, GpuError> {
+    Ok(cast_one(device, queue, batcher, case)?.verdicts)
+}
+
+/// One case cast alone: what the GPU answered and how each ray was judged.
+struct CastOne {
+    prepared: Prepared,
+    aov: Vec<GpuAov>,
+    ids: Vec<u32>,
+    verdicts: Vec<Verdict>,
+}
+
+fn cast_one(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    batcher: &mut Batcher,
+    case: &Case,
+) -> Result<CastOne, GpuError> {
     let (p, rays) = prepare(case);
     let spec = probe_spec(&p, Methods::default());
     let (aov, ids) = batcher
@@ -1435,7 +1452,7 @@ pub fn run_one(
         .pop()
         .expect("one scene");
     let reference = Reference::new(&case.scene, &p.accel);
-    Ok((0..case.probes.len())
+    let verdicts = (0..case.probes.len())
         .map(|r| {
             judge(
                 case,
@@ -1445,7 +1462,13 @@ pub fn run_one(
                 gpu_answer(case, &p, &aov, &ids, r),
             )
         })
-        .collect())
+        .collect();
+    Ok(CastOne {
+        prepared: p,
+        aov,
+        ids,
+        verdicts,
+    })
 }
 
 /// Shrink a failing case to its failing ray and the fewest shapes that still fail: shapes are
@@ -1584,14 +1607,14 @@ pub fn describe(
     batcher: &mut Batcher,
     case: &Case,
 ) -> Result<String, GpuError> {
-    let (p, rays) = prepare(case);
-    let spec = probe_spec(&p, Methods::default());
-    let (aov, ids) = batcher
-        .cast(device, queue, &spec, &[(&p, &rays)])?
-        .pop()
-        .expect("one scene");
+    // One cast serves both the answers shown and the verdicts (it used to cast the case twice).
+    let CastOne {
+        prepared: p,
+        aov,
+        ids,
+        verdicts,
+    } = cast_one(device, queue, batcher, case)?;
     let reference = Reference::new(&case.scene, &p.accel);
-    let verdicts = run_one(device, queue, batcher, case)?;
     let mut s = String::new();
     for (r, pr) in case.probes.iter().enumerate() {
         let ray = as_seen(&p.accel, pr);

@@ -184,6 +184,7 @@ impl Viewer {
         let path_field = loaded.scene.path.display().to_string();
         let alive = exit::Alive::default();
         exit::watch_interrupts(cc.egui_ctx.clone(), Arc::downgrade(&alive));
+        let show = ShowPipelines::new(&rs.device, rs.target_format);
         Viewer {
             gpu,
             rs,
@@ -203,6 +204,7 @@ impl Viewer {
             adapt: adapt::ScaleController::new(opts.target_ms, opts.scale),
             cast_scale: opts.scale.clamp(adapt::MIN_SCALE, 1.0),
             smooth_upscale: true,
+            show,
             view: None,
             last_key: None,
             shown: None,

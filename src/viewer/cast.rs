@@ -1,4 +1,4 @@
-//! Casting the 3D area: what a cast depends on, the texture egui shows, and the cast itself.
+//! Casting the 3D area: what a cast depends on, the image the 3D area shows, and the cast itself.
 
 use super::*;
 
@@ -36,10 +36,10 @@ impl CastRecord {
     }
 }
 
-/// The image egui shows, and its texture id.
+/// The image the 3D area shows, and the paint callback that shows it.
 pub(super) struct View {
     pub(super) target: Target,
-    pub(super) texture: egui::TextureId,
+    pub(super) show: ShowImage,
     pub(super) filter: wgpu::FilterMode,
 }
 
@@ -93,26 +93,13 @@ impl Viewer {
         }
     }
 
-    /// Point egui's texture at `target` (registering it the first time).
+    /// Show `target` from now on.
     pub(super) fn attach(&mut self, target: Target) {
         let filter = self.filter();
-        let mut renderer = self.rs.renderer.write();
-        let texture = match &self.view {
-            Some(v) => {
-                renderer.update_egui_texture_from_wgpu_texture(
-                    &self.rs.device,
-                    &target.color_view,
-                    filter,
-                    v.texture,
-                );
-                v.texture
-            }
-            None => renderer.register_native_texture(&self.rs.device, &target.color_view, filter),
-        };
-        drop(renderer);
+        let show = self.show.bind(&self.rs.device, &target, filter);
         self.view = Some(View {
             target,
-            texture,
+            show,
             filter,
         });
     }
@@ -122,15 +109,7 @@ impl Viewer {
         if let Some(v) = &mut self.view
             && v.filter != filter
         {
-            self.rs
-                .renderer
-                .write()
-                .update_egui_texture_from_wgpu_texture(
-                    &self.rs.device,
-                    &v.target.color_view,
-                    filter,
-                    v.texture,
-                );
+            v.show = self.show.bind(&self.rs.device, &v.target, filter);
             v.filter = filter;
         }
     }

@@ -1,6 +1,6 @@
 //! The fly-through window, `pinhole view`: an eframe app whose 3D area is cast by the very
 //! [`Caster`] and [`Renderer::cast`](crate::gpu::renderer::Renderer::cast) that `pinhole render`
-//! uses, into a [`Target`] that egui shows as a texture.
+//! uses, into a [`Target`] that a paint callback of egui's draws into the window (`show.rs`).
 //!
 //! The device comes from [`Gpu::new`] and is handed to eframe as an existing wgpu setup, so the
 //! window, the command line and the tests all create their device in one place. Nothing is cast
@@ -8,12 +8,11 @@
 //! intersection methods or the scene differ from the last cast, and repaints are requested only
 //! while keys are held or the mouse drags.
 //!
-//! The kernel writes display-referred (sRGB-encoded) bytes into an `Rgba8Unorm` texture. egui
-//! 0.37 expects exactly that of a user texture: its shader treats sampled values as gamma-space
-//! and prefers a non-sRGB framebuffer (or decodes to linear before an sRGB one encodes back), so
-//! the texture is sampled through its plain `Rgba8Unorm` view. Sampling through the sRGB view
-//! would decode the bytes to linear and show the picture too dark. Dithering is turned off: the
-//! picture is already 8-bit, and egui's dither noise is the only thing that could move a byte.
+//! The kernel writes display-referred (sRGB-encoded) bytes into an `Rgba8Unorm` texture, and
+//! egui 0.37 prefers a non-sRGB framebuffer: the show pipeline loads the texture through its plain
+//! `Rgba8Unorm` view and writes the values unchanged (on an sRGB framebuffer it decodes them first,
+//! for the framebuffer to encode them back). Decoding them on a non-sRGB framebuffer would show
+//! the picture too dark. Dithering is turned off for egui's own shapes.
 
 mod adapt;
 mod app;
@@ -24,6 +23,7 @@ mod panels;
 pub mod path;
 pub mod pick;
 mod script;
+mod show;
 pub mod stats;
 
 pub use adapt::DEFAULT_TARGET_MS;
@@ -31,6 +31,7 @@ pub use app::run;
 use app::*;
 use cast::*;
 use script::*;
+use show::*;
 
 use crate::Methods;
 use crate::accel::{AccelChoice, AccelKind, BuildParams};
@@ -239,6 +240,8 @@ struct Viewer {
     /// The scale of the frame being cast (or last cast).
     cast_scale: f32,
     smooth_upscale: bool,
+    /// The pipelines that draw the cast image into the window.
+    show: ShowPipelines,
     view: Option<View>,
     /// The key of the last cast attempt, good or bad: a failed cast is not retried until
     /// something changes.
@@ -634,13 +637,7 @@ impl Viewer {
         if let Some(view) = &self.view
             && self.shown.is_some()
         {
-            let mut mesh = egui::Mesh::with_texture(view.texture);
-            mesh.add_rect_with_uv(
-                area.to_points(ppp),
-                Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
-                Color32::WHITE,
-            );
-            painter.add(egui::Shape::mesh(mesh));
+            painter.add(view.show.shape(area.to_points(ppp)));
         }
         let mut y = rect.min.y + 8.0;
         if let Some(l) = &self.loading {

@@ -341,6 +341,13 @@ struct ViewArgs {
     /// Print each cast's GPU and wall time, and the medians at the end of a script.
     #[arg(long)]
     print_frame_times: bool,
+    /// Start with the side panel hidden (Tab shows it).
+    #[arg(long)]
+    hide_panel: bool,
+    /// Scripted mode: draw the frame-rate overlay too (off by default, so that screenshots
+    /// compare with `pinhole render`).
+    #[arg(long, requires = "frames")]
+    overlay: bool,
 }
 
 #[cfg(feature = "viewer")]
@@ -363,7 +370,8 @@ fn view(a: &ViewArgs) -> Result<()> {
     let camera = Some(camera_from(&scene, &a.camera)?);
     let window = match a.view_size {
         // A first guess: the side panel's default width beside the view; the script corrects it.
-        Some((w, h)) => (w + 340, h),
+        Some((w, h)) if !a.hide_panel => (w + 340, h),
+        Some(size) => size,
         None => a.window,
     };
     let opts = ViewOptions {
@@ -380,6 +388,8 @@ fn view(a: &ViewArgs) -> Result<()> {
         scale: a.scale,
         target_ms: a.target_ms,
         print_frame_times: a.print_frame_times,
+        hide_panel: a.hide_panel,
+        overlay: a.overlay,
         script: a.frames.map(|frames| Script {
             frames,
             screenshot: a.screenshot.clone(),

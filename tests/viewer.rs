@@ -761,6 +761,74 @@ fn a_lost_device_is_replaced_not_a_crash() {
     );
 }
 
+/// `--hide-panel` gives the whole window to the 3D area, still the exact `pinhole render` image;
+/// `--overlay` draws the frame-rate overlay over its top right corner and nowhere else.
+#[test]
+fn the_panel_hides_and_the_overlay_shows() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("hide-panel");
+    let scene = scene_file("ray/snowman.ray");
+    let shot = |name: &str, extra: &[&str]| {
+        let png = dir.join(format!("{name}.png"));
+        let layout = dir.join(format!("{name}.json"));
+        let mut args = vec![
+            "--view-size",
+            "320x240",
+            "--frames",
+            "2",
+            "--hide-panel",
+            "--screenshot",
+            png.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = view(&x.display, &scene, &args);
+        succeed("pinhole view --hide-panel", &out);
+        (rgba(&png), read_json(&layout))
+    };
+    let (img, l) = shot("hidden", &[]);
+    assert_eq!(l["image_rect"]["x"], 0, "no panel beside the 3D area: {l}");
+    assert_eq!(l["image_rect"]["y"], 0, "{l}");
+    assert_eq!(l["render_size"], serde_json::json!([320, 240]));
+    assert_eq!(
+        [img.width(), img.height()],
+        [320, 240],
+        "the window is the 3D area"
+    );
+    let (window, w, h) = crop(&img, &l);
+    let expected = headless(&scene, &l, &dir.join("headless.png"));
+    assert_images_close(
+        "hidden-panel-vs-headless",
+        &window,
+        expected.as_raw(),
+        w,
+        h,
+        1,
+        0.001,
+    );
+
+    let (with_overlay, l2) = shot("overlay", &["--overlay"]);
+    let (over, _, _) = crop(&with_overlay, &l2);
+    let changed: Vec<(u32, u32)> = over
+        .chunks(4)
+        .zip(window.chunks(4))
+        .enumerate()
+        .filter(|(_, (a, b))| a[..3] != b[..3])
+        .map(|(i, _)| (i as u32 % w, i as u32 / w))
+        .collect();
+    assert!(
+        changed.len() > 200,
+        "the overlay is drawn: {} pixels changed",
+        changed.len()
+    );
+    assert!(
+        changed.iter().all(|&(px, py)| px >= w / 3 && py < h / 2),
+        "the overlay stays in the top right corner"
+    );
+}
+
 #[test]
 fn failures_exit_non_zero_with_a_message() {
     // None of these gets as far as a window.

@@ -129,6 +129,11 @@ pub struct ViewOptions {
     pub target_ms: f64,
     /// Print every cast's GPU and wall time (and the medians when a script ends) on stdout.
     pub print_frame_times: bool,
+    /// Start with the side panel hidden (Tab shows it).
+    pub hide_panel: bool,
+    /// Draw the frame-rate overlay in scripted mode too (it is always drawn otherwise, until F3);
+    /// off by default so that scripted screenshots compare with `pinhole render`.
+    pub overlay: bool,
     /// Scripted mode, for tests, CI and measurements.
     pub script: Option<Script>,
 }
@@ -149,6 +154,8 @@ impl Default for ViewOptions {
             scale: 1.0,
             target_ms: DEFAULT_TARGET_MS,
             print_frame_times: false,
+            hide_panel: false,
+            overlay: false,
             script: None,
         }
     }

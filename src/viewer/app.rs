@@ -9,22 +9,6 @@ pub(super) const MAX_DEVICE_LOSSES: u32 = 2;
 /// (in the first window only, so that the replacement device survives).
 pub(super) const LOSE_DEVICE_ENV: &str = "PINHOLE_VIEWER_LOSE_DEVICE_AFTER";
 
-/// How the window presents its frames: without waiting for the display's refresh on a CPU device
-/// (lavapipe), with it elsewhere.
-///
-/// Why: on lavapipe the presents and the casts share one queue, so a present that waits for a
-/// refresh holds up the next cast behind it. Under Xvfb, whose Present extension fakes a refresh
-/// once a second unless told otherwise, a 128×72 cast then measured 750–870 ms instead of 12 ms,
-/// and the frame interval followed (README, *Viewer*). Tearing is no concern there: a CPU device
-/// is far below any display's rate, and the window repaints only when something changes.
-pub(super) fn present_mode(info: &wgpu::AdapterInfo) -> wgpu::PresentMode {
-    if info.device_type == wgpu::DeviceType::Cpu {
-        wgpu::PresentMode::AutoNoVsync
-    } else {
-        wgpu::PresentMode::AutoVsync
-    }
-}
-
 /// Open the window on `scene` and run until it is closed (or the script ends).
 ///
 /// Fails before any window opens if the GPU or the scene's upload fails; in scripted mode, fails
@@ -58,7 +42,6 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
             dithering: false,
             ..Default::default()
         };
-        native.wgpu_options.surface.present_mode = present_mode(&gpu.adapter.get_info());
         native.wgpu_options.wgpu_setup = WgpuSetup::Existing(WgpuSetupExisting {
             instance: gpu.instance.clone(),
             adapter: gpu.adapter.clone(),

@@ -1121,9 +1121,8 @@ impl Batcher {
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
                     ty: match b.ty {
-                        BindingType::Uniform { .. } => wgpu::BufferBindingType::Uniform,
                         t => wgpu::BufferBindingType::Storage {
-                            read_only: t == BindingType::StorageRead,
+                            read_only: t != BindingType::StorageWrite,
                         },
                     },
                     has_dynamic_offset: false,

@@ -258,9 +258,9 @@ pub struct KernelSpec {
 /// What a binding holds; the renderer maps each to its buffer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Resource {
-    /// [`super::layout::GpuFrame`] uniform.
+    /// [`super::layout::GpuFrame`] parameters.
     Frame,
-    /// [`super::layout::GpuTile`] uniform, dynamic offset.
+    /// [`super::layout::GpuTile`] parameters, dynamic offset.
     Tile,
     /// One of the acceleration structure's buffers.
     Accel(AccelBuffer),
@@ -300,8 +300,16 @@ pub enum Resource {
 /// How a binding is accessed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BindingType {
-    /// `var<uniform>`.
-    Uniform {
+    /// `var<storage, read>` holding one record of parameters (the frame, a tile).
+    ///
+    /// Not `var<uniform>`, on purpose: lavapipe (Mesa 22.3, `lvp_inline_uniforms`) specialises a
+    /// shader on the values of the uniforms its branches and loops test, and compiles a new
+    /// variant with LLVM for every new set of values. The frame's camera and a tile's size are
+    /// such values, so every new camera (each frame of a flight) and every new image size (each
+    /// step of the viewer's adaptive resolution) cost a full compile of the kernel: 0.7–0.8 s
+    /// for the bunny's 128×72 moving casts with Mesa's shader cache off (README, *Viewer*). A
+    /// storage buffer is never inlined.
+    Params {
         /// Bound with a dynamic offset.
         dynamic: bool,
     },
@@ -354,14 +362,14 @@ pub const BINDINGS: &[Binding] = &[
         Resource::Frame,
         "frame",
         "Frame",
-        BindingType::Uniform { dynamic: false },
+        BindingType::Params { dynamic: false },
     ),
     b(
         1,
         Resource::Tile,
         "tile",
         "Tile",
-        BindingType::Uniform { dynamic: true },
+        BindingType::Params { dynamic: true },
     ),
     b(
         2,
@@ -785,8 +793,7 @@ impl KernelSpec {
         }
         for b in self.bindings() {
             let var = match b.ty {
-                BindingType::Uniform { .. } => "var<uniform>",
-                BindingType::StorageRead => "var<storage, read>",
+                BindingType::Params { .. } | BindingType::StorageRead => "var<storage, read>",
                 BindingType::StorageWrite => "var<storage, read_write>",
                 BindingType::ColorTexture => "var",
             };

@@ -39,7 +39,8 @@ const _: () = assert!(size_of::<GpuFrame>() == 96);
 
 /// The region of the image one dispatch covers. Kept in sync with `Tile` in `shaders/types.wgsl`.
 ///
-/// Stored in a uniform buffer at 256-byte strides (the dynamic-offset alignment).
+/// Stored in a read-only storage buffer at 256-byte strides (the dynamic-offset alignment); not
+/// a uniform buffer, see [`crate::gpu::kernel::BindingType::Params`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuTile {

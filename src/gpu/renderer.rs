@@ -1,7 +1,7 @@
 //! The one render path: scene buffers in, dispatches of the assembled kernel, image out.
 //!
 //! [`Renderer`] takes `&wgpu::Device` and `&wgpu::Queue` from its caller (the command line, the
-//! viewer, the tests) and keeps only per-device caches: compiled kernels and small uniform and
+//! viewer, the tests) and keeps only per-device caches: compiled kernels and small parameter and
 //! query buffers. Large images are cast in tiles, one submission each, so that no single
 //! dispatch runs long enough to trip a driver watchdog.
 
@@ -20,7 +20,7 @@ use std::time::Instant;
 /// Default edge of a square tile, in pixels: about a million rays per dispatch.
 pub const DEFAULT_TILE: u32 = 1024;
 
-/// Stride between tile records in the tile uniform buffer (the dynamic-offset alignment).
+/// Stride between tile records in the tile buffer (the dynamic-offset alignment).
 const TILE_STRIDE: u64 = 256;
 
 /// A scene's buffers on one device.
@@ -419,7 +419,7 @@ impl Renderer {
         let frame = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
             size: size_of::<GpuFrame>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         let mut r = Renderer {
@@ -482,7 +482,7 @@ impl Renderer {
         device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("tiles"),
             size: TILE_STRIDE * n as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
     }
@@ -554,8 +554,8 @@ impl Renderer {
                 binding: b.binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: match b.ty {
-                    BindingType::Uniform { dynamic } => wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
+                    BindingType::Params { dynamic } => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage { read_only: true },
                         has_dynamic_offset: dynamic,
                         min_binding_size: None,
                     },

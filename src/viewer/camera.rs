@@ -663,6 +663,7 @@ mod tests {
         let seconds = 1.0 / SPEED_PER_SCENE_SIZE;
         for fps in [60.0, 30.0, 7.0, 4.0, 2.0] {
             let d = hold_forward(seconds, fps);
+            eprintln!("W held {seconds} s at {fps} fps: flew {d:.3} of the diagonal's 10");
             // The first frame flies one nominal frame, and the last frame lands up to one frame
             // interval past `seconds`: within 1.1 frame intervals of the scene's size.
             let slack = 10.0 * SPEED_PER_SCENE_SIZE * (1.1 / fps + NOMINAL_FRAME_S);

@@ -31,6 +31,11 @@ fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
             prim_ids[i] = hit_info[hit.slot].x;
         }
     }
+    // #if COUNTERS
+    // The traversal cost of ray i, as cast.wgsl writes it for a pixel (no shadow rays here).
+    counters[2u * i] = vec4<u32>(cost_steps, cost_tests, cost_stack, cost_overflows);
+    counters[2u * i + 1u] = vec4<u32>(0u);
+    // #endif
     if !loops_intact(2u + (arrayLength(&rays) >> 31u)) || ray_unfinished {
         atomicAdd(&status[0], 1u);
     }

@@ -1120,10 +1120,8 @@ impl Batcher {
                 binding: b.binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
-                    ty: match b.ty {
-                        t => wgpu::BufferBindingType::Storage {
-                            read_only: t != BindingType::StorageWrite,
-                        },
+                    ty: wgpu::BufferBindingType::Storage {
+                        read_only: b.ty != BindingType::StorageWrite,
                     },
                     has_dynamic_offset: false,
                     min_binding_size: None,

@@ -414,6 +414,12 @@ fn a_pick_agrees_with_the_primitive_aov() {
         hit.is_object(),
         "the middle of the snowman is not background: {l}"
     );
+    // The pick ray's own traversal cost: at least the root and one primitive test for a hit.
+    let cost = &pick["cost"];
+    assert!(
+        cost["steps"].as_u64().unwrap() >= 1 && cost["tests"].as_u64().unwrap() >= 1,
+        "{cost}"
+    );
 
     let args: Vec<String> = l["render_args"]
         .as_array()

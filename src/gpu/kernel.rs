@@ -568,6 +568,10 @@ impl KernelSpec {
             Entry::Probe => {
                 f.insert("AOV");
                 f.insert("HIT_INFO");
+                if self.counters {
+                    f.insert("COST");
+                    f.insert("COUNTERS");
+                }
             }
             Entry::Cast => {
                 if self.accel == AccelKind::Bvh && self.kinds.iter().any(|k| k.bounded()) {

@@ -619,7 +619,7 @@ impl Renderer {
         kernel: &Kernel,
         scene: &GpuScene,
         target: Option<&Target>,
-        rays: Option<(&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer)>,
+        rays: Option<ProbeBuffers<'_>>,
         swap: bool,
     ) -> Result<wgpu::BindGroup, GpuError> {
         let mut entries = Vec::new();
@@ -640,22 +640,30 @@ impl Renderer {
                 Resource::Color => {
                     wgpu::BindingResource::TextureView(&target.ok_or_else(missing)?.color_view)
                 }
-                Resource::Aov => match (rays, target.and_then(|t| t.aov.as_ref())) {
-                    (Some((_, aov, _)), _) | (None, Some((aov, _))) => aov.as_entire_binding(),
+                Resource::Aov => match (&rays, target.and_then(|t| t.aov.as_ref())) {
+                    (Some(p), _) => p.aov.as_entire_binding(),
+                    (None, Some((aov, _))) => aov.as_entire_binding(),
                     _ => return Err(missing()),
                 },
-                Resource::PrimIds => match (rays, target.and_then(|t| t.aov.as_ref())) {
-                    (Some((_, _, ids)), _) | (None, Some((_, ids))) => ids.as_entire_binding(),
+                Resource::PrimIds => match (&rays, target.and_then(|t| t.aov.as_ref())) {
+                    (Some(p), _) => p.ids.as_entire_binding(),
+                    (None, Some((_, ids))) => ids.as_entire_binding(),
                     _ => return Err(missing()),
                 },
-                Resource::Rays => rays.ok_or_else(missing)?.0.as_entire_binding(),
+                Resource::Rays => rays.as_ref().ok_or_else(missing)?.rays.as_entire_binding(),
                 Resource::Status => self.status.as_entire_binding(),
                 Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
                 Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
-                Resource::Counters => target
-                    .and_then(|t| t.counters.as_ref())
-                    .ok_or_else(missing)?
-                    .as_entire_binding(),
+                Resource::Counters => match (&rays, target.and_then(|t| t.counters.as_ref())) {
+                    (
+                        Some(ProbeBuffers {
+                            counters: Some(c), ..
+                        }),
+                        _,
+                    ) => c.as_entire_binding(),
+                    (None, Some(c)) => c.as_entire_binding(),
+                    _ => return Err(missing()),
+                },
                 r => scene
                     .buffers
                     .get(&r)
@@ -980,14 +988,42 @@ impl Renderer {
         rays: &[GpuRay],
         methods: Methods,
     ) -> Result<(Vec<GpuAov>, Vec<u32>), GpuError> {
-        let spec = scene
+        let (aovs, ids, _) = self.probe_inner(device, queue, scene, rays, methods, false)?;
+        Ok((aovs, ids))
+    }
+
+    /// [`Renderer::probe`], and each ray's traversal cost as the render kernel's counters give
+    /// it per pixel: traversal steps, primitive tests, deepest stack, refused pushes.
+    pub fn probe_with_cost(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GpuScene,
+        rays: &[GpuRay],
+        methods: Methods,
+    ) -> Result<ProbeOutput, GpuError> {
+        self.probe_inner(device, queue, scene, rays, methods, true)
+    }
+
+    fn probe_inner(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GpuScene,
+        rays: &[GpuRay],
+        methods: Methods,
+        cost: bool,
+    ) -> Result<ProbeOutput, GpuError> {
+        let mut spec = scene
             .prepared
             .kernel_spec(Entry::Probe, ShadeMode::Shaded, true, methods);
+        spec.counters = cost;
         let kernel = self.kernel(device, &spec)?;
         let (wx, _) = Entry::Probe.workgroup();
         let max_rays = device.limits().max_compute_workgroups_per_dimension as usize * wx as usize;
         let mut aovs: Vec<GpuAov> = Vec::with_capacity(rays.len());
         let mut ids = Vec::with_capacity(rays.len());
+        let mut costs: Vec<[u32; 4]> = Vec::new();
         self.probe_unfinished = 0;
         for chunk in rays.chunks(max_rays.max(1)) {
             let n = chunk.len() as u64;
@@ -1002,14 +1038,23 @@ impl Renderer {
             };
             let aov = mk("probe aov", n * 16);
             let id = mk("probe ids", n * 4);
+            let counters = cost.then(|| mk("probe counters", n * 32));
             let bind_group = self.bind_group(
                 device,
                 &kernel,
                 scene,
                 None,
-                Some((&ray_buf, &aov, &id)),
+                Some(ProbeBuffers {
+                    rays: &ray_buf,
+                    aov: &aov,
+                    ids: &id,
+                    counters: counters.as_ref(),
+                }),
                 false,
             )?;
+            let counters_read = counters
+                .as_ref()
+                .map(|_| readback_buffer(device, "probe counters readback", n * 32));
             let aov_read = readback_buffer(device, "probe aov readback", n * 16);
             let id_read = readback_buffer(device, "probe id readback", n * 4);
             let mut enc = device.create_command_encoder(&Default::default());
@@ -1022,6 +1067,9 @@ impl Renderer {
             queue.write_buffer(&self.status, 0, &[0u8; 16]);
             enc.copy_buffer_to_buffer(&aov, 0, &aov_read, 0, n * 16);
             enc.copy_buffer_to_buffer(&id, 0, &id_read, 0, n * 4);
+            if let (Some(c), Some(r)) = (&counters, &counters_read) {
+                enc.copy_buffer_to_buffer(c, 0, r, 0, n * 32);
+            }
             queue.submit([enc.finish()]);
             aovs.extend_from_slice(bytemuck::cast_slice(&read_buffer(
                 device,
@@ -1033,6 +1081,11 @@ impl Renderer {
                 &id_read,
                 "reading probe hits",
             )?));
+            if let Some(r) = &counters_read {
+                let raw = read_buffer(device, r, "reading probe counters")?;
+                let words: &[[u32; 4]] = bytemuck::cast_slice(&raw);
+                costs.extend(words.iter().step_by(2));
+            }
             self.probe_unfinished += self.read_status(device, queue)?.0;
         }
         let scale = scene.prepared.accel.scale;
@@ -1041,8 +1094,21 @@ impl Renderer {
                 a.t = (a.t as f64 / scale) as f32;
             }
         }
-        Ok((aovs, ids))
+        Ok((aovs, ids, costs))
     }
+}
+
+/// Per probe ray: normal and t, primitive index, and (when asked for) the traversal counters
+/// (steps, primitive tests, deepest stack, refused pushes).
+pub type ProbeOutput = (Vec<GpuAov>, Vec<u32>, Vec<[u32; 4]>);
+
+/// The buffers of one probe dispatch.
+struct ProbeBuffers<'a> {
+    rays: &'a wgpu::Buffer,
+    aov: &'a wgpu::Buffer,
+    ids: &'a wgpu::Buffer,
+    /// Two `vec4<u32>` of counters per ray, when the traversal cost is asked for.
+    counters: Option<&'a wgpu::Buffer>,
 }
 
 /// Distances from `eye` to the nearest and farthest points of the scene's bounds, for the depth

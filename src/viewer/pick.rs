@@ -16,6 +16,19 @@ pub struct Pick {
     pub image_size: [u32; 2],
     /// The hit, or `None` for a miss.
     pub hit: Option<PickHit>,
+    /// The ray's traversal cost, as `render --stats` counts it per pixel.
+    pub cost: PickCost,
+}
+
+/// What the pick ray cost the traversal (the render kernel's counters, for this one ray).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PickCost {
+    /// Structure nodes (or cells) visited.
+    pub steps: u32,
+    /// Primitive intersection tests.
+    pub tests: u32,
+    /// Deepest traversal stack.
+    pub stack: u32,
 }
 
 /// A picked surface point.
@@ -37,10 +50,15 @@ impl Pick {
     /// One line for the panel.
     pub fn describe(&self) -> String {
         let [x, y] = self.pixel;
+        let c = self.cost;
+        let cost = format!(
+            "cost {} nodes, {} tests, stack {}",
+            c.steps, c.tests, c.stack
+        );
         match &self.hit {
-            None => format!("pixel ({x}, {y}): nothing (background)"),
+            None => format!("pixel ({x}, {y}): nothing (background)\n{cost}"),
             Some(h) => format!(
-                "pixel ({x}, {y}): {} #{}\nt {:.6}\npoint ({:.5}, {:.5}, {:.5})\nnormal ({:.4}, {:.4}, {:.4})",
+                "pixel ({x}, {y}): {} #{}\nt {:.6}\npoint ({:.5}, {:.5}, {:.5})\nnormal ({:.4}, {:.4}, {:.4})\n{cost}",
                 h.kind,
                 h.index,
                 h.t,
@@ -49,7 +67,7 @@ impl Pick {
                 h.point[2],
                 h.normal[0],
                 h.normal[1],
-                h.normal[2]
+                h.normal[2],
             ),
         }
     }
@@ -85,7 +103,7 @@ impl Viewer {
             .scene
             .prepared
             .gpu_ray(ray.origin, ray.dir, f64::INFINITY, false);
-        let (aov, ids) = caster.renderer.probe(
+        let (aov, ids, costs) = caster.renderer.probe_with_cost(
             &self.rs.device,
             &self.rs.queue,
             &caster.scene,
@@ -112,10 +130,16 @@ impl Viewer {
             }
             _ => None,
         };
+        let cost = costs.first().map_or(PickCost::default(), |c| PickCost {
+            steps: c[0],
+            tests: c[1],
+            stack: c[2],
+        });
         Ok(Pick {
             pixel: [x, y],
             image_size: [key.width, key.height],
             hit,
+            cost,
         })
     }
 

@@ -14,7 +14,7 @@ fn camera_dir(px: vec2<u32>) -> vec3<f32> {
 // `spill_out` as records of SPILL_STRIDE words: the pixel, the start offset t0, the hit so far,
 // the cost counters, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
 // shade.wgsl), the colour shaded so far, the shadow counters, then the walk's own state. The renderer then dispatches this
-// same entry point in resume mode (a tile of height 0 whose width is the record count) over
+// kernel's resume_rays entry point (a tile record whose width is the record count) over
 // `spill_in`, each pass with a fresh loop count, until no ray is left or its pass limit is hit.
 const SPILL_HEAD: u32 = 15u;
 
@@ -24,16 +24,35 @@ fn cast_rays(
     @builtin(local_invocation_index) lane: u32,
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
+    cast_main(gid.xy, lane, group.x, false);
+}
+
+// #if RESUME
+// The same body with `resume` true: each entry point is its own pipeline, and the compiler
+// folds the constant, so camera rays carry none of the code that restores a spilled walk, and
+// the resume pipeline is compiled (llvmpipe compiles on first dispatch) only for a frame that
+// spilled.
+@compute @workgroup_size(8, 8, 1)
+fn resume_rays(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(local_invocation_index) lane: u32,
+    @builtin(workgroup_id) group: vec3<u32>,
+) {
+    cast_main(gid.xy, lane, group.x, true);
+}
+// #endif
+
+fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     var px: vec2<u32>;
     var t0: f32;
     // #if RESUME
-    // Both modes reach the one call of the walk and of finish_pixel below, so that the kernel
-    // holds each once (two copies of the inlined walk and shading doubled llvmpipe's compile).
+    // Both modes reach the one call of the walk and of finish_pixel below, so that each pipeline
+    // holds one copy of them.
     var hit = Hit(MISS, NO_HIT);
     var record = 0xffffffffu;
     walk_may_spill = true;
-    if tile.size.y == 0u {
-        let i = group.x * 64u + lane;
+    if resume {
+        let i = group * 64u + lane;
         if i >= tile.size.x {
             return;
         }
@@ -72,7 +91,7 @@ fn cast_rays(
         if gid.x >= tile.size.x || gid.y >= tile.size.y {
             return;
         }
-        px = tile.origin + gid.xy;
+        px = tile.origin + gid;
         // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
         let d0 = camera_dir(px);
         t0 = select(0.0, frame.near / dot(d0, frame.towards), frame.near > 0.0);

@@ -20,6 +20,9 @@ use std::time::Instant;
 /// Default edge of a square tile, in pixels: about a million rays per dispatch.
 pub const DEFAULT_TILE: u32 = 1024;
 
+/// The entry point of resume dispatches (shaders/cast.wgsl).
+const RESUME_ENTRY: &str = "resume_rays";
+
 /// Stride between tile records in the tile buffer (the dynamic-offset alignment).
 const TILE_STRIDE: u64 = 256;
 
@@ -269,6 +272,8 @@ pub struct Kernel {
     bindings: Vec<Binding>,
     layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
+    /// The `resume_rays` entry point, for kernels that spill (the RESUME flag).
+    resume_pipeline: Option<wgpu::ComputePipeline>,
 }
 
 /// How a frame's GPU time was measured.
@@ -594,6 +599,19 @@ impl Renderer {
             compilation_options: Default::default(),
             cache: None,
         });
+        // Resume dispatches run their own entry point (cast.wgsl says why); llvmpipe compiles it
+        // on its first dispatch, so a scene that never spills never pays for it.
+        let resume_pipeline =
+            (spec.entry == Entry::Cast && spec.flags().contains("RESUME")).then(|| {
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&format!("{name} (resume)")),
+                    layout: Some(&pipeline_layout),
+                    module: &module,
+                    entry_point: Some(RESUME_ENTRY),
+                    compilation_options: Default::default(),
+                    cache: None,
+                })
+            });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Shader {
                 kernel: name,
@@ -608,6 +626,7 @@ impl Renderer {
             bindings,
             layout,
             pipeline,
+            resume_pipeline,
         });
         self.kernels.insert(spec.clone(), kernel.clone());
         Ok(kernel)
@@ -741,7 +760,7 @@ impl Renderer {
             }
         }
         let n = tiles.len() as u32 - 1;
-        // Record n + 1 is the resume dispatches': width = their spill records, height 0.
+        // Record n + 1 is the resume dispatches': width = their spill records.
         if n + 2 > self.tile_capacity {
             self.tiles = Self::tile_buffer(device, n + 2);
             self.tile_capacity = n + 2;
@@ -879,7 +898,9 @@ impl Renderer {
             let mut enc = device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&kernel.pipeline);
+                pass.set_pipeline(kernel.resume_pipeline.as_ref().ok_or_else(|| {
+                    GpuError::Validation(format!("kernel `{}` has no resume entry", kernel.name))
+                })?);
                 pass.set_bind_group(0, &bind_group, &[((n as u64 + 1) * TILE_STRIDE) as u32]);
                 pass.dispatch_workgroups(count.div_ceil(64), 1, 1);
             }

@@ -288,6 +288,9 @@ struct BenchArgs {
     /// folder too; without it they are refused, so that a scene cannot read other files.
     #[arg(long)]
     allow_outside_includes: bool,
+    /// Camera overrides, for every scene of the run.
+    #[command(flatten)]
+    camera: CameraArgs,
 }
 
 #[cfg(feature = "viewer")]
@@ -421,6 +424,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
     };
     for spec in &mut plan.scenes {
         spec.allow_outside_includes = a.allow_outside_includes;
+        spec.camera = a.camera.overrides();
     }
     plan.base = Config {
         accel: a.accel,
@@ -524,25 +528,20 @@ fn fov_height(scene: &Scene) -> u32 {
 
 /// The camera after command-line overrides.
 fn camera_from(scene: &Scene, a: &CameraArgs) -> Result<Camera> {
-    let c = scene.camera;
-    if a.eye.is_none() && a.look_at.is_none() && a.up.is_none() && a.fov.is_none() {
-        return Ok(c);
+    a.overrides()
+        .apply(scene.camera)
+        .map_err(|m| anyhow::anyhow!(m))
+}
+
+impl CameraArgs {
+    fn overrides(&self) -> pinhole::bench::CameraOverride {
+        pinhole::bench::CameraOverride {
+            eye: self.eye.map(|v| v.0.to_array()),
+            look_at: self.look_at.map(|v| v.0.to_array()),
+            up: self.up.map(|v| v.0.to_array()),
+            fov_deg: self.fov,
+        }
     }
-    let eye = a.eye.map_or(c.eye, |v| v.0);
-    let towards = match a.look_at {
-        Some(at) => at.0 - eye,
-        None => c.towards,
-    };
-    let up = a.up.map_or(c.up, |v| v.0);
-    let (fov, span) = match a.fov {
-        Some(deg) => (deg.to_radians(), FovSpan::Edges),
-        None => (c.fov_y, c.span),
-    };
-    let mut camera = Camera::new(eye, towards, up, fov, span)
-        .map_err(|m| anyhow::anyhow!("camera from the command line: {m}"))?;
-    // The scene's near plane (NFF `hither`) stays: the flags move the camera, not the clipping.
-    camera.near = c.near;
-    Ok(camera)
 }
 
 fn load(path: &Path, moved: &MoveArgs) -> Result<(Scene, f64)> {

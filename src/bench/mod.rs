@@ -21,7 +21,7 @@ use crate::gpu::renderer::TimeSource;
 use crate::precision::Precision;
 use crate::reference::{self, Agreement, RefHit};
 use crate::render::{Caster, RenderOptions};
-use crate::scene::{Kind, Scene};
+use crate::scene::{Camera, FovSpan, Kind, Scene};
 use glam::DVec3;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -458,6 +458,45 @@ pub struct SceneSpec {
     /// Read includes outside the scene's folder (`--allow-outside-includes`).
     #[serde(skip)]
     pub allow_outside_includes: bool,
+    /// Camera overrides (`--eye`, `--look-at`, `--up`, `--fov`), applied after the move.
+    pub camera: CameraOverride,
+}
+
+/// Command-line overrides of a scene's camera; the fields left `None` keep the scene's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct CameraOverride {
+    /// Eye position.
+    pub eye: Option<[f64; 3]>,
+    /// Point to look at (sets the view direction).
+    pub look_at: Option<[f64; 3]>,
+    /// Up vector.
+    pub up: Option<[f64; 3]>,
+    /// Full vertical field of view in degrees, edge to edge.
+    pub fov_deg: Option<f64>,
+}
+
+impl CameraOverride {
+    /// `camera` with these overrides; the near plane (NFF `hither`) stays, as the flags move the
+    /// camera, not the clipping.
+    pub fn apply(&self, camera: Camera) -> Result<Camera, String> {
+        if *self == CameraOverride::default() {
+            return Ok(camera);
+        }
+        let c = camera;
+        let eye = self.eye.map_or(c.eye, DVec3::from_array);
+        let towards = self
+            .look_at
+            .map_or(c.towards, |at| DVec3::from_array(at) - eye);
+        let up = self.up.map_or(c.up, DVec3::from_array);
+        let (fov, span) = match self.fov_deg {
+            Some(deg) => (deg.to_radians(), FovSpan::Edges),
+            None => (c.fov_y, c.span),
+        };
+        let mut out = Camera::new(eye, towards, up, fov, span)
+            .map_err(|m| format!("camera from the command line: {m}"))?;
+        out.near = c.near;
+        Ok(out)
+    }
 }
 
 impl SceneSpec {
@@ -476,6 +515,7 @@ impl SceneSpec {
             path: PathBuf::from(path),
             offset,
             allow_outside_includes: false,
+            camera: CameraOverride::default(),
         })
     }
 
@@ -497,6 +537,10 @@ impl SceneSpec {
         };
         let mut scene = Scene::load_with(&self.path, &options)?;
         scene.translate(DVec3::from_array(self.offset));
+        scene.camera = self
+            .camera
+            .apply(scene.camera)
+            .map_err(|m| crate::error::SceneError::file(&self.path, m))?;
         Ok(scene)
     }
 }

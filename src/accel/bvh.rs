@@ -1,5 +1,6 @@
 //! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened depth-first into the
-//! 32-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`).
+//! 64-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`), each of which holds both children's
+//! boxes (Aila & Laine 2009), so that one fetch tests both and leaves take no step of their own.
 //!
 //! Two types, as in pbrt-v4: [`BuildNode`] is the tree the builder makes (f64 bounds, boxed
 //! children; the CPU reference walks it), [`FlatNode`] is the array the kernel reads. The builder
@@ -58,29 +59,41 @@ pub enum BuildContent {
     },
 }
 
-/// A node of the flattened tree, as the kernel reads it.
+/// One child of a flattened node, as the kernel reads it: its box and what it is. Kept in sync
+/// with `BvhChild` in `shaders/accel/bvh.wgsl`.
 ///
-/// The array is in depth-first order: an interior node's first child directly follows it, so
-/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
-///
-/// | field | interior node | leaf |
+/// | field | interior child | leaf child |
 /// |---|---|---|
-/// | `min`, `max` | bounds of the subtree | bounds of its primitives |
-/// | `index` | index of the second child (the first is at `self + 1`) | first slot in the primitive arrays |
+/// | `min`, `max` | bounds of its subtree | bounds of its primitives |
+/// | `index` | its node in [`Bvh::nodes`] | first slot in the primitive arrays |
 /// | `count` | 0 | number of primitives (≥ 1) |
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
-pub struct FlatNode {
+pub struct FlatChild {
     /// Smallest corner, rounded down to f32.
     pub min: [f32; 3],
-    /// Second child (interior) or first slot (leaf).
+    /// Its node (interior) or first slot (leaf).
     pub index: u32,
     /// Largest corner, rounded up to f32.
     pub max: [f32; 3],
-    /// 0 for interior nodes, else the number of primitives in the leaf.
+    /// 0 for an interior child, else the number of primitives in the leaf.
     pub count: u32,
 }
-const _: () = assert!(size_of::<FlatNode>() == 32);
+const _: () = assert!(size_of::<FlatChild>() == 32);
+
+/// A node of the flattened tree, as the kernel reads it: both children, in four 16-byte rows.
+/// Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
+///
+/// Node 0 is a header whose first child is the root (its box and what it is; the second is
+/// zero and never read); every other node is one interior node of the build tree, in
+/// depth-first order, children in the build tree's order (the first is the lower half).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct FlatNode {
+    /// The two children.
+    pub child: [FlatChild; 2],
+}
+const _: () = assert!(size_of::<FlatNode>() == 64);
 
 /// Figures that describe a built tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -108,7 +121,7 @@ pub struct Bvh {
     pub root: BuildNode,
     /// Slot → primitive index: leaves refer to runs of slots.
     pub order: Vec<u32>,
-    /// The flattened tree.
+    /// The flattened tree: the header (node 0), then the interior nodes.
     pub nodes: Vec<FlatNode>,
     /// Its figures.
     pub stats: BvhStats,
@@ -168,9 +181,9 @@ impl Bvh {
             .collect();
         let root = build_node(&mut items, 0, 0, max_leaf);
         let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
-        let mut nodes = Vec::new();
+        let mut nodes = vec![FlatNode::zeroed()];
         let mut stats = BvhStats::default();
-        flatten(&root, 0, &mut nodes, &mut stats);
+        nodes[0].child[0] = flatten(&root, 0, &mut nodes, &mut stats);
         let root_area = root.bounds.surface_area();
         stats.sah_cost = if root_area > 0.0 {
             sah_cost(&root) / root_area
@@ -381,33 +394,42 @@ fn partition(items: &mut [Item], left: impl Fn(&Item) -> bool) -> usize {
     i
 }
 
-/// Append `node`'s subtree to `out` in depth-first order; returns the node's index.
-fn flatten(node: &BuildNode, depth: usize, out: &mut Vec<FlatNode>, stats: &mut BvhStats) -> usize {
-    let index = out.len();
+/// Append `node`'s interior nodes to `out` in depth-first order; returns `node` as its parent
+/// (or the header) stores it.
+fn flatten(
+    node: &BuildNode,
+    depth: usize,
+    out: &mut Vec<FlatNode>,
+    stats: &mut BvhStats,
+) -> FlatChild {
     let (min, max) = round_out(&node.bounds);
-    out.push(FlatNode {
-        min,
-        index: 0,
-        max,
-        count: 0,
-    });
     stats.nodes += 1;
     match &node.content {
         BuildContent::Leaf { first, count } => {
             stats.leaves += 1;
             stats.depth = stats.depth.max(depth);
             stats.max_leaf_size = stats.max_leaf_size.max(*count as usize);
-            out[index].index = *first;
-            out[index].count = *count;
+            FlatChild {
+                min,
+                index: *first,
+                max,
+                count: *count,
+            }
         }
         BuildContent::Interior { children, .. } => {
-            let first = flatten(&children[0], depth + 1, out, stats);
-            debug_assert_eq!(first, index + 1);
-            let second = flatten(&children[1], depth + 1, out, stats);
-            out[index].index = second as u32;
+            let index = out.len();
+            out.push(FlatNode::zeroed());
+            let a = flatten(&children[0], depth + 1, out, stats);
+            let b = flatten(&children[1], depth + 1, out, stats);
+            out[index].child = [a, b];
+            FlatChild {
+                min,
+                index: index as u32,
+                max,
+                count: 0,
+            }
         }
     }
-    index
 }
 
 impl Bvh {
@@ -605,12 +627,12 @@ mod tests {
 
         fn walk(
             node: &BuildNode,
+            f: FlatChild,
             bvh: &Bvh,
             bounds: &[Aabb],
-            flat: usize,
             leaves_seen: &mut Vec<u32>,
-        ) -> usize {
-            let f = bvh.nodes[flat];
+            visited: &mut Vec<u32>,
+        ) {
             let (min, max) = round_out(&node.bounds);
             assert_eq!((f.min, f.max), (min, max));
             match &node.content {
@@ -621,22 +643,39 @@ mod tests {
                         assert!(node.bounds.contains(&bounds[p as usize]));
                         leaves_seen.push(s);
                     }
-                    flat + 1
                 }
                 BuildContent::Interior { children, .. } => {
                     assert_eq!(f.count, 0);
-                    for c in children.iter() {
+                    assert!(f.index > 0, "an interior node in the header's place");
+                    visited.push(f.index);
+                    let n = bvh.nodes[f.index as usize];
+                    for (c, fc) in children.iter().zip(n.child) {
                         assert!(node.bounds.contains(&c.bounds), "child outside parent");
+                        walk(c, fc, bvh, bounds, leaves_seen, visited);
                     }
-                    let next = walk(&children[0], bvh, bounds, flat + 1, leaves_seen);
-                    assert_eq!(f.index as usize, next, "second child index");
-                    walk(&children[1], bvh, bounds, next, leaves_seen)
                 }
             }
         }
         let mut slots = Vec::new();
-        let end = walk(&bvh.root, bvh, bounds, 0, &mut slots);
-        assert_eq!(end, bvh.nodes.len());
+        let mut visited = Vec::new();
+        walk(
+            &bvh.root,
+            bvh.nodes[0].child[0],
+            bvh,
+            bounds,
+            &mut slots,
+            &mut visited,
+        );
+        assert_eq!(bvh.nodes[0].child[1], FlatChild::zeroed());
+        // Depth-first: the interior nodes in the order the walk meets them, each once.
+        assert!(
+            visited
+                .iter()
+                .enumerate()
+                .all(|(i, &n)| n as usize == i + 1),
+            "interior nodes not in depth-first order"
+        );
+        assert_eq!(visited.len() + 1, bvh.nodes.len());
         slots.sort_unstable();
         assert!(
             slots.iter().enumerate().all(|(i, &s)| i as u32 == s),
@@ -652,6 +691,8 @@ mod tests {
             let bvh = Bvh::build(&b);
             check_invariants(&bvh, &b);
             assert_eq!(bvh.stats.leaves * 2 - 1, bvh.stats.nodes);
+            // The header and one node per interior node of the tree.
+            assert_eq!(bvh.nodes.len(), bvh.stats.leaves);
         }
     }
 

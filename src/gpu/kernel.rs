@@ -1109,10 +1109,11 @@ mod tests {
         twin!(probe, "ProbeRay", GpuRay, [origin, t_max, dir, any_hit]);
         twin!(
             cast,
-            "BvhNode",
-            crate::accel::bvh::FlatNode,
+            "BvhChild",
+            crate::accel::bvh::FlatChild,
             [min, index, max, count]
         );
+        twin!(cast, "BvhNode", crate::accel::bvh::FlatNode, [child]);
         let rows = offset_of!(GpuAffine, rows);
         check_twin(
             &cast,

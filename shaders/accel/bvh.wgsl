@@ -10,37 +10,34 @@
 //
 // Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes` and STACK_SIZE.
 
-// One child of a node: its box and what it is. Kept in sync with src/accel/bvh.rs FlatChild.
-// Interior: `index` is its node, `count` is 0.
-// Leaf: `index` is the first slot, `count` the number of primitives (slots index..index+count).
-struct BvhChild {
-    min: vec3<f32>,
-    index: u32,
-    max: vec3<f32>,
-    count: u32,
-}
-
-// One interior node of the flattened BVH: both children, 64 bytes. Kept in sync with
-// src/accel/bvh.rs FlatNode. Node 0 is a header whose first child is the root (its box and what
-// it is); every other node is an interior node of the tree.
+// One interior node of the flattened BVH: both children's boxes and what each child is, 64
+// bytes. Kept in sync with src/accel/bvh.rs FlatNode. Per child (a: the first, b: the second):
+// interior, `index` is its node and `count` 0; leaf, `index` is the first slot and `count` the
+// number of primitives (slots index..index+count). Node 0 is a header whose child a is the root
+// (its box and what it is); every other node is an interior node of the tree.
 struct BvhNode {
-    child: array<BvhChild, 2>,
+    min_a: vec3<f32>,
+    index_a: u32,
+    max_a: vec3<f32>,
+    count_a: u32,
+    min_b: vec3<f32>,
+    index_b: u32,
+    max_b: vec3<f32>,
+    count_b: u32,
 }
 
 alias AccelNode = BvhNode;
 
-// A child reference (the stack's entries, and the root's): child r % 2 of node r / 2.
-const BVH_ROOT: u32 = 0u;
-
 fn bvh_root_enter(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
-    return slab_enter(nodes[0].child[0].min, nodes[0].child[0].max, o, inv_d, t_max);
+    return slab_enter(nodes[0].min_a, nodes[0].max_a, o, inv_d, t_max);
 }
 
-// The referenced child's index and count.
-fn bvh_child(r: u32) -> vec2<u32> {
-    let c = &nodes[r >> 1u].child[r & 1u];
-    return vec2<u32>((*c).index, (*c).count);
-}
+// The walk's stack holds pending children as one word each: an interior child as its node
+// index, a leaf child as BVH_LEAF_BIT | 2·(the node that holds it) + (0 for a, 1 for b), whose
+// slots are read from that node when it is popped.
+const BVH_LEAF_BIT: u32 = 0x80000000u;
+// The root as a stack entry: child a of the header.
+const BVH_ROOT: u32 = 0x80000000u;
 
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
@@ -59,6 +56,16 @@ fn bvh_child(r: u32) -> vec2<u32> {
 const BVH_NO_NODE: u32 = 0xffffffffu;
 // No spill record: the walk took none (it finished, may not spill, or the buffer was full).
 const BVH_NO_RECORD: u32 = 0xffffffffu;
+
+// What a leaf's stack entry (or BVH_ROOT) refers to: (index, count) as its node stores them.
+fn bvh_leaf(e: u32) -> vec2<u32> {
+    let r = e & ~BVH_LEAF_BIT;
+    let n = r >> 1u;
+    if (r & 1u) == 0u {
+        return vec2<u32>(nodes[n].index_a, nodes[n].count_a);
+    }
+    return vec2<u32>(nodes[n].index_b, nodes[n].count_b);
+}
 
 fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
     let root = select(BVH_NO_NODE, BVH_ROOT, bvh_root_enter(o, inv_d, hit_in.t) < MISS);
@@ -80,7 +87,7 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
     var leaf = 0u;
     var leaf_end = 0u;
     if root != BVH_NO_NODE {
-        let c = bvh_child(root);
+        let c = bvh_leaf(root);
         if c.y > 0u {
             leaf = c.x;
             leaf_end = c.x + c.y;
@@ -109,50 +116,53 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             if closer(slot, o, d, &hit) && any_hit {
                 break;
             }
-        } else {
-            // The child to enter next: (index, count), count 0 for an interior node; none
-            // where count is 0 and index BVH_NO_NODE.
-            var next = vec2<u32>(BVH_NO_NODE, 0u);
-            if index != BVH_NO_NODE {
-                let node = nodes[index];
-                // #if COST
-                cost_steps += 1u;
-                // #endif
-                let ta = slab_enter(node.child[0].min, node.child[0].max, o, inv_d, hit.t);
-                let tb = slab_enter(node.child[1].min, node.child[1].max, o, inv_d, hit.t);
-                let a_first = ta <= tb;
-                let t_near = min(ta, tb);
-                let t_far = max(ta, tb);
-                if t_near < MISS {
-                    if t_far < MISS {
-                        if sp < STACK_SIZE {
-                            stack_node[sp] = 2u * index + select(0u, 1u, a_first);
-                            stack_t[sp] = t_far;
-                            sp += 1u;
-                            stack_pushed(sp);
-                        } else {
-                            stack_overflowed();
-                        }
-                    }
-                    let ca = vec2<u32>(node.child[0].index, node.child[0].count);
-                    let cb = vec2<u32>(node.child[1].index, node.child[1].count);
-                    next = select(cb, ca, a_first);
-                }
-            } else {
-                if sp == 0u {
-                    break;
-                }
-                // Pop the nearest pending child; it is entered only if it can still hold a
-                // closer hit.
-                sp -= 1u;
-                if stack_t[sp] < hit.t {
-                    next = bvh_child(stack_node[sp]);
+        } else if index != BVH_NO_NODE {
+            let node = nodes[index];
+            // #if COST
+            cost_steps += 1u;
+            // #endif
+            let ta = slab_enter(node.min_a, node.max_a, o, inv_d, hit.t);
+            let tb = slab_enter(node.min_b, node.max_b, o, inv_d, hit.t);
+            let a_first = ta <= tb;
+            let t_near = min(ta, tb);
+            let t_far = max(ta, tb);
+            // The nearer child, then the farther: (index, count).
+            let ca = vec2<u32>(node.index_a, node.count_a);
+            let cb = vec2<u32>(node.index_b, node.count_b);
+            let near = select(cb, ca, a_first);
+            let far = select(ca, cb, a_first);
+            if t_far < MISS {
+                if sp < STACK_SIZE {
+                    let far_ref = BVH_LEAF_BIT | (2u * index + select(0u, 1u, a_first));
+                    stack_node[sp] = select(far.x, far_ref, far.y > 0u);
+                    stack_t[sp] = t_far;
+                    sp += 1u;
+                    stack_pushed(sp);
+                } else {
+                    stack_overflowed();
                 }
             }
-            let is_leaf = next.y > 0u;
-            leaf = select(leaf, next.x, is_leaf);
-            leaf_end = select(leaf_end, next.x + next.y, is_leaf);
-            index = select(next.x, BVH_NO_NODE, is_leaf);
+            let enter = t_near < MISS;
+            let near_leaf = enter && near.y > 0u;
+            leaf = select(leaf, near.x, near_leaf);
+            leaf_end = select(leaf_end, near.x + near.y, near_leaf);
+            index = select(BVH_NO_NODE, near.x, enter && near.y == 0u);
+        } else {
+            if sp == 0u {
+                break;
+            }
+            // Pop the nearest pending child; it is entered only if it can still hold a closer hit.
+            sp -= 1u;
+            if stack_t[sp] < hit.t {
+                let e = stack_node[sp];
+                if (e & BVH_LEAF_BIT) != 0u {
+                    let c = bvh_leaf(e);
+                    leaf = c.x;
+                    leaf_end = c.x + c.y;
+                } else {
+                    index = e;
+                }
+            }
         }
         left -= 1u;
         if left == 0u {

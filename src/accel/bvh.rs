@@ -59,41 +59,86 @@ pub enum BuildContent {
     },
 }
 
-/// One child of a flattened node, as the kernel reads it: its box and what it is. Kept in sync
-/// with `BvhChild` in `shaders/accel/bvh.wgsl`.
+/// A node of the flattened tree, as the kernel reads it: both children's boxes and what each
+/// child is, in four 16-byte rows (Aila & Laine 2009), so that one fetch tests both children and
+/// a leaf takes no step of its own. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
 ///
-/// | field | interior child | leaf child |
+/// Node 0 is a header whose child a is the root (its box and what it is; child b is zero and
+/// never read); every other node is one interior node of the build tree, in depth-first order,
+/// a the build tree's first child (the lower half), b its second.
+///
+/// | per child | interior child | leaf child |
 /// |---|---|---|
-/// | `min`, `max` | bounds of its subtree | bounds of its primitives |
-/// | `index` | its node in [`Bvh::nodes`] | first slot in the primitive arrays |
-/// | `count` | 0 | number of primitives (≥ 1) |
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
-pub struct FlatChild {
-    /// Smallest corner, rounded down to f32.
-    pub min: [f32; 3],
-    /// Its node (interior) or first slot (leaf).
-    pub index: u32,
-    /// Largest corner, rounded up to f32.
-    pub max: [f32; 3],
-    /// 0 for an interior child, else the number of primitives in the leaf.
-    pub count: u32,
-}
-const _: () = assert!(size_of::<FlatChild>() == 32);
-
-/// A node of the flattened tree, as the kernel reads it: both children, in four 16-byte rows.
-/// Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
-///
-/// Node 0 is a header whose first child is the root (its box and what it is; the second is
-/// zero and never read); every other node is one interior node of the build tree, in
-/// depth-first order, children in the build tree's order (the first is the lower half).
+/// | `min_*`, `max_*` | bounds of its subtree | bounds of its primitives |
+/// | `index_*` | its node in [`Bvh::nodes`] | first slot in the primitive arrays |
+/// | `count_*` | 0 | number of primitives (≥ 1) |
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct FlatNode {
-    /// The two children.
-    pub child: [FlatChild; 2],
+    /// Child a's smallest corner, rounded down to f32.
+    pub min_a: [f32; 3],
+    /// Child a's node (interior) or first slot (leaf).
+    pub index_a: u32,
+    /// Child a's largest corner, rounded up to f32.
+    pub max_a: [f32; 3],
+    /// 0 for an interior child a, else the number of primitives in the leaf.
+    pub count_a: u32,
+    /// Child b's smallest corner.
+    pub min_b: [f32; 3],
+    /// Child b's node or first slot.
+    pub index_b: u32,
+    /// Child b's largest corner.
+    pub max_b: [f32; 3],
+    /// 0 for an interior child b, else its number of primitives.
+    pub count_b: u32,
 }
 const _: () = assert!(size_of::<FlatNode>() == 64);
+
+/// One child as a [`FlatNode`] stores it: (min, index, max, count).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlatChild {
+    /// Smallest corner.
+    pub min: [f32; 3],
+    /// Its node (interior) or first slot (leaf).
+    pub index: u32,
+    /// Largest corner.
+    pub max: [f32; 3],
+    /// 0 for an interior child, else the leaf's number of primitives.
+    pub count: u32,
+}
+
+impl FlatNode {
+    /// Child 0 (a) or 1 (b).
+    pub fn child(&self, i: usize) -> FlatChild {
+        if i == 0 {
+            FlatChild {
+                min: self.min_a,
+                index: self.index_a,
+                max: self.max_a,
+                count: self.count_a,
+            }
+        } else {
+            FlatChild {
+                min: self.min_b,
+                index: self.index_b,
+                max: self.max_b,
+                count: self.count_b,
+            }
+        }
+    }
+
+    fn set_child(&mut self, i: usize, c: FlatChild) {
+        if i == 0 {
+            (self.min_a, self.index_a, self.max_a, self.count_a) = (c.min, c.index, c.max, c.count);
+        } else {
+            (self.min_b, self.index_b, self.max_b, self.count_b) = (c.min, c.index, c.max, c.count);
+        }
+    }
+}
+
+/// The kernel tags a leaf child on its stack as 2·node + side with the top bit set, so there may
+/// be at most this many nodes.
+pub const MAX_FLAT_NODES: usize = 1 << 30;
 
 /// Figures that describe a built tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -183,7 +228,9 @@ impl Bvh {
         let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
         let mut nodes = vec![FlatNode::zeroed()];
         let mut stats = BvhStats::default();
-        nodes[0].child[0] = flatten(&root, 0, &mut nodes, &mut stats);
+        let top = flatten(&root, 0, &mut nodes, &mut stats);
+        nodes[0].set_child(0, top);
+        assert!(nodes.len() <= MAX_FLAT_NODES, "too many BVH nodes");
         let root_area = root.bounds.surface_area();
         stats.sah_cost = if root_area > 0.0 {
             sah_cost(&root) / root_area
@@ -421,7 +468,8 @@ fn flatten(
             out.push(FlatNode::zeroed());
             let a = flatten(&children[0], depth + 1, out, stats);
             let b = flatten(&children[1], depth + 1, out, stats);
-            out[index].child = [a, b];
+            out[index].set_child(0, a);
+            out[index].set_child(1, b);
             FlatChild {
                 min,
                 index: index as u32,
@@ -649,7 +697,8 @@ mod tests {
                     assert!(f.index > 0, "an interior node in the header's place");
                     visited.push(f.index);
                     let n = bvh.nodes[f.index as usize];
-                    for (c, fc) in children.iter().zip(n.child) {
+                    for (i, c) in children.iter().enumerate() {
+                        let fc = n.child(i);
                         assert!(node.bounds.contains(&c.bounds), "child outside parent");
                         walk(c, fc, bvh, bounds, leaves_seen, visited);
                     }

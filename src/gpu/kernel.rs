@@ -1109,11 +1109,12 @@ mod tests {
         twin!(probe, "ProbeRay", GpuRay, [origin, t_max, dir, any_hit]);
         twin!(
             cast,
-            "BvhChild",
-            crate::accel::bvh::FlatChild,
-            [min, index, max, count]
+            "BvhNode",
+            crate::accel::bvh::FlatNode,
+            [
+                min_a, index_a, max_a, count_a, min_b, index_b, max_b, count_b
+            ]
         );
-        twin!(cast, "BvhNode", crate::accel::bvh::FlatNode, [child]);
         let rows = offset_of!(GpuAffine, rows);
         check_twin(
             &cast,

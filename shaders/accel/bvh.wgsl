@@ -1,43 +1,28 @@
 // Traversal of the flattened binary BVH (src/accel/bvh.rs), one ray per invocation.
 //
-// Stack-based, nearer child first: a node holds both children's boxes (Aila & Laine 2009), so
-// one fetch tests both, the traversal descends into the nearer and pushes the farther with its
-// entry distance; a popped child whose entry lies beyond the closest hit so far is dropped. A
-// child that is a leaf is entered without a step of its own: its slots come with its box.
-// Resumable: see bvh_walk. At most one child is pushed per level below the root, and STACK_SIZE
-// is the depth of this scene's tree (the builder keeps every tree within src/accel/bvh.rs
-// MAX_DEPTH), so the stack cannot overflow.
+// Stack-based, nearer child first: at an interior node both children's boxes are tested, the
+// traversal descends into the nearer and pushes the farther with its entry distance; a popped
+// node whose entry lies beyond the closest hit so far is dropped. Resumable: see bvh_walk. At most one node is pushed per
+// level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
+// tree within src/accel/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
 // Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes` and STACK_SIZE.
 
-// One interior node of the flattened BVH: both children's boxes and what each child is, 64
-// bytes. Kept in sync with src/accel/bvh.rs FlatNode. Per child (a: the first, b: the second):
-// interior, `index` is its node and `count` 0; leaf, `index` is the first slot and `count` the
-// number of primitives (slots index..index+count). Node 0 is a header whose child a is the root
-// (its box and what it is); every other node is an interior node of the tree.
+// One node of the flattened BVH, kept in sync with src/accel/bvh.rs FlatNode.
+// Interior: `index` is the second child (the first is the next node), `count` is 0.
+// Leaf: `index` is the first slot, `count` the number of primitives (slots index..index+count).
 struct BvhNode {
-    min_a: vec3<f32>,
-    index_a: u32,
-    max_a: vec3<f32>,
-    count_a: u32,
-    min_b: vec3<f32>,
-    index_b: u32,
-    max_b: vec3<f32>,
-    count_b: u32,
+    min: vec3<f32>,
+    index: u32,
+    max: vec3<f32>,
+    count: u32,
 }
 
 alias AccelNode = BvhNode;
 
-fn bvh_root_enter(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
-    return slab_enter(nodes[0].min_a, nodes[0].max_a, o, inv_d, t_max);
+fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
+    return slab_enter(nodes[i].min, nodes[i].max, o, inv_d, t_max);
 }
-
-// The walk's stack holds pending children as one word each: an interior child as its node
-// index, a leaf child as BVH_LEAF_BIT | 2·(the node that holds it) + (0 for a, 1 for b), whose
-// slots are read from that node when it is popped.
-const BVH_LEAF_BIT: u32 = 0x80000000u;
-// The root as a stack entry: child a of the header.
-const BVH_ROOT: u32 = 0x80000000u;
 
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
@@ -57,44 +42,23 @@ const BVH_NO_NODE: u32 = 0xffffffffu;
 // No spill record: the walk took none (it finished, may not spill, or the buffer was full).
 const BVH_NO_RECORD: u32 = 0xffffffffu;
 
-// What a leaf's stack entry (or BVH_ROOT) refers to: (index, count) as its node stores them.
-fn bvh_leaf(e: u32) -> vec2<u32> {
-    let r = e & ~BVH_LEAF_BIT;
-    let n = r >> 1u;
-    if (r & 1u) == 0u {
-        return vec2<u32>(nodes[n].index_a, nodes[n].count_a);
-    }
-    return vec2<u32>(nodes[n].index_b, nodes[n].count_b);
-}
-
 fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
-    let root = select(BVH_NO_NODE, BVH_ROOT, bvh_root_enter(o, inv_d, hit_in.t) < MISS);
+    let root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit_in.t) < MISS);
     return bvh_continue(o, d, inv_d, hit_in, any_hit, budget, may_spill, root, BVH_NO_RECORD);
 }
 
-// Walk from the child reference `root` (a fresh walk; BVH_NO_NODE: nothing to walk) or from the
-// state in spill_in at `resume` (a resumed one).
+// Walk from `root` (a fresh walk) or from the state in spill_in at `resume` (a resumed one).
 fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool, root: u32, resume: u32) -> Hit {
     var hit = hit_in;
     var left = budget;
-    // Pending children: their references and entry distances.
     var stack_node: array<u32, STACK_SIZE>;
     var stack_t: array<f32, STACK_SIZE>;
     var sp = 0u;
     // The next node to visit, or BVH_NO_NODE when the next step pops the stack.
-    var index = BVH_NO_NODE;
+    var index = root;
     // The current leaf's slots not yet tested: leaf..leaf_end.
     var leaf = 0u;
     var leaf_end = 0u;
-    if root != BVH_NO_NODE {
-        let c = bvh_leaf(root);
-        if c.y > 0u {
-            leaf = c.x;
-            leaf_end = c.x + c.y;
-        } else {
-            index = c.x;
-        }
-    }
     // #if RESUME
     if resume != BVH_NO_RECORD {
         sp = min(spill_in[resume], STACK_SIZE);
@@ -121,47 +85,41 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             // #if COST
             cost_steps += 1u;
             // #endif
-            let ta = slab_enter(node.min_a, node.max_a, o, inv_d, hit.t);
-            let tb = slab_enter(node.min_b, node.max_b, o, inv_d, hit.t);
-            let a_first = ta <= tb;
-            let t_near = min(ta, tb);
-            let t_far = max(ta, tb);
-            // The nearer child, then the farther: (index, count).
-            let ca = vec2<u32>(node.index_a, node.count_a);
-            let cb = vec2<u32>(node.index_b, node.count_b);
-            let near = select(cb, ca, a_first);
-            let far = select(ca, cb, a_first);
-            if t_far < MISS {
-                if sp < STACK_SIZE {
-                    let far_ref = BVH_LEAF_BIT | (2u * index + select(0u, 1u, a_first));
-                    stack_node[sp] = select(far.x, far_ref, far.y > 0u);
-                    stack_t[sp] = t_far;
-                    sp += 1u;
-                    stack_pushed(sp);
-                } else {
-                    stack_overflowed();
+            if node.count > 0u {
+                leaf = node.index;
+                leaf_end = node.index + node.count;
+                index = BVH_NO_NODE;
+            } else {
+                let a = index + 1u;
+                let b = node.index;
+                let ta = bvh_enter(a, o, inv_d, hit.t);
+                let tb = bvh_enter(b, o, inv_d, hit.t);
+                let a_first = ta <= tb;
+                let t_near = min(ta, tb);
+                let t_far = max(ta, tb);
+                index = BVH_NO_NODE;
+                if t_near < MISS {
+                    if t_far < MISS {
+                        if sp < STACK_SIZE {
+                            stack_node[sp] = select(a, b, a_first);
+                            stack_t[sp] = t_far;
+                            sp += 1u;
+                            stack_pushed(sp);
+                        } else {
+                            stack_overflowed();
+                        }
+                    }
+                    index = select(b, a, a_first);
                 }
             }
-            let enter = t_near < MISS;
-            let near_leaf = enter && near.y > 0u;
-            leaf = select(leaf, near.x, near_leaf);
-            leaf_end = select(leaf_end, near.x + near.y, near_leaf);
-            index = select(BVH_NO_NODE, near.x, enter && near.y == 0u);
         } else {
             if sp == 0u {
                 break;
             }
-            // Pop the nearest pending child; it is entered only if it can still hold a closer hit.
+            // Pop the nearest pending node; it is visited only if it can still hold a closer hit.
             sp -= 1u;
             if stack_t[sp] < hit.t {
-                let e = stack_node[sp];
-                if (e & BVH_LEAF_BIT) != 0u {
-                    let c = bvh_leaf(e);
-                    leaf = c.x;
-                    leaf_end = c.x + c.y;
-                } else {
-                    index = e;
-                }
+                index = stack_node[sp];
             }
         }
         left -= 1u;
@@ -205,7 +163,7 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
     var root = BVH_NO_NODE;
     var at = BVH_NO_RECORD;
     if record == BVH_NO_RECORD {
-        root = select(BVH_NO_NODE, BVH_ROOT, bvh_root_enter(o, inv_d, hit.t) < MISS);
+        root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit.t) < MISS);
     } else {
         at = record * SPILL_STRIDE + SPILL_HEAD;
     }

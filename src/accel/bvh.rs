@@ -1,6 +1,5 @@
 //! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened depth-first into the
-//! 64-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`), each of which holds both children's
-//! boxes (Aila & Laine 2009), so that one fetch tests both and leaves take no step of their own.
+//! 32-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`).
 //!
 //! Two types, as in pbrt-v4: [`BuildNode`] is the tree the builder makes (f64 bounds, boxed
 //! children; the CPU reference walks it), [`FlatNode`] is the array the kernel reads. The builder
@@ -59,86 +58,29 @@ pub enum BuildContent {
     },
 }
 
-/// A node of the flattened tree, as the kernel reads it: both children's boxes and what each
-/// child is, in four 16-byte rows (Aila & Laine 2009), so that one fetch tests both children and
-/// a leaf takes no step of its own. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
+/// A node of the flattened tree, as the kernel reads it.
 ///
-/// Node 0 is a header whose child a is the root (its box and what it is; child b is zero and
-/// never read); every other node is one interior node of the build tree, in depth-first order,
-/// a the build tree's first child (the lower half), b its second.
+/// The array is in depth-first order: an interior node's first child directly follows it, so
+/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
 ///
-/// | per child | interior child | leaf child |
+/// | field | interior node | leaf |
 /// |---|---|---|
-/// | `min_*`, `max_*` | bounds of its subtree | bounds of its primitives |
-/// | `index_*` | its node in [`Bvh::nodes`] | first slot in the primitive arrays |
-/// | `count_*` | 0 | number of primitives (≥ 1) |
+/// | `min`, `max` | bounds of the subtree | bounds of its primitives |
+/// | `index` | index of the second child (the first is at `self + 1`) | first slot in the primitive arrays |
+/// | `count` | 0 | number of primitives (≥ 1) |
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct FlatNode {
-    /// Child a's smallest corner, rounded down to f32.
-    pub min_a: [f32; 3],
-    /// Child a's node (interior) or first slot (leaf).
-    pub index_a: u32,
-    /// Child a's largest corner, rounded up to f32.
-    pub max_a: [f32; 3],
-    /// 0 for an interior child a, else the number of primitives in the leaf.
-    pub count_a: u32,
-    /// Child b's smallest corner.
-    pub min_b: [f32; 3],
-    /// Child b's node or first slot.
-    pub index_b: u32,
-    /// Child b's largest corner.
-    pub max_b: [f32; 3],
-    /// 0 for an interior child b, else its number of primitives.
-    pub count_b: u32,
-}
-const _: () = assert!(size_of::<FlatNode>() == 64);
-
-/// One child as a [`FlatNode`] stores it: (min, index, max, count).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FlatChild {
-    /// Smallest corner.
+    /// Smallest corner, rounded down to f32.
     pub min: [f32; 3],
-    /// Its node (interior) or first slot (leaf).
+    /// Second child (interior) or first slot (leaf).
     pub index: u32,
-    /// Largest corner.
+    /// Largest corner, rounded up to f32.
     pub max: [f32; 3],
-    /// 0 for an interior child, else the leaf's number of primitives.
+    /// 0 for interior nodes, else the number of primitives in the leaf.
     pub count: u32,
 }
-
-impl FlatNode {
-    /// Child 0 (a) or 1 (b).
-    pub fn child(&self, i: usize) -> FlatChild {
-        if i == 0 {
-            FlatChild {
-                min: self.min_a,
-                index: self.index_a,
-                max: self.max_a,
-                count: self.count_a,
-            }
-        } else {
-            FlatChild {
-                min: self.min_b,
-                index: self.index_b,
-                max: self.max_b,
-                count: self.count_b,
-            }
-        }
-    }
-
-    fn set_child(&mut self, i: usize, c: FlatChild) {
-        if i == 0 {
-            (self.min_a, self.index_a, self.max_a, self.count_a) = (c.min, c.index, c.max, c.count);
-        } else {
-            (self.min_b, self.index_b, self.max_b, self.count_b) = (c.min, c.index, c.max, c.count);
-        }
-    }
-}
-
-/// The kernel tags a leaf child on its stack as 2·node + side with the top bit set, so there may
-/// be at most this many nodes.
-pub const MAX_FLAT_NODES: usize = 1 << 30;
+const _: () = assert!(size_of::<FlatNode>() == 32);
 
 /// Figures that describe a built tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -166,7 +108,7 @@ pub struct Bvh {
     pub root: BuildNode,
     /// Slot → primitive index: leaves refer to runs of slots.
     pub order: Vec<u32>,
-    /// The flattened tree: the header (node 0), then the interior nodes.
+    /// The flattened tree.
     pub nodes: Vec<FlatNode>,
     /// Its figures.
     pub stats: BvhStats,
@@ -226,11 +168,9 @@ impl Bvh {
             .collect();
         let root = build_node(&mut items, 0, 0, max_leaf);
         let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
-        let mut nodes = vec![FlatNode::zeroed()];
+        let mut nodes = Vec::new();
         let mut stats = BvhStats::default();
-        let top = flatten(&root, 0, &mut nodes, &mut stats);
-        nodes[0].set_child(0, top);
-        assert!(nodes.len() <= MAX_FLAT_NODES, "too many BVH nodes");
+        flatten(&root, 0, &mut nodes, &mut stats);
         let root_area = root.bounds.surface_area();
         stats.sah_cost = if root_area > 0.0 {
             sah_cost(&root) / root_area
@@ -441,43 +381,33 @@ fn partition(items: &mut [Item], left: impl Fn(&Item) -> bool) -> usize {
     i
 }
 
-/// Append `node`'s interior nodes to `out` in depth-first order; returns `node` as its parent
-/// (or the header) stores it.
-fn flatten(
-    node: &BuildNode,
-    depth: usize,
-    out: &mut Vec<FlatNode>,
-    stats: &mut BvhStats,
-) -> FlatChild {
+/// Append `node`'s subtree to `out` in depth-first order; returns the node's index.
+fn flatten(node: &BuildNode, depth: usize, out: &mut Vec<FlatNode>, stats: &mut BvhStats) -> usize {
+    let index = out.len();
     let (min, max) = round_out(&node.bounds);
+    out.push(FlatNode {
+        min,
+        index: 0,
+        max,
+        count: 0,
+    });
     stats.nodes += 1;
     match &node.content {
         BuildContent::Leaf { first, count } => {
             stats.leaves += 1;
             stats.depth = stats.depth.max(depth);
             stats.max_leaf_size = stats.max_leaf_size.max(*count as usize);
-            FlatChild {
-                min,
-                index: *first,
-                max,
-                count: *count,
-            }
+            out[index].index = *first;
+            out[index].count = *count;
         }
         BuildContent::Interior { children, .. } => {
-            let index = out.len();
-            out.push(FlatNode::zeroed());
-            let a = flatten(&children[0], depth + 1, out, stats);
-            let b = flatten(&children[1], depth + 1, out, stats);
-            out[index].set_child(0, a);
-            out[index].set_child(1, b);
-            FlatChild {
-                min,
-                index: index as u32,
-                max,
-                count: 0,
-            }
+            let first = flatten(&children[0], depth + 1, out, stats);
+            debug_assert_eq!(first, index + 1);
+            let second = flatten(&children[1], depth + 1, out, stats);
+            out[index].index = second as u32;
         }
     }
+    index
 }
 
 impl Bvh {
@@ -675,12 +605,12 @@ mod tests {
 
         fn walk(
             node: &BuildNode,
-            f: FlatChild,
             bvh: &Bvh,
             bounds: &[Aabb],
+            flat: usize,
             leaves_seen: &mut Vec<u32>,
-            visited: &mut Vec<u32>,
-        ) {
+        ) -> usize {
+            let f = bvh.nodes[flat];
             let (min, max) = round_out(&node.bounds);
             assert_eq!((f.min, f.max), (min, max));
             match &node.content {
@@ -691,40 +621,22 @@ mod tests {
                         assert!(node.bounds.contains(&bounds[p as usize]));
                         leaves_seen.push(s);
                     }
+                    flat + 1
                 }
                 BuildContent::Interior { children, .. } => {
                     assert_eq!(f.count, 0);
-                    assert!(f.index > 0, "an interior node in the header's place");
-                    visited.push(f.index);
-                    let n = bvh.nodes[f.index as usize];
-                    for (i, c) in children.iter().enumerate() {
-                        let fc = n.child(i);
+                    for c in children.iter() {
                         assert!(node.bounds.contains(&c.bounds), "child outside parent");
-                        walk(c, fc, bvh, bounds, leaves_seen, visited);
                     }
+                    let next = walk(&children[0], bvh, bounds, flat + 1, leaves_seen);
+                    assert_eq!(f.index as usize, next, "second child index");
+                    walk(&children[1], bvh, bounds, next, leaves_seen)
                 }
             }
         }
         let mut slots = Vec::new();
-        let mut visited = Vec::new();
-        walk(
-            &bvh.root,
-            bvh.nodes[0].child[0],
-            bvh,
-            bounds,
-            &mut slots,
-            &mut visited,
-        );
-        assert_eq!(bvh.nodes[0].child[1], FlatChild::zeroed());
-        // Depth-first: the interior nodes in the order the walk meets them, each once.
-        assert!(
-            visited
-                .iter()
-                .enumerate()
-                .all(|(i, &n)| n as usize == i + 1),
-            "interior nodes not in depth-first order"
-        );
-        assert_eq!(visited.len() + 1, bvh.nodes.len());
+        let end = walk(&bvh.root, bvh, bounds, 0, &mut slots);
+        assert_eq!(end, bvh.nodes.len());
         slots.sort_unstable();
         assert!(
             slots.iter().enumerate().all(|(i, &s)| i as u32 == s),
@@ -740,8 +652,6 @@ mod tests {
             let bvh = Bvh::build(&b);
             check_invariants(&bvh, &b);
             assert_eq!(bvh.stats.leaves * 2 - 1, bvh.stats.nodes);
-            // The header and one node per interior node of the tree.
-            assert_eq!(bvh.nodes.len(), bvh.stats.leaves);
         }
     }
 

@@ -1111,9 +1111,7 @@ mod tests {
             cast,
             "BvhNode",
             crate::accel::bvh::FlatNode,
-            [
-                min_a, index_a, max_a, count_a, min_b, index_b, max_b, count_b
-            ]
+            [min, index, max, count]
         );
         let rows = offset_of!(GpuAffine, rows);
         check_twin(

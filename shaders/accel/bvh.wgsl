@@ -28,7 +28,8 @@ fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
 //
 // The walk is one flat loop whose every iteration does one unit of work (test one primitive of
-// the current leaf, visit one node, or pop one stack entry), and it stops after `budget` units.
+// the current leaf, or visit one node) and then, if that left it with nothing in hand, pops one
+// stack entry; it stops after `budget` iterations.
 // Why: llvmpipe (lavapipe) ends every loop of an invocation once its SIMD group has run 65,535
 // loop iterations in all (Mesa's LP_MAX_TGSI_LOOP_ITERATIONS, a counter shared by every loop of
 // the shader and decremented on each back-edge, gallivm/lp_bld_ir_common.c lp_exec_endloop),
@@ -112,7 +113,12 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
                     index = select(b, a, a_first);
                 }
             }
-        } else {
+        }
+        // A lane left with nothing in hand pops its next pending node in the same iteration,
+        // with the hit as this iteration's test left it, so that no iteration is a pop alone: on
+        // llvmpipe a SIMD group's iteration costs about as much whatever its lanes do (pinhole
+        // render of the bunny at 128x128 under callgrind: 5.6 % fewer kernel instructions).
+        if leaf >= leaf_end && index == BVH_NO_NODE {
             if sp == 0u {
                 break;
             }

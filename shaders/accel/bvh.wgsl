@@ -1,8 +1,8 @@
 // Traversal of the flattened binary BVH (src/accel/bvh.rs), one ray per invocation.
 //
 // Stack-based, nearer child first: at an interior node both children's boxes are tested, the
-// traversal descends into the nearer and pushes the farther with its entry distance; a popped
-// node whose entry lies beyond the closest hit so far is dropped. Resumable: see bvh_walk. At most one node is pushed per
+// traversal descends into the nearer and pushes the farther; a popped node's children are tested
+// against the closest hit so far. Resumable: see bvh_walk. At most one node is pushed per
 // level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
 // tree within src/accel/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
@@ -52,8 +52,12 @@ fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: 
 fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool, root: u32, resume: u32) -> Hit {
     var hit = hit_in;
     var left = budget;
+    // Pending nodes. Their entry distances are not kept: a popped node entered beyond the
+    // closest hit is visited, and its children, whose boxes lie in its box and so are entered no
+    // earlier, are dropped by their slab tests against that hit (a popped leaf's primitives are
+    // tested, and cannot be closer). On llvmpipe this costs no kernel time (the extra visits
+    // balance the saved stores and loads) and saves a fifth of the compile (README, Benchmarks).
     var stack_node: array<u32, STACK_SIZE>;
-    var stack_t: array<f32, STACK_SIZE>;
     var sp = 0u;
     // The next node to visit, or BVH_NO_NODE when the next step pops the stack.
     var index = root;
@@ -67,8 +71,7 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
         leaf = spill_in[resume + 2u];
         leaf_end = spill_in[resume + 3u];
         for (var i = 0u; i < sp; i++) {
-            stack_node[i] = spill_in[resume + 4u + 2u * i];
-            stack_t[i] = bitcast<f32>(spill_in[resume + 5u + 2u * i]);
+            stack_node[i] = spill_in[resume + 4u + i];
         }
     }
     // #endif
@@ -103,7 +106,6 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
                     if t_far < MISS {
                         if sp < STACK_SIZE {
                             stack_node[sp] = select(a, b, a_first);
-                            stack_t[sp] = t_far;
                             sp += 1u;
                             stack_pushed(sp);
                         } else {
@@ -122,11 +124,9 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             if sp == 0u {
                 break;
             }
-            // Pop the nearest pending node; it is visited only if it can still hold a closer hit.
+            // Pop the nearest pending node.
             sp -= 1u;
-            if stack_t[sp] < hit.t {
-                index = stack_node[sp];
-            }
+            index = stack_node[sp];
         }
         left -= 1u;
         if left == 0u {
@@ -145,8 +145,7 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             spill_out[base + 2u] = leaf;
             spill_out[base + 3u] = leaf_end;
             for (var i = 0u; i < sp; i++) {
-                spill_out[base + 4u + 2u * i] = stack_node[i];
-                spill_out[base + 5u + 2u * i] = bitcast<u32>(stack_t[i]);
+                spill_out[base + 4u + i] = stack_node[i];
             }
         }
     }

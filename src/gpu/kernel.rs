@@ -757,7 +757,7 @@ impl KernelSpec {
     /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
     /// (bvh.wgsl accel_spill).
     pub fn spill_stride(&self) -> u32 {
-        SPILL_HEAD + 4 + 2 * self.stack_size.clamp(1, MAX_STACK)
+        SPILL_HEAD + 4 + self.stack_size.clamp(1, MAX_STACK)
     }
 
     fn prelude(&self) -> String {

@@ -9,6 +9,22 @@ pub(super) const MAX_DEVICE_LOSSES: u32 = 2;
 /// (in the first window only, so that the replacement device survives).
 pub(super) const LOSE_DEVICE_ENV: &str = "PINHOLE_VIEWER_LOSE_DEVICE_AFTER";
 
+/// How the window presents its frames: without waiting for the display's refresh on a CPU device
+/// (lavapipe), with it elsewhere.
+///
+/// Why: on a CPU device every frame is far slower than any refresh, and a FIFO present makes
+/// the next frame wait for the next one on top. Under Xvfb (bunny, 1280×720 3D area, panel
+/// hidden, adaptive resolution, two runs each, the binaries alternating) the frame interval was
+/// 50.2 and 44.2 ms with FIFO, 34.1 and 30.2 ms without. Tearing is no concern at those rates,
+/// and the window repaints only when something changes.
+pub(super) fn present_mode(info: &wgpu::AdapterInfo) -> wgpu::PresentMode {
+    if info.device_type == wgpu::DeviceType::Cpu {
+        wgpu::PresentMode::AutoNoVsync
+    } else {
+        wgpu::PresentMode::AutoVsync
+    }
+}
+
 /// Open the window on `scene` and run until it is closed (or the script ends).
 ///
 /// Fails before any window opens if the GPU or the scene's upload fails; in scripted mode, fails
@@ -42,6 +58,7 @@ pub fn run(mut scene: Scene, mut opts: ViewOptions) -> anyhow::Result<()> {
             dithering: false,
             ..Default::default()
         };
+        native.wgpu_options.surface.present_mode = present_mode(&gpu.adapter.get_info());
         native.wgpu_options.wgpu_setup = WgpuSetup::Existing(WgpuSetupExisting {
             instance: gpu.instance.clone(),
             adapter: gpu.adapter.clone(),

@@ -645,6 +645,8 @@ impl Viewer {
             && self.shown.is_some()
         {
             painter.add(view.show.shape(area.to_points(ppp)));
+        } else {
+            painter.rect_filled(rect, 0.0, Color32::BLACK);
         }
         let mut y = rect.min.y + 8.0;
         if let Some(l) = &self.loading {
@@ -816,7 +818,10 @@ impl eframe::App for Viewer {
         self.handle_drops(&ctx);
         self.shortcuts(&ctx);
         if self.panel_shown {
+            // The panel's background is the window's clear colour (`clear_color`), not a filled
+            // rectangle: on lavapipe every pixel egui fills costs its shader on the CPU.
             egui::Panel::left("controls")
+                .frame(egui::Frame::side_top_panel(ui.style()).fill(Color32::TRANSPARENT))
                 .resizable(true)
                 .default_size(330.0)
                 .size_range(panels::PANEL_WIDTH.0..=panels::PANEL_WIDTH.1)
@@ -853,7 +858,9 @@ impl eframe::App for Viewer {
         });
     }
 
-    fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {
-        [0.0, 0.0, 0.0, 1.0]
+    /// The panel's colour: the panel is drawn without a fill of its own, and the 3D area is
+    /// covered by the image (or painted black until there is one).
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        visuals.panel_fill.to_normalized_gamma_f32()
     }
 }

@@ -9,8 +9,6 @@
 //! the cast is upscaled) and writes it without blending; the bytes that reach the framebuffer
 //! are the cast's, as before.
 
-use std::sync::Arc;
-
 use eframe::egui_wgpu::{self, CallbackTrait};
 use eframe::wgpu;
 
@@ -130,7 +128,7 @@ impl ShowPipelines {
         };
         ShowImage {
             pipeline,
-            bind_group: Arc::new(bind_group),
+            bind_group,
         }
     }
 }
@@ -140,7 +138,7 @@ impl ShowPipelines {
 #[derive(Clone)]
 pub(super) struct ShowImage {
     pipeline: wgpu::RenderPipeline,
-    bind_group: Arc<wgpu::BindGroup>,
+    bind_group: wgpu::BindGroup,
 }
 
 impl ShowImage {
@@ -158,7 +156,7 @@ impl CallbackTrait for ShowImage {
         _resources: &egui_wgpu::CallbackResources,
     ) {
         render_pass.set_pipeline(&self.pipeline);
-        render_pass.set_bind_group(0, self.bind_group.as_ref(), &[]);
+        render_pass.set_bind_group(0, &self.bind_group, &[]);
         render_pass.draw(0..3, 0..1);
     }
 }

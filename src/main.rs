@@ -351,6 +351,11 @@ struct ViewArgs {
     /// compare with `pinhole render`).
     #[arg(long, requires = "frames")]
     overlay: bool,
+    /// Let egui draw the side panel every frame, instead of drawing it into a texture when it
+    /// changes and showing that texture (the default, which spares lavapipe's CPU); for
+    /// comparison.
+    #[arg(long)]
+    no_panel_cache: bool,
 }
 
 #[cfg(feature = "viewer")]
@@ -393,6 +398,7 @@ fn view(a: &ViewArgs) -> Result<()> {
         print_frame_times: a.print_frame_times,
         hide_panel: a.hide_panel,
         overlay: a.overlay,
+        panel_cache: !a.no_panel_cache,
         script: a.frames.map(|frames| Script {
             frames,
             screenshot: a.screenshot.clone(),

@@ -835,6 +835,69 @@ fn the_panel_hides_and_the_overlay_shows() {
     );
 }
 
+/// The side panel is drawn into its texture when it changes, not every frame: idle frames draw it
+/// at most once (the last cast's figures reach it a frame late), and what the window shows of it
+/// is what egui draws there without the cache (`--no-panel-cache`), at the same place.
+#[test]
+fn the_panel_is_drawn_again_only_when_it_changes() {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(x) = Xvfb::start() else { return };
+    let dir = outdir("panel-cache");
+    let scene = scene_file("ray/snowman.ray");
+    let shot = |name: &str, extra: &[&str]| {
+        let png = dir.join(format!("{name}.png"));
+        let layout = dir.join(format!("{name}.json"));
+        let mut args = vec![
+            "--view-size",
+            "320x240",
+            "--frames",
+            "2",
+            "--screenshot",
+            png.to_str().unwrap(),
+            "--screenshot-layout",
+            layout.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = view(&x.display, &scene, &args);
+        succeed("pinhole view", &out);
+        (rgba(&png), read_json(&layout))
+    };
+    let (cached, l) = shot("cached", &[]);
+    let draws = l["panel_draws"].as_u64().unwrap();
+    assert!(draws >= 1, "the panel went through its texture: {l}");
+    assert!(
+        l["idle_panel_draws"].as_u64().unwrap() <= 1,
+        "idle frames do not draw the panel again: {l}"
+    );
+    let (direct, l2) = shot("direct", &["--no-panel-cache"]);
+    assert_eq!(l2["panel_draws"], 0, "no texture without the cache: {l2}");
+    assert_eq!(
+        [cached.width(), cached.height()],
+        [direct.width(), direct.height()]
+    );
+    // The panel's top rows (title, buttons, scene path) hold no figure that changes from run to
+    // run; below them come the frame times.
+    let panel_width = l["image_rect"]["x"].as_u64().unwrap() as u32;
+    assert!(panel_width > 200, "the panel is beside the 3D area: {l}");
+    let rows = 60;
+    let differ = (0..rows)
+        .flat_map(|y| (0..panel_width).map(move |x| (x, y)))
+        .filter(|&(x, y)| cached.get_pixel(x, y) != direct.get_pixel(x, y))
+        .count();
+    assert_eq!(
+        differ, 0,
+        "pixels of the panel's top {rows} rows that differ with and without the cache"
+    );
+    let background = (0..rows)
+        .flat_map(|y| (0..panel_width).map(move |x| (x, y)))
+        .filter(|&(x, y)| cached.get_pixel(x, y) != cached.get_pixel(0, 0))
+        .count();
+    assert!(
+        background > 300,
+        "the top rows hold text ({background} pixels)"
+    );
+}
+
 #[test]
 fn failures_exit_non_zero_with_a_message() {
     // None of these gets as far as a window.

@@ -202,6 +202,15 @@ impl Viewer {
         let alive = exit::Alive::default();
         exit::watch_interrupts(cc.egui_ctx.clone(), Arc::downgrade(&alive));
         let show = ShowPipelines::new(&rs.device, rs.target_format);
+        rs.renderer
+            .write()
+            .callback_resources
+            .insert(panel_cache::PanelPainter::new(
+                &rs.device,
+                rs.target_format,
+                show.clone(),
+            ));
+        let panel_live = PanelLive::empty(fly.camera());
         Viewer {
             gpu,
             rs,
@@ -232,6 +241,8 @@ impl Viewer {
             epoch: Instant::now(),
             moving_cast_at: None,
             panel_shown: !opts.hide_panel,
+            panel_cache: panel_cache::PanelCache::new(opts.panel_cache),
+            panel_live,
             help_shown: false,
             tab_pressed: false,
             picked: None,
@@ -259,6 +270,7 @@ impl Viewer {
                 },
                 log: Vec::new(),
                 idle_casts: 0,
+                idle_panel_draws: 0,
             }),
             outcome: outcome.clone(),
             loaded,

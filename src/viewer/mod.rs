@@ -19,6 +19,7 @@ mod app;
 pub mod camera;
 mod cast;
 pub mod exit;
+mod panel_cache;
 mod panels;
 pub mod path;
 pub mod pick;
@@ -30,6 +31,7 @@ pub use adapt::DEFAULT_TARGET_MS;
 pub use app::run;
 use app::*;
 use cast::*;
+use panels::PanelLive;
 use script::*;
 use show::*;
 
@@ -134,6 +136,9 @@ pub struct ViewOptions {
     /// Draw the frame-rate overlay in scripted mode too (it is always drawn otherwise, until F3);
     /// off by default so that scripted screenshots compare with `pinhole render`.
     pub overlay: bool,
+    /// Draw the side panel into a texture of its own and show it from there while it does not
+    /// change (`panel_cache.rs`); off, egui draws it every frame, for comparison.
+    pub panel_cache: bool,
     /// Scripted mode, for tests, CI and measurements.
     pub script: Option<Script>,
 }
@@ -156,6 +161,7 @@ impl Default for ViewOptions {
             print_frame_times: false,
             hide_panel: false,
             overlay: false,
+            panel_cache: true,
             script: None,
         }
     }
@@ -266,6 +272,10 @@ struct Viewer {
     moving_cast_at: Option<Instant>,
     /// Whether the side panel is shown (Tab or F1).
     panel_shown: bool,
+    /// The panel's texture: drawn when the panel changes, shown every frame.
+    panel_cache: panel_cache::PanelCache,
+    /// The casts and camera as the panel shows them (refreshed four times a second in flight).
+    panel_live: PanelLive,
     /// Orbit mode (O): left drag orbits the pivot, middle drag pans, the wheel dollies.
     orbit_mode: bool,
     /// Cameras saved with Ctrl+1 … Ctrl+9.
@@ -818,9 +828,13 @@ impl eframe::App for Viewer {
         self.handle_drops(&ctx);
         self.shortcuts(&ctx);
         if self.panel_shown {
+            let now = Instant::now();
+            self.refresh_panel_live(now);
+            let layer = ui.layer_id();
+            let start = ctx.graphics(|g| g.get(layer).map_or(0, |l| l.next_idx().0));
             // The panel's background is the window's clear colour (`clear_color`), not a filled
             // rectangle: on lavapipe every pixel egui fills costs its shader on the CPU.
-            egui::Panel::left("controls")
+            let panel = egui::Panel::left("controls")
                 .frame(egui::Frame::side_top_panel(ui.style()).fill(Color32::TRANSPARENT))
                 .resizable(true)
                 .default_size(330.0)
@@ -828,6 +842,12 @@ impl eframe::App for Viewer {
                 .show(ui, |ui| {
                     egui::ScrollArea::vertical().show(ui, |ui| self.side_panel(ui, &ctx));
                 });
+            let clear = eframe::App::clear_color(self, &ctx.global_style().visuals);
+            self.panel_cache
+                .capture(&ctx, &self.rs, layer, start, panel.response.rect, clear);
+            if let Some(after) = self.panel_live_behind(now) {
+                ctx.request_repaint_after(after);
+            }
         }
         egui::CentralPanel::no_frame().show(ui, |ui| self.view_panel(ui, &ctx));
         if self.help_shown {

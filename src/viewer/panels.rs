@@ -9,7 +9,65 @@ const MAX_WARNINGS_LISTED: usize = 200;
 /// (a path, an error) widens it beyond that.
 pub(super) const PANEL_WIDTH: (f32, f32) = (240.0, 460.0);
 
+/// What the panel shows of the casts and the camera: a copy taken every frame while the camera is
+/// still, and every [`panel_cache::LIVE_REFRESH`] while it moves, since each new copy redraws the
+/// panel (`panel_cache.rs`).
+#[derive(Clone)]
+pub(super) struct PanelLive {
+    history: VecDeque<CastRecord>,
+    casts: u64,
+    cast_scale: f32,
+    camera: Camera,
+    fov_deg: f64,
+    speed: f64,
+    /// When it was taken (`None`: never).
+    taken: Option<Instant>,
+}
+
+impl PanelLive {
+    pub(super) fn empty(camera: Camera) -> PanelLive {
+        PanelLive {
+            history: VecDeque::new(),
+            casts: 0,
+            cast_scale: 1.0,
+            camera,
+            fov_deg: 0.0,
+            speed: 0.0,
+            taken: None,
+        }
+    }
+}
+
 impl Viewer {
+    /// Takes a new copy of the panel's live figures if one is due at `now`.
+    pub(super) fn refresh_panel_live(&mut self, now: Instant) {
+        let moving = self.history.back().is_some_and(|r| r.moving);
+        if !panel_cache::live_due(self.panel_live.taken, now, moving) {
+            return;
+        }
+        let height = self.shown.map_or(720, |k| k.height);
+        let camera = self.fly.camera();
+        self.panel_live = PanelLive {
+            history: self.history.clone(),
+            casts: self.casts,
+            cast_scale: self.cast_scale,
+            fov_deg: camera.edge_fov_y(height).to_degrees(),
+            camera,
+            speed: self.fly.speed(),
+            taken: Some(now),
+        };
+    }
+
+    /// When the panel's copy is behind the casts, the frame at which the next copy is due (the
+    /// last cast of a flight would otherwise reach the panel only with the next input).
+    pub(super) fn panel_live_behind(&self, now: Instant) -> Option<std::time::Duration> {
+        (self.panel_shown && self.panel_live.casts != self.casts).then(|| {
+            self.panel_live.taken.map_or(Default::default(), |t| {
+                panel_cache::LIVE_REFRESH.saturating_sub(now.saturating_duration_since(t))
+            })
+        })
+    }
+
     pub(super) fn side_panel(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         ui.horizontal(|ui| {
             ui.heading("pinhole");
@@ -124,7 +182,8 @@ impl Viewer {
     }
 
     pub(super) fn timing_section(&mut self, ui: &mut egui::Ui) {
-        match self.history.back() {
+        let live = &self.panel_live;
+        match live.history.back() {
             Some(r) => {
                 ui.label(format!(
                     "{}×{}: {:.2} ms GPU, {:.2} ms wall, {:.1} Mrays/s",
@@ -157,15 +216,15 @@ impl Viewer {
         }
         ui.weak(format!(
             "{} casts so far; none while nothing changes (GPU time from {:?})",
-            self.casts,
+            live.casts,
             self.loaded.caster.renderer.time_source()
         ));
-        let gpu: egui_plot::PlotPoints = self
+        let gpu: egui_plot::PlotPoints = live
             .history
             .iter()
             .map(|r| [r.index as f64, r.timing.gpu_ms])
             .collect();
-        let wall: egui_plot::PlotPoints = self
+        let wall: egui_plot::PlotPoints = live
             .history
             .iter()
             .map(|r| [r.index as f64, r.timing.wall_ms])
@@ -190,7 +249,6 @@ impl Viewer {
     }
 
     pub(super) fn view_section(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
-        let height = self.shown.map_or(720, |k| k.height);
         ui.add(
             egui::Slider::new(&mut self.scale, adapt::MIN_SCALE..=1.0)
                 .step_by(0.05)
@@ -219,8 +277,8 @@ impl Viewer {
         });
         ui.label(format!(
             "casting at scale {:.3}{}",
-            self.cast_scale,
-            if self.history.back().is_some_and(|r| r.moving) {
+            self.panel_live.cast_scale,
+            if self.panel_live.history.back().is_some_and(|r| r.moving) {
                 " (moving)"
             } else {
                 " (still)"
@@ -229,7 +287,7 @@ impl Viewer {
         if self.scale < 1.0 || adaptive {
             ui.checkbox(&mut self.smooth_upscale, "smooth upscaling");
         }
-        let mut fov = self.fly.camera().edge_fov_y(height).to_degrees();
+        let mut fov = self.panel_live.fov_deg;
         if ui
             .add(
                 egui::Slider::new(&mut fov, 5.0..=150.0)
@@ -254,16 +312,10 @@ impl Viewer {
                     .text("cost shown as red"),
             );
         }
-        let c = self.fly.camera();
+        let c = &self.panel_live.camera;
         ui.label(format!(
             "eye ({:.3}, {:.3}, {:.3})\nlooking ({:.3}, {:.3}, {:.3})\nspeed {:.3} units/s",
-            c.eye.x,
-            c.eye.y,
-            c.eye.z,
-            c.towards.x,
-            c.towards.y,
-            c.towards.z,
-            self.fly.speed()
+            c.eye.x, c.eye.y, c.eye.z, c.towards.x, c.towards.y, c.towards.z, self.panel_live.speed
         ));
         ui.horizontal_wrapped(|ui| {
             if ui.button("Home").clicked() {

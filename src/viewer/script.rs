@@ -23,8 +23,13 @@ pub(super) enum Phase {
     Opening { started: bool, frames: u32 },
     /// The opened scene has arrived (and is cast this frame, if it loaded).
     Opened,
-    /// Letting frames pass with nothing changing; `casts` is the cast count when idling began.
-    Idle { left: u32, casts: u64 },
+    /// Letting frames pass with nothing changing; `casts` and `panel_draws` are the counts when
+    /// idling began.
+    Idle {
+        left: u32,
+        casts: u64,
+        panel_draws: u64,
+    },
     /// The screenshot was asked for.
     Screenshot { waited: u32 },
     /// Done (or failed): the window is closing.
@@ -37,6 +42,9 @@ pub(super) struct ScriptState {
     /// The casts of the scripted frames.
     pub(super) log: Vec<CastRecord>,
     pub(super) idle_casts: u64,
+    /// Times the panel was drawn into its texture while idling: at most once, for the figures of
+    /// the last cast, which reach the panel a frame after it.
+    pub(super) idle_panel_draws: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -142,6 +150,8 @@ impl Viewer {
             "sphere": shown.methods.sphere.name(),
             "render_args": self.render_args(&shown),
             "casts": self.casts,
+            "panel_draws": self.panel_cache.draws(),
+            "idle_panel_draws": self.script.as_ref().map_or(0, |s| s.idle_panel_draws),
             "device_losses": self.losses,
             "idle_casts": self.script.as_ref().map_or(0, |s| s.idle_casts),
             "pick": self.picked,
@@ -265,6 +275,7 @@ impl Viewer {
                 None => Phase::Idle {
                     left: IDLE_FRAMES,
                     casts: self.casts,
+                    panel_draws: self.panel_cache.draws(),
                 },
             },
             Phase::Opening { started: false, .. } => {
@@ -287,13 +298,21 @@ impl Viewer {
             Phase::Opened => Phase::Idle {
                 left: IDLE_FRAMES,
                 casts: self.casts,
+                panel_draws: self.panel_cache.draws(),
             },
-            Phase::Idle { left, casts } if left > 0 => Phase::Idle {
+            Phase::Idle {
+                left,
+                casts,
+                panel_draws,
+            } if left > 0 => Phase::Idle {
                 left: left - 1,
                 casts,
+                panel_draws,
             },
-            Phase::Idle { casts, .. } => {
-                idle_casts = Some(self.casts - casts);
+            Phase::Idle {
+                casts, panel_draws, ..
+            } => {
+                idle_casts = Some((self.casts - casts, self.panel_cache.draws() - panel_draws));
                 pick = s.script.pick;
                 if wants_shot {
                     shot = true;
@@ -313,8 +332,9 @@ impl Viewer {
         };
         if let Some(s) = &mut self.script {
             s.phase = next;
-            if let Some(n) = idle_casts {
-                s.idle_casts = n;
+            if let Some((casts, draws)) = idle_casts {
+                s.idle_casts = casts;
+                s.idle_panel_draws = draws;
             }
         }
         if idle_casts.is_some() {
@@ -347,7 +367,7 @@ impl Viewer {
         println!(
             "median of {} frames (the last at {}x{}): gpu {:.3} ms, wall {:.3} ms, \
              {:.2} Mrays/s, frame interval {:.1} ms, scale while moving {:.3} \
-             (target {} ms; {:?} on {})",
+             (target {} ms; {:?} on {}); the panel drawn {} times",
             m.count,
             m.width,
             m.height,
@@ -358,7 +378,8 @@ impl Viewer {
             m.moving_scale,
             self.target_ms,
             self.loaded.caster.renderer.time_source(),
-            self.gpu.adapter_name()
+            self.gpu.adapter_name(),
+            self.panel_cache.draws()
         );
     }
 

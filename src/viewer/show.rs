@@ -18,6 +18,8 @@ use crate::gpu::renderer::Target;
 pub(super) const SHOW_WGSL: &str = include_str!("../../shaders/viewer/show.wgsl");
 
 /// The two pipelines (nearest and bilinear) for one framebuffer format, and their layout.
+/// Cloned for the panel cache (`panel_cache.rs`), which shows its texture with them too.
+#[derive(Clone)]
 pub(super) struct ShowPipelines {
     layout: wgpu::BindGroupLayout,
     nearest: wgpu::RenderPipeline,
@@ -108,13 +110,23 @@ impl ShowPipelines {
         target: &Target,
         filter: wgpu::FilterMode,
     ) -> ShowImage {
+        self.bind_view(device, &target.color_view, filter)
+    }
+
+    /// What a callback needs to show the texture behind `view`, nearest or bilinear.
+    pub(super) fn bind_view(
+        &self,
+        device: &wgpu::Device,
+        view: &wgpu::TextureView,
+        filter: wgpu::FilterMode,
+    ) -> ShowImage {
         let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("show"),
             layout: &self.layout,
             entries: &[
                 wgpu::BindGroupEntry {
                     binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&target.color_view),
+                    resource: wgpu::BindingResource::TextureView(view),
                 },
                 wgpu::BindGroupEntry {
                     binding: 1,
@@ -146,6 +158,13 @@ impl ShowImage {
     pub(super) fn shape(&self, rect: egui::Rect) -> egui::Shape {
         egui::Shape::Callback(egui_wgpu::Callback::new_paint_callback(rect, self.clone()))
     }
+
+    /// The draw itself: the texture over the pass's current viewport.
+    pub(super) fn draw(&self, render_pass: &mut wgpu::RenderPass<'_>) {
+        render_pass.set_pipeline(&self.pipeline);
+        render_pass.set_bind_group(0, &self.bind_group, &[]);
+        render_pass.draw(0..3, 0..1);
+    }
 }
 
 impl CallbackTrait for ShowImage {
@@ -155,9 +174,7 @@ impl CallbackTrait for ShowImage {
         render_pass: &mut wgpu::RenderPass<'static>,
         _resources: &egui_wgpu::CallbackResources,
     ) {
-        render_pass.set_pipeline(&self.pipeline);
-        render_pass.set_bind_group(0, &self.bind_group, &[]);
-        render_pass.draw(0..3, 0..1);
+        self.draw(render_pass);
     }
 }
 

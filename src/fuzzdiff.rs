@@ -179,6 +179,7 @@ pub fn scene_of(shapes: Vec<Geometry>) -> Scene {
         .map(|geometry| Shape {
             geometry,
             material: 0,
+            source: None,
         })
         .collect();
     s

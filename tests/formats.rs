@@ -358,3 +358,38 @@ fn gltf_position_index_out_of_bounds_is_an_error() {
         "{e}"
     );
 }
+
+/// Text formats record the file and line of each primitive (the viewer's pick shows them);
+/// binary ones have no lines to give.
+#[test]
+fn text_formats_record_where_each_primitive_is_defined() {
+    let lines = |s: &Scene| -> Vec<Option<u32>> {
+        s.shapes
+            .iter()
+            .map(|p| p.source.as_ref().map(|s| s.line))
+            .collect()
+    };
+    // OBJ: the face's line, for each triangle of a fan.
+    let obj = from_bytes(
+        "quad.obj",
+        b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n# a comment\nf 1 2 3 4\nf 1 2 3\n",
+    );
+    assert_eq!(lines(&obj), [Some(6), Some(6), Some(7)]);
+    let src = obj.shapes[0].source.as_ref().unwrap();
+    assert_eq!(src.to_string(), "quad.obj:6");
+    // NFF: the primitive statement's line.
+    let nff = from_bytes(
+        "two.nff",
+        b"b 0 0 0\nf 1 1 1 1 0 0 0 1\ns 0 0 0 1\n\ns 3 0 0 1\n",
+    );
+    assert_eq!(lines(&nff), [Some(3), Some(5)]);
+    // .ray: the `#shape_*` statement's line.
+    let ray = from_bytes(
+        "one.ray",
+        b"#material_num 1\n#material 0 0 0  0.9 0.5 0.3  0.9 0.5 0.3  0 0 0 1  0 0 0  1  -1  !!\n#shape_sphere 0 0 0 0 1\n",
+    );
+    assert_eq!(lines(&ray), [Some(3)]);
+    // Binary PLY: none.
+    let ply = from_bytes("mesh.ply", &binary_ply(&mesh(), false));
+    assert!(ply.shapes.iter().all(|s| s.source.is_none()));
+}

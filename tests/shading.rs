@@ -210,6 +210,7 @@ fn no_light_leaks_through_closed_or_touching_geometry() {
     mesh.shapes.push(pinhole::scene::Shape {
         geometry: floor.clone(),
         material: 0,
+        source: None,
     });
     mesh.lights = vec![bulb(DVec3::new(0.1, 2.7, 0.3))];
     mesh.camera = Camera::look_at(

@@ -450,6 +450,23 @@ fn a_pick_agrees_with_the_primitive_aov() {
     let t = hit["t"].as_f64().unwrap();
     let d = f64::from(depth[i]);
     assert!((t - d).abs() <= 1e-4 * d, "pick t {t} vs depth.exr {d}");
+    // The file and line that define the primitive: the snowball file that snowman.ray includes
+    // (`#ray_file`), at a `#shape_<kind>` statement.
+    let source = hit["source"]
+        .as_str()
+        .expect("a .ray primitive has a source");
+    let (file, line) = source.rsplit_once(':').unwrap();
+    assert!(file.ends_with("snowball.ray"), "{source}");
+    let line: usize = line.parse().unwrap();
+    let text = std::fs::read_to_string(file).unwrap();
+    let statement = text.lines().nth(line - 1).unwrap_or("");
+    let kind = hit["kind"].as_str().unwrap();
+    assert!(
+        statement
+            .trim_start()
+            .starts_with(&format!("#shape_{kind}")),
+        "line {line} of {file} defines a {kind}: {statement:?}"
+    );
 }
 
 /// Flying inside the far sphere (`gen:sphere` moved to 1.5·10⁵, where world f32 coordinates

@@ -27,10 +27,11 @@ run() { # name mesh path size extra...
     wall=$(sed -E 's/.*wall ([0-9.]+) ms,.*/\1/' <<<"$median")
     interval=$(sed -E 's/.*frame interval ([0-9.]+) ms.*/\1/' <<<"$median")
     scale=$(sed -E 's/.*scale while moving ([0-9.NaN]+).*/\1/' <<<"$median")
-    echo "| $name | $size | $* | $scale | $wall | $interval | $still |"
+    draws=$(sed -E 's/.*the panel drawn ([0-9]+) times.*/\1/' <<<"$median")
+    echo "| $name | $size | $* | $scale | $wall | $interval | $still | $draws |"
 }
-echo "| scene | 3D area | flags | scale while moving | cast (wall, median) | frame interval (median) | still frame's cast |"
-echo "|---|---|---|---|---|---|---|"
+echo "| scene | 3D area | flags | scale while moving | cast (wall, median) | frame interval (median) | still frame's cast | panel draws |"
+echo "|---|---|---|---|---|---|---|---|"
 for size in 640x360 1280x720 1920x1080; do
     for panel in "" "--hide-panel"; do
         run bunny "$BUNNY" tools/viewer-paths/bunny.json "$size" --target-ms 33 $panel
@@ -39,7 +40,7 @@ done
 for size in 640x360 1280x720 1920x1080; do
     run dragon "$DRAGON" tools/viewer-paths/dragon.json "$size" --target-ms 33
 done
-for panel in "" "--hide-panel"; do
+for panel in "" "--hide-panel" "--no-panel-cache"; do
     run dragon "$DRAGON" tools/viewer-paths/dragon.json 1280x720 --target-ms 0 --scale 0.1 $panel
     run bunny "$BUNNY" tools/viewer-paths/bunny.json 1280x720 --target-ms 0 $panel
 done

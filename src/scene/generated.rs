@@ -67,6 +67,7 @@ pub fn scene(path: &Path) -> Option<Result<Scene, SceneError>> {
         .map(|p| Shape {
             geometry: Geometry::Triangle { p, n: None },
             material: 0,
+            source: None,
         })
         .collect();
     Some(s.finish().map(|()| s))

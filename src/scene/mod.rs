@@ -507,6 +507,24 @@ pub struct Shape {
     pub geometry: Geometry,
     /// Index into [`Scene::materials`].
     pub material: u32,
+    /// Where the scene's text defines it (`.ray`, NFF, OBJ); `None` for binary formats, glTF and
+    /// generated scenes. The viewer's pick shows it.
+    pub source: Option<Source>,
+}
+
+/// The file and line that define a primitive.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Source {
+    /// The file: the scene's own, or the `.ray` file it includes the primitive from.
+    pub file: std::sync::Arc<Path>,
+    /// 1-based line of the statement (for OBJ, of the face a triangle comes from).
+    pub line: u32,
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}", self.file.display(), self.line)
+    }
 }
 
 /// A whole scene, ready to be cast against.

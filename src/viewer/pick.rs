@@ -44,6 +44,9 @@ pub struct PickHit {
     pub point: [f64; 3],
     /// The unit surface normal, not turned towards the eye.
     pub normal: [f32; 3],
+    /// `file:line` of the statement that defines it, where the scene's reader knows it (text
+    /// formats).
+    pub source: Option<String>,
 }
 
 impl Pick {
@@ -58,9 +61,12 @@ impl Pick {
         match &self.hit {
             None => format!("pixel ({x}, {y}): nothing (background)\n{cost}"),
             Some(h) => format!(
-                "pixel ({x}, {y}): {} #{}\nt {:.6}\npoint ({:.5}, {:.5}, {:.5})\nnormal ({:.4}, {:.4}, {:.4})\n{cost}",
+                "pixel ({x}, {y}): {} #{}{}\nt {:.6}\npoint ({:.5}, {:.5}, {:.5})\nnormal ({:.4}, {:.4}, {:.4})\n{cost}",
                 h.kind,
                 h.index,
+                h.source
+                    .as_ref()
+                    .map_or(String::new(), |s| format!("\ndefined at {s}")),
                 h.t,
                 h.point[0],
                 h.point[1],
@@ -114,15 +120,13 @@ impl Viewer {
         let hit = match (aov.first(), ids.first()) {
             (Some(a), Some(&index)) if index != u32::MAX && a.t.is_finite() => {
                 let t = t0 + f64::from(a.t);
-                let kind = self
-                    .loaded
-                    .scene
-                    .shapes
-                    .get(index as usize)
-                    .map_or("?", |s| s.geometry.kind().name());
+                let shape = self.loaded.scene.shapes.get(index as usize);
+                let kind = shape.map_or("?", |s| s.geometry.kind().name());
+                let source = shape.and_then(|s| s.source.as_ref()).map(|s| s.to_string());
                 Some(PickHit {
                     index,
                     kind,
+                    source,
                     t,
                     point: (frame.eye + ray.dir * t).to_array(),
                     normal: a.normal,

@@ -227,6 +227,7 @@ pub fn scene_of(shapes: Vec<pinhole::scene::Geometry>) -> Scene {
         .map(|geometry| pinhole::scene::Shape {
             geometry,
             material: 0,
+            source: None,
         })
         .collect();
     s

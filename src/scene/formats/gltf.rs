@@ -855,6 +855,7 @@ impl<'b> Reader<'_, 'b, '_> {
                 shapes.push(Shape {
                     geometry: Geometry::Triangle { p, n },
                     material,
+                    source: None,
                 });
             }
         }
@@ -905,6 +906,7 @@ impl<'b> Reader<'_, 'b, '_> {
             Shape {
                 geometry: g,
                 material: s.material,
+                source: None,
             }
         }));
         Ok(())

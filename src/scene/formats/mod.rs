@@ -13,6 +13,6 @@ pub mod tokens;
 
 // The readers name the model as `super::…`, as they did when they sat beside it.
 use super::{
-    Camera, FovSpan, Geometry, Kind, Light, Load, Material, Scene, Shape,
+    Camera, FovSpan, Geometry, Kind, Light, Load, Material, Scene, Shape, Source,
     is_degenerate as is_degenerate_polygon, read_text_file, skip_bom,
 };

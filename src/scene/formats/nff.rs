@@ -9,7 +9,7 @@
 //! shades both sides (it warns where a file asks for inside-only shapes).
 
 use super::tokens::{Tokens, shorten};
-use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape};
+use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape, Source};
 use crate::error::SceneError;
 use glam::DVec3;
 use std::path::Path;
@@ -24,6 +24,11 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
     })?;
     let mut t = Tokens::new(path, text, Some("#"));
     let mut scene = Scene::empty(path);
+    let file: std::sync::Arc<Path> = std::sync::Arc::from(path);
+    let source = |line: usize| Source {
+        file: file.clone(),
+        line: line as u32,
+    };
     // NFF's ambient is not specified; POV-Ray's default of 0.1 keeps unlit sides readable.
     scene.ambient = DVec3::splat(0.1);
     let mut view_seen = false;
@@ -98,6 +103,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                         center,
                         radius: r.abs(),
                     },
+                    source(line),
                 );
             }
             "c" => {
@@ -114,7 +120,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                 // NFF.TXT: "the surface exists without endcaps".
                 let g = Geometry::cone_between(base, rb, apex, ra, false)
                     .map_err(|m| t.error(line, m))?;
-                push(&mut scene, &mut current, g);
+                push(&mut scene, &mut current, g, source(line));
             }
             "p" | "pp" => {
                 let patch = tok.text == "pp";
@@ -144,7 +150,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
                 }
                 let g = Geometry::polygon(&pts, patch.then_some(normals.as_slice()))
                     .map_err(|m| t.error(line, m))?;
-                push(&mut scene, &mut current, g);
+                push(&mut scene, &mut current, g, source(line));
             }
             other => {
                 scene.warn(
@@ -177,13 +183,17 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Scene, SceneError> {
     Ok(scene)
 }
 
-fn push(scene: &mut Scene, current: &mut Option<u32>, geometry: Geometry) {
+fn push(scene: &mut Scene, current: &mut Option<u32>, geometry: Geometry, source: Source) {
     // Objects before any `f` get the default material.
     let material = *current.get_or_insert_with(|| {
         scene.materials.push(Material::default());
         scene.materials.len() as u32 - 1
     });
-    scene.shapes.push(Shape { geometry, material });
+    scene.shapes.push(Shape {
+        geometry,
+        material,
+        source: Some(source),
+    });
 }
 
 /// The `v` block: from, at, up, angle, hither, resolution.

@@ -8,7 +8,7 @@
 //! Polygons are fan-triangulated, as tobj and Embree's loaders do, so triangle indices match
 //! other tools'. Triangles keep the file's order, and that is the primitive index.
 
-use super::{Geometry, Kind, Load, Material, Scene, Shape, tokens::shorten};
+use super::{Geometry, Kind, Load, Material, Scene, Shape, Source, tokens::shorten};
 use crate::error::{FileLoc, SceneError};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -52,6 +52,8 @@ pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, Scene
     let max_triangles =
         load.options.max_buffer_bytes / crate::gpu::pack::element_size(Kind::Triangle) as u64;
 
+    // Shared by every triangle's `source`.
+    let file: std::sync::Arc<Path> = std::sync::Arc::from(path);
     let mut lines = text.split('\n').enumerate();
     let mut joined = String::new();
     while let Some((i, raw)) = lines.next() {
@@ -160,6 +162,10 @@ pub fn parse_with(path: &Path, bytes: &[u8], load: &Load) -> Result<Scene, Scene
                         Shape {
                             geometry: Geometry::Triangle { p, n },
                             material: current_material,
+                            source: Some(Source {
+                                file: file.clone(),
+                                line: lineno as u32,
+                            }),
                         },
                         || (FileLoc::line(path, lineno), String::new()),
                     );

@@ -9,7 +9,7 @@
 
 use super::Load;
 use super::tokens::{Token, Tokens, shorten};
-use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape};
+use super::{Camera, FovSpan, Geometry, Light, Material, Scene, Shape, Source};
 use crate::error::{FileLoc, SceneError};
 use glam::{DAffine3, DMat4, DVec3};
 use std::path::{Path, PathBuf};
@@ -78,6 +78,8 @@ fn parse_text(
 
 struct Parser<'a, 's> {
     t: Tokens<'a>,
+    /// This file, for the shapes' `source` (shared by all of them).
+    file: std::sync::Arc<Path>,
     scene: &'s mut Scene,
     top: bool,
     load: &'s Load,
@@ -105,6 +107,7 @@ impl<'a, 's> Parser<'a, 's> {
         Parser {
             // `//` comments: the 2016 UVA and 2025 JHU format pages allow them.
             t: Tokens::new(path, text, Some("//")),
+            file: std::sync::Arc::from(path),
             scene,
             top,
             load,
@@ -469,6 +472,8 @@ impl<'a, 's> Parser<'a, 's> {
                     .map(|s| Shape {
                         geometry: s.geometry.transformed(&m),
                         material: s.material,
+                        // Where the included file defines it.
+                        source: s.source.clone(),
                     })
                     .collect();
                 self.shapes.extend(placed);
@@ -648,7 +653,14 @@ impl<'a, 's> Parser<'a, 's> {
             self.scene.drop_degenerate(|| (loc, String::new()));
             return Ok(());
         }
-        self.shapes.push(Shape { geometry, material });
+        self.shapes.push(Shape {
+            geometry,
+            material,
+            source: Some(Source {
+                file: self.file.clone(),
+                line: self.line as u32,
+            }),
+        });
         Ok(())
     }
 

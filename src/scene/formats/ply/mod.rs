@@ -440,6 +440,7 @@ fn parse_ply<'a>(ctx: Ctx<'a>, input: &mut Input<'a>, load: &Load) -> Result<Sce
             Shape {
                 geometry: Geometry::Triangle { p, n },
                 material: 0,
+                source: None,
             },
             || {
                 (

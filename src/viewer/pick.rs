@@ -64,9 +64,7 @@ impl Pick {
                 "pixel ({x}, {y}): {} #{}{}\nt {:.6}\npoint ({:.5}, {:.5}, {:.5})\nnormal ({:.4}, {:.4}, {:.4})\n{cost}",
                 h.kind,
                 h.index,
-                h.source
-                    .as_ref()
-                    .map_or(String::new(), |s| format!("\ndefined at {s}")),
+                h.source.as_deref().map_or(String::new(), short_source),
                 h.t,
                 h.point[0],
                 h.point[1],
@@ -77,6 +75,16 @@ impl Pick {
             ),
         }
     }
+}
+
+/// `file:line` as the panel shows it: the file's name (the scene's path is shown above it) and
+/// the line, on a line of their own.
+fn short_source(source: &str) -> String {
+    let (file, line) = source.rsplit_once(':').unwrap_or((source, ""));
+    let name = Path::new(file)
+        .file_name()
+        .map_or(file.into(), |n| n.to_string_lossy());
+    format!("\n{name}, line {line}")
 }
 
 /// The pixel of a `width` × `height` image shown over `area` (physical pixels) under the point

@@ -88,10 +88,17 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         record = i;
     } else {
     // #endif
+        // #if PACKET
+        // The packet walk (bvh.wgsl) needs every lane of the subgroup: a lane outside the tile
+        // walks a ray of the tile's last pixel as an inactive lane, and writes nothing.
+        packet_lane_active = gid.x < tile.size.x && gid.y < tile.size.y;
+        px = tile.origin + min(gid, tile.size - vec2<u32>(1u));
+        // #else
         if gid.x >= tile.size.x || gid.y >= tile.size.y {
             return;
         }
         px = tile.origin + gid;
+        // #endif
         // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
         let d0 = camera_dir(px);
         t0 = select(0.0, frame.near / dot(d0, frame.towards), frame.near > 0.0);
@@ -106,6 +113,11 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     if shade_from_light == 0u {
     // #endif
         hit = trace_from(o, d, hit, record);
+        // #if PACKET
+        if !resume && !packet_lane_active {
+            return;
+        }
+        // #endif
         if walk_unfinished && spill_ray(px, t0, hit, 0u, vec3<f32>(0.0)) {
             return;
         }

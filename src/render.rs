@@ -141,6 +141,7 @@ impl Caster {
                 .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
         spec.counters = opts.counters;
         spec.shadows = opts.shadows;
+        spec.packet = crate::gpu::packet_walk(device);
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);
         let timing = self

@@ -165,6 +165,13 @@ fn accel_occluded(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> b
 // A fresh walk (record all ones), or the continuation of the one in spill_in's record `record`:
 // one call of the walk for both (cast.wgsl says why).
 fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, record: u32) -> Hit {
+    // #if PACKET
+    // A camera ray's fresh walk goes with its subgroup's (the cast entry point's `record` is the
+    // constant all ones, so its pipeline holds only this walk; the resume pipeline's is per ray).
+    if record == BVH_NO_RECORD {
+        return bvh_packet(o, d, inv_d, hit, packet_lane_active);
+    }
+    // #endif
     var root = BVH_NO_NODE;
     var at = BVH_NO_RECORD;
     if record == BVH_NO_RECORD {
@@ -179,5 +186,114 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
 fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32, record: u32) -> bool {
     let at = record * SPILL_STRIDE + SPILL_HEAD;
     return bvh_continue(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill, BVH_NO_NODE, at).slot != NO_HIT;
+}
+// #endif
+
+// #if PACKET
+// The packet walk (issue 11): the lanes of a subgroup walk the tree together, as Embree's ray
+// packets do. The node, the leaf range, the stack and the budget are the subgroup's: every value
+// they are made of is a vote (subgroupBallot) over the lanes or a constant, so every lane holds
+// the same and every branch on them is uniform. Each lane tests its own ray against both child
+// boxes and against every primitive of a visited leaf; a child is visited when some active lane
+// enters it (nearer than that lane's closest hit), the nearer first as most lanes see it. Each
+// lane sees a superset of the nodes its own walk visits, and keeps its own closest hit, so the
+// answer is its own walk's. Lanes whose pixel lies outside the tile (`live` false) stay in the
+// loop and never vote. A walk out of budget spills the subgroup's state as each active lane's
+// own (the shared stack holds every node that lane still needs), for the per-ray resume pass.
+// naga 30 takes the subgroup builtins without `enable subgroups;` (it rejects the directive as not
+// yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
+var<private> packet_lane_active: bool;
+
+// The lanes set in a ballot.
+fn packet_count(lanes: vec4<u32>) -> u32 {
+    let c = countOneBits(lanes);
+    return c.x + c.y + c.z + c.w;
+}
+
+fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
+    var hit = hit_in;
+    var left = WALK_BUDGET;
+    var stack_node: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    let enters = live && bvh_enter(0u, o, inv_d, hit.t) < MISS;
+    var index = select(BVH_NO_NODE, 0u, subgroupAny(enters));
+    var leaf = 0u;
+    var leaf_end = 0u;
+    walk_unfinished = false;
+    walk_spill_record = BVH_NO_RECORD;
+    loop {
+        if leaf < leaf_end {
+            let slot = leaf;
+            leaf += 1u;
+            _ = closer(slot, o, d, &hit);
+        } else if index != BVH_NO_NODE {
+            let node = nodes[index];
+            // #if COST
+            cost_steps += 1u;
+            // #endif
+            if node.count > 0u {
+                leaf = node.index;
+                leaf_end = node.index + node.count;
+                index = BVH_NO_NODE;
+            } else {
+                let a = index + 1u;
+                let b = node.index;
+                let ta = bvh_enter(a, o, inv_d, hit.t);
+                let tb = bvh_enter(b, o, inv_d, hit.t);
+                let in_a = live && ta < MISS;
+                let in_b = live && tb < MISS;
+                let lanes_a = subgroupBallot(in_a);
+                let lanes_b = subgroupBallot(in_b);
+                // Lanes that would take a first: it alone is entered, or it is the nearer.
+                let near_a = subgroupBallot(in_a && (!in_b || ta <= tb));
+                let near_b = (lanes_a | lanes_b) & ~near_a;
+                let a_first = packet_count(near_a) >= packet_count(near_b);
+                let go_a = any(lanes_a != vec4<u32>(0u));
+                let go_b = any(lanes_b != vec4<u32>(0u));
+                index = BVH_NO_NODE;
+                if go_a && go_b {
+                    if sp < STACK_SIZE {
+                        stack_node[sp] = select(a, b, a_first);
+                        sp += 1u;
+                        stack_pushed(sp);
+                    } else {
+                        stack_overflowed();
+                    }
+                    index = select(b, a, a_first);
+                } else if go_a {
+                    index = a;
+                } else if go_b {
+                    index = b;
+                }
+            }
+        }
+        if leaf >= leaf_end && index == BVH_NO_NODE {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            index = stack_node[sp];
+        }
+        left -= 1u;
+        if left == 0u {
+            walk_unfinished = live && (leaf < leaf_end || index != BVH_NO_NODE || sp > 0u);
+            break;
+        }
+    }
+    if walk_unfinished && walk_may_spill {
+        let record = atomicAdd(&status[1], 1u);
+        if record < arrayLength(&spill_out) / SPILL_STRIDE {
+            walk_spill_record = record;
+            let base = record * SPILL_STRIDE + SPILL_HEAD;
+            spill_out[base] = sp;
+            spill_out[base + 1u] = index;
+            spill_out[base + 2u] = leaf;
+            spill_out[base + 3u] = leaf_end;
+            for (var i = 0u; i < sp; i++) {
+                spill_out[base + 4u + i] = stack_node[i];
+            }
+        }
+    }
+    return hit;
 }
 // #endif

@@ -1039,6 +1039,7 @@ mod tests {
             planes: 1,
             bounded: 10,
             stack_size: 1,
+            packet: false,
         }
     }
 

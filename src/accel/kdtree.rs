@@ -1445,6 +1445,7 @@ mod tests {
             planes: 1,
             bounded: 10,
             stack_size: 30,
+            packet: false,
         };
         let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)
             .source()

@@ -1158,6 +1158,7 @@ mod tests {
                 planes: 1,
                 bounded: 10,
                 stack_size: 3 * MAX_DEPTH as u32,
+                packet: false,
             }
         }
 

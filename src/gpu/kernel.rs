@@ -116,6 +116,7 @@ pub const FLAGS: &[&str] = &[
     "SPECULAR",
     "SHADOWS",
     "RESUME",
+    "PACKET",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -253,6 +254,11 @@ pub struct KernelSpec {
     /// stack no bigger than the tree needs is cheaper on every GPU (and much cheaper on
     /// llvmpipe, where each invocation zero-fills its stack).
     pub stack_size: u32,
+    /// Whether a BVH cast kernel may walk camera rays a subgroup at a time (the `PACKET` flag,
+    /// shaders/accel/bvh.wgsl `bvh_packet`): set where the device has
+    /// [`wgpu::Features::SUBGROUP`] (see [`super::packet_walk`]); kernels that count traversal
+    /// steps keep the per-ray walk, whose counts the tests check.
+    pub packet: bool,
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
@@ -591,6 +597,9 @@ impl KernelSpec {
                 if self.counters {
                     f.insert("COUNTERS");
                 }
+                if self.packet && f.contains("RESUME") && !f.contains("COST") {
+                    f.insert("PACKET");
+                }
                 if self.aov {
                     f.insert("AOV");
                 }
@@ -692,6 +701,9 @@ impl KernelSpec {
                 }
                 if self.counters {
                     s.push_str(", counters");
+                }
+                if self.flags().contains("PACKET") {
+                    s.push_str(", packets");
                 }
             }
         }
@@ -967,7 +979,7 @@ pub fn validate(src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::default(),
+        naga::valid::Capabilities::default() | naga::valid::Capabilities::SUBGROUP,
     )
     .validate(&module)
     .map_err(|e| e.emit_to_string(src))?;
@@ -999,6 +1011,7 @@ mod tests {
             planes: 2,
             bounded: 10,
             stack_size: 20,
+            packet: false,
         }
     }
 
@@ -1015,6 +1028,40 @@ mod tests {
         }
         sets.push(all);
         sets
+    }
+
+    /// The packet walk's kernels (BVH cast kernels on a device with subgroups) are valid WGSL
+    /// with the subgroup capability, and only those kernels get the flag.
+    #[test]
+    fn packet_kernels_validate() {
+        let mut packets = 0;
+        for kinds in kind_sets() {
+            let bounded = kinds.iter().any(|k| k.bounded());
+            for entry in [Entry::Cast, Entry::Probe] {
+                for shade in ShadeMode::ALL {
+                    for shadows in [false, true] {
+                        let mut s = spec(&kinds);
+                        s.packet = true;
+                        s.entry = entry;
+                        s.shade = shade;
+                        s.shadows = shadows;
+                        let src = s.source().unwrap();
+                        validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+                        // Only BVH cast kernels that count nothing walk by packets.
+                        let packet = s.flags().contains("PACKET");
+                        assert_eq!(
+                            packet,
+                            bounded && entry == Entry::Cast && shade != ShadeMode::Cost,
+                            "{}",
+                            s.name()
+                        );
+                        assert_eq!(src.contains("subgroupBallot"), packet);
+                        packets += usize::from(packet);
+                    }
+                }
+            }
+        }
+        assert!(packets > 10);
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

@@ -222,7 +222,8 @@ impl Gpu {
     /// What pinhole asks of a device: the adapter's own limits (big scenes need big storage
     /// buffers, mixed scenes many of them) and timestamps where available.
     pub fn device_descriptor(adapter: &wgpu::Adapter) -> wgpu::DeviceDescriptor<'static> {
-        let wanted = wgpu::Features::TIMESTAMP_QUERY;
+        // Subgroups for the BVH's packet walk (kernel.rs `KernelSpec::packet`).
+        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP;
         wgpu::DeviceDescriptor {
             label: Some("pinhole"),
             required_features: adapter.features() & wanted,
@@ -235,6 +236,14 @@ impl Gpu {
     pub fn adapter_name(&self) -> String {
         describe(&self.info)
     }
+}
+
+/// Whether cast kernels on this device walk the BVH a subgroup at a time
+/// ([`kernel::KernelSpec::packet`]): where the device has subgroups, unless
+/// `PINHOLE_PACKET=0` (for comparing the two walks).
+pub fn packet_walk(device: &wgpu::Device) -> bool {
+    device.features().contains(wgpu::Features::SUBGROUP)
+        && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "0")
 }
 
 /// "name (backend, driver info)".

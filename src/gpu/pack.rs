@@ -413,6 +413,7 @@ impl Prepared {
             planes: self.planes,
             bounded: self.bounded,
             stack_size: self.stack_size,
+            packet: false,
         }
     }
 

@@ -719,6 +719,7 @@ impl Renderer {
                 .kernel_spec(Entry::Cast, params.shade, target.has_aov(), params.methods);
         spec.counters = target.has_counters();
         spec.shadows = params.shadows;
+        spec.packet = crate::gpu::packet_walk(device);
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.

@@ -91,8 +91,14 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         // #if PACKET
         // The packet walk (bvh.wgsl) needs every lane of the subgroup: a lane outside the tile
         // walks a ray of the tile's last pixel as an inactive lane, and writes nothing.
-        packet_lane_active = gid.x < tile.size.x && gid.y < tile.size.y;
-        px = tile.origin + min(gid, tile.size - vec2<u32>(1u));
+        // A subgroup of 8 (lanes 8k..8k+7 of the 8x8 workgroup) takes a 4x2 block of pixels, not
+        // a row of 8: its rays stay closer together, and its walk's union of nodes smaller.
+        let j = lane & 7u;
+        let block = lane >> 3u;
+        let local = vec2<u32>((block & 1u) * 4u + (j & 3u), (block >> 1u) * 2u + (j >> 2u));
+        let g = (gid & vec2<u32>(~7u)) | local;
+        packet_lane_active = g.x < tile.size.x && g.y < tile.size.y;
+        px = tile.origin + min(g, tile.size - vec2<u32>(1u));
         // #else
         if gid.x >= tile.size.x || gid.y >= tile.size.y {
             return;

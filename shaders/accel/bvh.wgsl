@@ -204,12 +204,6 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
 var<private> packet_lane_active: bool;
 
-// The lanes set in a ballot.
-fn packet_count(lanes: vec4<u32>) -> u32 {
-    let c = countOneBits(lanes);
-    return c.x + c.y + c.z + c.w;
-}
-
 fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
     var hit = hit_in;
     var left = WALK_BUDGET;
@@ -242,14 +236,15 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
                 let tb = bvh_enter(b, o, inv_d, hit.t);
                 let in_a = live && ta < MISS;
                 let in_b = live && tb < MISS;
-                let lanes_a = subgroupBallot(in_a);
-                let lanes_b = subgroupBallot(in_b);
-                // Lanes that would take a first: it alone is entered, or it is the nearer.
-                let near_a = subgroupBallot(in_a && (!in_b || ta <= tb));
-                let near_b = (lanes_a | lanes_b) & ~near_a;
-                let a_first = packet_count(near_a) >= packet_count(near_b);
-                let go_a = any(lanes_a != vec4<u32>(0u));
-                let go_b = any(lanes_b != vec4<u32>(0u));
+                // One vote (on llvmpipe each is a loop over the lanes) counts, in four bytes, the
+                // lanes entering a, entering b, taking a first (it alone is entered, or it is the
+                // nearer) and taking b first.
+                let near_a = in_a && (!in_b || ta <= tb);
+                let near_b = in_b && !near_a;
+                let votes = subgroupAdd(select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b));
+                let go_a = (votes & 0xffu) != 0u;
+                let go_b = (votes & 0xff00u) != 0u;
+                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
                 index = BVH_NO_NODE;
                 if go_a && go_b {
                     if sp < STACK_SIZE {

@@ -1055,7 +1055,7 @@ mod tests {
                             "{}",
                             s.name()
                         );
-                        assert_eq!(src.contains("subgroupBallot"), packet);
+                        assert_eq!(src.contains("subgroupAdd"), packet);
                         packets += usize::from(packet);
                     }
                 }

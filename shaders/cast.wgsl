@@ -94,6 +94,9 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         // A subgroup of 8 (lanes 8k..8k+7 of the 8x8 workgroup) takes a 4x2 block of pixels, not
         // a row of 8: its rays stay closer together, and its walk's union of nodes smaller.
         let j = lane & 7u;
+        // #if PACKET_WORDS
+        packet_word = j;
+        // #endif
         let block = lane >> 3u;
         let local = vec2<u32>((block & 1u) * 4u + (j & 3u), (block >> 1u) * 2u + (j >> 2u));
         let g = (gid & vec2<u32>(~7u)) | local;

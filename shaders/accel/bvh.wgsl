@@ -203,6 +203,10 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // naga 30 takes the subgroup builtins without `enable subgroups;` (it rejects the directive as not
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
 var<private> packet_lane_active: bool;
+// #if PACKET_WORDS
+// The word of a node this lane reads (its lane in the subgroup, mod 8).
+var<private> packet_word: u32;
+// #endif
 
 fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
     var hit = hit_in;
@@ -221,19 +225,40 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             leaf += 1u;
             _ = closer(slot, o, d, &hit);
         } else if index != BVH_NO_NODE {
+            // #if PACKET_WORDS
+            // Each lane reads one word of the node (on llvmpipe a read at the lanes' own offsets
+            // is a loop over the lanes, one load per lane and word), and the lanes share them.
+            let w = node_words[index * 8u + packet_word];
+            let count = subgroupBroadcast(w, 7u);
+            let second = subgroupBroadcast(w, 3u);
+            // #else
             let node = nodes[index];
+            let count = node.count;
+            let second = node.index;
+            // #endif
             // #if COST
             cost_steps += 1u;
             // #endif
-            if node.count > 0u {
-                leaf = node.index;
-                leaf_end = node.index + node.count;
+            if count > 0u {
+                leaf = second;
+                leaf_end = second + count;
                 index = BVH_NO_NODE;
             } else {
                 let a = index + 1u;
-                let b = node.index;
+                let b = second;
+                // #if PACKET_WORDS
+                let wa = bitcast<f32>(node_words[a * 8u + packet_word]);
+                let wb = bitcast<f32>(node_words[b * 8u + packet_word]);
+                let a_lo = vec3<f32>(subgroupBroadcast(wa, 0u), subgroupBroadcast(wa, 1u), subgroupBroadcast(wa, 2u));
+                let a_hi = vec3<f32>(subgroupBroadcast(wa, 4u), subgroupBroadcast(wa, 5u), subgroupBroadcast(wa, 6u));
+                let b_lo = vec3<f32>(subgroupBroadcast(wb, 0u), subgroupBroadcast(wb, 1u), subgroupBroadcast(wb, 2u));
+                let b_hi = vec3<f32>(subgroupBroadcast(wb, 4u), subgroupBroadcast(wb, 5u), subgroupBroadcast(wb, 6u));
+                let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
+                let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
+                // #else
                 let ta = bvh_enter(a, o, inv_d, hit.t);
                 let tb = bvh_enter(b, o, inv_d, hit.t);
+                // #endif
                 let in_a = live && ta < MISS;
                 let in_b = live && tb < MISS;
                 // One vote (on llvmpipe each is a loop over the lanes) counts, in four bytes, the

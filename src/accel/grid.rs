@@ -1040,6 +1040,7 @@ mod tests {
             bounded: 10,
             stack_size: 1,
             packet: false,
+            packet_words: false,
         }
     }
 

@@ -1446,6 +1446,7 @@ mod tests {
             bounded: 10,
             stack_size: 30,
             packet: false,
+            packet_words: false,
         };
         let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)
             .source()

@@ -1159,6 +1159,7 @@ mod tests {
                 bounded: 10,
                 stack_size: 3 * MAX_DEPTH as u32,
                 packet: false,
+                packet_words: false,
             }
         }
 

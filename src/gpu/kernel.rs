@@ -117,6 +117,7 @@ pub const FLAGS: &[&str] = &[
     "SHADOWS",
     "RESUME",
     "PACKET",
+    "PACKET_WORDS",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -259,6 +260,10 @@ pub struct KernelSpec {
     /// [`wgpu::Features::SUBGROUP`] (see [`super::packet_walk`]); kernels that count traversal
     /// steps keep the per-ray walk, whose counts the tests check.
     pub packet: bool,
+    /// With `packet`: the packet walk reads a node as one word per lane and hands the words
+    /// round with subgroupBroadcast (the `PACKET_WORDS` flag; needs subgroups of 8 lanes or
+    /// more).
+    pub packet_words: bool,
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
@@ -301,6 +306,8 @@ pub enum Resource {
     SpillOut,
     /// Spill records a resume dispatch continues.
     SpillIn,
+    /// The BVH's nodes again, as `array<u32>` (the packet walk's one word per lane).
+    NodeWords,
 }
 
 /// How a binding is accessed.
@@ -493,6 +500,7 @@ pub const BINDINGS: &[Binding] = &[
     ),
     b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
     b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
+    b(28, Resource::NodeWords, "node_words", "array<u32>", READ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -599,6 +607,9 @@ impl KernelSpec {
                 }
                 if self.packet && f.contains("RESUME") && !f.contains("COST") {
                     f.insert("PACKET");
+                    if self.packet_words {
+                        f.insert("PACKET_WORDS");
+                    }
                 }
                 if self.aov {
                     f.insert("AOV");
@@ -651,6 +662,7 @@ impl KernelSpec {
                 Resource::Kind(k) => self.kinds.contains(&k),
                 Resource::Status => true,
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
+                Resource::NodeWords => has("PACKET_WORDS"),
             })
             .collect()
     }
@@ -1012,6 +1024,7 @@ mod tests {
             bounded: 10,
             stack_size: 20,
             packet: false,
+            packet_words: false,
         }
     }
 

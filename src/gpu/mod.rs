@@ -246,6 +246,12 @@ pub fn packet_walk(device: &wgpu::Device) -> bool {
         && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "0")
 }
 
+/// Whether the packet walk reads nodes a word per lane ([`kernel::KernelSpec::packet_words`]):
+/// `PINHOLE_PACKET=words`.
+pub fn packet_words() -> bool {
+    std::env::var("PINHOLE_PACKET").is_ok_and(|v| v == "words")
+}
+
 /// "name (backend, driver info)".
 pub fn describe(info: &wgpu::AdapterInfo) -> String {
     let driver = [info.driver.as_str(), info.driver_info.as_str()]

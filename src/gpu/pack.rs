@@ -414,6 +414,7 @@ impl Prepared {
             bounded: self.bounded,
             stack_size: self.stack_size,
             packet: false,
+            packet_words: false,
         }
     }
 

@@ -673,6 +673,11 @@ impl Renderer {
                 Resource::Status => self.status.as_entire_binding(),
                 Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
                 Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
+                Resource::NodeWords => scene
+                    .buffers
+                    .get(&Resource::Accel(crate::accel::AccelBuffer::Nodes))
+                    .ok_or_else(missing)?
+                    .as_entire_binding(),
                 Resource::Counters => match (&rays, target.and_then(|t| t.counters.as_ref())) {
                     (
                         Some(ProbeBuffers {
@@ -720,6 +725,7 @@ impl Renderer {
         spec.counters = target.has_counters();
         spec.shadows = params.shadows;
         spec.packet = crate::gpu::packet_walk(device);
+        spec.packet_words = crate::gpu::packet_words();
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.

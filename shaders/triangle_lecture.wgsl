@@ -6,7 +6,11 @@
 fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {}
 
 fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
-    let tri = triangles[i];
+    return triangle_intersect_tri(triangles[i], o, d, t_max);
+}
+
+// The same test for a triangle already read (the packet walk reads it a word per lane).
+fn triangle_intersect_tri(tri: Triangle, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
     let n = cross(tri.p1 - tri.p0, tri.p2 - tri.p0);
     let denom = dot(d, n);
     if denom == 0.0 {

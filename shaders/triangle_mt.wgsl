@@ -4,7 +4,11 @@
 fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {}
 
 fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
-    let tri = triangles[i];
+    return triangle_intersect_tri(triangles[i], o, d, t_max);
+}
+
+// The same test for a triangle already read (the packet walk reads it a word per lane).
+fn triangle_intersect_tri(tri: Triangle, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
     let e1 = tri.p1 - tri.p0;
     let e2 = tri.p2 - tri.p0;
     let pv = cross(d, e2);

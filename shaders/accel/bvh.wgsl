@@ -223,7 +223,23 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
         if leaf < leaf_end {
             let slot = leaf;
             leaf += 1u;
+            // #if PACKET_TRIANGLES
+            // The triangle's 12 words (three points, each padded to four) in two reads of a word
+            // per lane (lanes 4-7 of the second read words of the next triangle, unused).
+            let w0 = bitcast<f32>(triangle_words[slot * 12u + packet_word]);
+            let w1 = bitcast<f32>(triangle_words[slot * 12u + 8u + packet_word]);
+            let tri = Triangle(
+                vec3<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u)), 0u,
+                vec3<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u)), 0u,
+                vec3<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u)), 0u,
+            );
+            let t = triangle_intersect_tri(tri, o, d, hit.t);
+            if t < hit.t {
+                hit = Hit(t, slot);
+            }
+            // #else
             _ = closer(slot, o, d, &hit);
+            // #endif
         } else if index != BVH_NO_NODE {
             // #if PACKET_WORDS
             // Each lane reads one word of the node (on llvmpipe a read at the lanes' own offsets

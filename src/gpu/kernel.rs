@@ -118,6 +118,7 @@ pub const FLAGS: &[&str] = &[
     "RESUME",
     "PACKET",
     "PACKET_WORDS",
+    "PACKET_TRIANGLES",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -308,6 +309,8 @@ pub enum Resource {
     SpillIn,
     /// The BVH's nodes again, as `array<u32>` (the packet walk's one word per lane).
     NodeWords,
+    /// The triangles again, as `array<u32>` (likewise, triangle-only scenes).
+    TriangleWords,
 }
 
 /// How a binding is accessed.
@@ -501,6 +504,13 @@ pub const BINDINGS: &[Binding] = &[
     b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
     b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
     b(28, Resource::NodeWords, "node_words", "array<u32>", READ),
+    b(
+        29,
+        Resource::TriangleWords,
+        "triangle_words",
+        "array<u32>",
+        READ,
+    ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -609,6 +619,9 @@ impl KernelSpec {
                     f.insert("PACKET");
                     if self.packet_words {
                         f.insert("PACKET_WORDS");
+                        if self.kinds.len() == 1 && self.kinds.contains(&Kind::Triangle) {
+                            f.insert("PACKET_TRIANGLES");
+                        }
                     }
                 }
                 if self.aov {
@@ -663,6 +676,7 @@ impl KernelSpec {
                 Resource::Status => true,
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
                 Resource::NodeWords => has("PACKET_WORDS"),
+                Resource::TriangleWords => has("PACKET_TRIANGLES"),
             })
             .collect()
     }

@@ -673,6 +673,11 @@ impl Renderer {
                 Resource::Status => self.status.as_entire_binding(),
                 Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
                 Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
+                Resource::TriangleWords => scene
+                    .buffers
+                    .get(&Resource::Kind(crate::scene::Kind::Triangle))
+                    .ok_or_else(missing)?
+                    .as_entire_binding(),
                 Resource::NodeWords => scene
                     .buffers
                     .get(&Resource::Accel(crate::accel::AccelBuffer::Nodes))

@@ -142,7 +142,7 @@ impl Caster {
         spec.counters = opts.counters;
         spec.shadows = opts.shadows;
         spec.packet = crate::gpu::packet_walk(device);
-        spec.packet_words = crate::gpu::packet_words();
+        spec.packet_words = crate::gpu::packet_words(device);
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);
         let timing = self

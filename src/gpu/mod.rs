@@ -240,16 +240,18 @@ impl Gpu {
 
 /// Whether cast kernels on this device walk the BVH a subgroup at a time
 /// ([`kernel::KernelSpec::packet`]): where the device has subgroups, unless
-/// `PINHOLE_PACKET=0` (for comparing the two walks).
+/// `PINHOLE_PACKET=0` (the per-ray walk, for comparing the two).
 pub fn packet_walk(device: &wgpu::Device) -> bool {
     device.features().contains(wgpu::Features::SUBGROUP)
         && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "0")
 }
 
-/// Whether the packet walk reads nodes a word per lane ([`kernel::KernelSpec::packet_words`]):
-/// `PINHOLE_PACKET=words`.
-pub fn packet_words() -> bool {
-    std::env::var("PINHOLE_PACKET").is_ok_and(|v| v == "words")
+/// Whether the packet walk reads nodes (and triangles) a word per lane
+/// ([`kernel::KernelSpec::packet_words`]): where every subgroup has at least the 8 lanes a node's
+/// 8 words need, unless `PINHOLE_PACKET=lanes` (each lane reads the whole node, for comparison).
+pub fn packet_words(device: &wgpu::Device) -> bool {
+    device.adapter_info().subgroup_min_size >= 8
+        && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "lanes")
 }
 
 /// "name (backend, driver info)".

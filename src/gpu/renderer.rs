@@ -730,7 +730,7 @@ impl Renderer {
         spec.counters = target.has_counters();
         spec.shadows = params.shadows;
         spec.packet = crate::gpu::packet_walk(device);
-        spec.packet_words = crate::gpu::packet_words();
+        spec.packet_words = crate::gpu::packet_words(device);
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.

@@ -91,8 +91,11 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         // #if PACKET
         // The packet walk (bvh.wgsl) needs every lane of the subgroup: a lane outside the tile
         // walks a ray of the tile's last pixel as an inactive lane, and writes nothing.
-        // A subgroup of 8 (lanes 8k..8k+7 of the 8x8 workgroup) takes a 4x2 block of pixels, not
-        // a row of 8: its rays stay closer together, and its walk's union of nodes smaller.
+        // A subgroup of 8 (lanes 8k..8k+7 of the 8x8 workgroup, as on llvmpipe) takes a 4x2 block
+        // of pixels, not a row of 8: its rays stay closer together, and its walk's union of
+        // nodes smaller. PACKET_WORDS takes the lane's subgroup index to be its local index mod 8
+        // (wgpu refuses @builtin(subgroup_invocation_id) with a 2D workgroup): true of llvmpipe,
+        // whose subgroups are 8 consecutive local invocations, to be checked elsewhere.
         let j = lane & 7u;
         // #if PACKET_WORDS
         packet_word = j;

@@ -88,10 +88,29 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         record = i;
     } else {
     // #endif
+        // #if PACKET
+        // The packet walk (bvh.wgsl) needs every lane of the subgroup: a lane outside the tile
+        // walks a ray of the tile's last pixel as an inactive lane, and writes nothing.
+        // A subgroup of 8 (lanes 8k..8k+7 of the 8x8 workgroup, as on llvmpipe) takes a 4x2 block
+        // of pixels, not a row of 8: its rays stay closer together, and its walk's union of
+        // nodes smaller. PACKET_WORDS takes the lane's subgroup index to be its local index mod 8
+        // (wgpu refuses @builtin(subgroup_invocation_id) with a 2D workgroup): true of llvmpipe,
+        // whose subgroups are 8 consecutive local invocations, to be checked elsewhere.
+        let j = lane & 7u;
+        // #if PACKET_WORDS
+        packet_word = j;
+        // #endif
+        let block = lane >> 3u;
+        let local = vec2<u32>((block & 1u) * 4u + (j & 3u), (block >> 1u) * 2u + (j >> 2u));
+        let g = (gid & vec2<u32>(~7u)) | local;
+        packet_lane_active = g.x < tile.size.x && g.y < tile.size.y;
+        px = tile.origin + min(g, tile.size - vec2<u32>(1u));
+        // #else
         if gid.x >= tile.size.x || gid.y >= tile.size.y {
             return;
         }
         px = tile.origin + gid;
+        // #endif
         // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
         let d0 = camera_dir(px);
         t0 = select(0.0, frame.near / dot(d0, frame.towards), frame.near > 0.0);
@@ -106,6 +125,11 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     if shade_from_light == 0u {
     // #endif
         hit = trace_from(o, d, hit, record);
+        // #if PACKET
+        if !resume && !packet_lane_active {
+            return;
+        }
+        // #endif
         if walk_unfinished && spill_ray(px, t0, hit, 0u, vec3<f32>(0.0)) {
             return;
         }

@@ -165,6 +165,13 @@ fn accel_occluded(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> b
 // A fresh walk (record all ones), or the continuation of the one in spill_in's record `record`:
 // one call of the walk for both (cast.wgsl says why).
 fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, record: u32) -> Hit {
+    // #if PACKET
+    // A camera ray's fresh walk goes with its subgroup's (the cast entry point's `record` is the
+    // constant all ones, so its pipeline holds only this walk; the resume pipeline's is per ray).
+    if record == BVH_NO_RECORD {
+        return bvh_packet(o, d, inv_d, hit, packet_lane_active);
+    }
+    // #endif
     var root = BVH_NO_NODE;
     var at = BVH_NO_RECORD;
     if record == BVH_NO_RECORD {
@@ -179,5 +186,150 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
 fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32, record: u32) -> bool {
     let at = record * SPILL_STRIDE + SPILL_HEAD;
     return bvh_continue(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill, BVH_NO_NODE, at).slot != NO_HIT;
+}
+// #endif
+
+// #if PACKET
+// The packet walk (issue 11): the lanes of a subgroup walk the tree together, as Embree's ray
+// packets do. The node, the leaf range, the stack and the budget are the subgroup's: every value
+// they are made of is a vote (subgroupBallot) over the lanes or a constant, so every lane holds
+// the same and every branch on them is uniform. Each lane tests its own ray against both child
+// boxes and against every primitive of a visited leaf; a child is visited when some active lane
+// enters it (nearer than that lane's closest hit), the nearer first as most lanes see it. Each
+// lane sees a superset of the nodes its own walk visits, and keeps its own closest hit, so the
+// answer is its own walk's. Lanes whose pixel lies outside the tile (`live` false) stay in the
+// loop and never vote. A walk out of budget spills the subgroup's state as each active lane's
+// own (the shared stack holds every node that lane still needs), for the per-ray resume pass.
+// naga 30 takes the subgroup builtins without `enable subgroups;` (it rejects the directive as not
+// yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
+var<private> packet_lane_active: bool;
+// #if PACKET_WORDS
+// The word of a node this lane reads (its lane in the subgroup, mod 8).
+var<private> packet_word: u32;
+// #endif
+
+fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
+    var hit = hit_in;
+    var left = WALK_BUDGET;
+    var stack_node: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    let enters = live && bvh_enter(0u, o, inv_d, hit.t) < MISS;
+    var index = select(BVH_NO_NODE, 0u, subgroupAny(enters));
+    var leaf = 0u;
+    var leaf_end = 0u;
+    walk_unfinished = false;
+    walk_spill_record = BVH_NO_RECORD;
+    loop {
+        if leaf < leaf_end {
+            let slot = leaf;
+            leaf += 1u;
+            // #if PACKET_TRIANGLES
+            // The triangle's 12 words (three points, each padded to four) in two reads of a word
+            // per lane (lanes 4-7 of the second read words of the next triangle, unused).
+            let w0 = bitcast<f32>(triangle_words[slot * 12u + packet_word]);
+            let w1 = bitcast<f32>(triangle_words[slot * 12u + 8u + packet_word]);
+            let tri = Triangle(
+                vec3<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u)), 0u,
+                vec3<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u)), 0u,
+                vec3<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u)), 0u,
+            );
+            let t = triangle_intersect_tri(tri, o, d, hit.t);
+            if t < hit.t {
+                hit = Hit(t, slot);
+            }
+            // #else
+            _ = closer(slot, o, d, &hit);
+            // #endif
+        } else if index != BVH_NO_NODE {
+            // #if PACKET_WORDS
+            // Each lane reads one word of the node (on llvmpipe a read at the lanes' own offsets
+            // is a loop over the lanes, one load per lane and word), and the lanes share them.
+            let w = node_words[index * 8u + packet_word];
+            let count = subgroupBroadcast(w, 7u);
+            let second = subgroupBroadcast(w, 3u);
+            // #else
+            let node = nodes[index];
+            let count = node.count;
+            let second = node.index;
+            // #endif
+            // #if COST
+            cost_steps += 1u;
+            // #endif
+            if count > 0u {
+                leaf = second;
+                leaf_end = second + count;
+                index = BVH_NO_NODE;
+            } else {
+                let a = index + 1u;
+                let b = second;
+                // #if PACKET_WORDS
+                let wa = bitcast<f32>(node_words[a * 8u + packet_word]);
+                let wb = bitcast<f32>(node_words[b * 8u + packet_word]);
+                let a_lo = vec3<f32>(subgroupBroadcast(wa, 0u), subgroupBroadcast(wa, 1u), subgroupBroadcast(wa, 2u));
+                let a_hi = vec3<f32>(subgroupBroadcast(wa, 4u), subgroupBroadcast(wa, 5u), subgroupBroadcast(wa, 6u));
+                let b_lo = vec3<f32>(subgroupBroadcast(wb, 0u), subgroupBroadcast(wb, 1u), subgroupBroadcast(wb, 2u));
+                let b_hi = vec3<f32>(subgroupBroadcast(wb, 4u), subgroupBroadcast(wb, 5u), subgroupBroadcast(wb, 6u));
+                let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
+                let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
+                // #else
+                let ta = bvh_enter(a, o, inv_d, hit.t);
+                let tb = bvh_enter(b, o, inv_d, hit.t);
+                // #endif
+                let in_a = live && ta < MISS;
+                let in_b = live && tb < MISS;
+                // One vote (on llvmpipe each is a loop over the lanes) counts, in four bytes, the
+                // lanes entering a, entering b, taking a first (it alone is entered, or it is the
+                // nearer) and taking b first.
+                let near_a = in_a && (!in_b || ta <= tb);
+                let near_b = in_b && !near_a;
+                let votes = subgroupAdd(select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b));
+                let go_a = (votes & 0xffu) != 0u;
+                let go_b = (votes & 0xff00u) != 0u;
+                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
+                index = BVH_NO_NODE;
+                if go_a && go_b {
+                    if sp < STACK_SIZE {
+                        stack_node[sp] = select(a, b, a_first);
+                        sp += 1u;
+                        stack_pushed(sp);
+                    } else {
+                        stack_overflowed();
+                    }
+                    index = select(b, a, a_first);
+                } else if go_a {
+                    index = a;
+                } else if go_b {
+                    index = b;
+                }
+            }
+        }
+        if leaf >= leaf_end && index == BVH_NO_NODE {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            index = stack_node[sp];
+        }
+        left -= 1u;
+        if left == 0u {
+            walk_unfinished = live && (leaf < leaf_end || index != BVH_NO_NODE || sp > 0u);
+            break;
+        }
+    }
+    if walk_unfinished && walk_may_spill {
+        let record = atomicAdd(&status[1], 1u);
+        if record < arrayLength(&spill_out) / SPILL_STRIDE {
+            walk_spill_record = record;
+            let base = record * SPILL_STRIDE + SPILL_HEAD;
+            spill_out[base] = sp;
+            spill_out[base + 1u] = index;
+            spill_out[base + 2u] = leaf;
+            spill_out[base + 3u] = leaf_end;
+            for (var i = 0u; i < sp; i++) {
+                spill_out[base + 4u + i] = stack_node[i];
+            }
+        }
+    }
+    return hit;
 }
 // #endif

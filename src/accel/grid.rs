@@ -1039,6 +1039,8 @@ mod tests {
             planes: 1,
             bounded: 10,
             stack_size: 1,
+            packet: false,
+            packet_words: false,
         }
     }
 

@@ -1445,6 +1445,8 @@ mod tests {
             planes: 1,
             bounded: 10,
             stack_size: 30,
+            packet: false,
+            packet_words: false,
         };
         let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)
             .source()

@@ -1158,6 +1158,8 @@ mod tests {
                 planes: 1,
                 bounded: 10,
                 stack_size: 3 * MAX_DEPTH as u32,
+                packet: false,
+                packet_words: false,
             }
         }
 

@@ -116,6 +116,9 @@ pub const FLAGS: &[&str] = &[
     "SPECULAR",
     "SHADOWS",
     "RESUME",
+    "PACKET",
+    "PACKET_WORDS",
+    "PACKET_TRIANGLES",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -253,6 +256,15 @@ pub struct KernelSpec {
     /// stack no bigger than the tree needs is cheaper on every GPU (and much cheaper on
     /// llvmpipe, where each invocation zero-fills its stack).
     pub stack_size: u32,
+    /// Whether a BVH cast kernel may walk camera rays a subgroup at a time (the `PACKET` flag,
+    /// shaders/accel/bvh.wgsl `bvh_packet`): set where the device has
+    /// [`wgpu::Features::SUBGROUP`] (see [`super::packet_walk`]); kernels that count traversal
+    /// steps keep the per-ray walk, whose counts the tests check.
+    pub packet: bool,
+    /// With `packet`: the packet walk reads a node as one word per lane and hands the words
+    /// round with subgroupBroadcast (the `PACKET_WORDS` flag; needs subgroups of 8 lanes or
+    /// more).
+    pub packet_words: bool,
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
@@ -295,6 +307,10 @@ pub enum Resource {
     SpillOut,
     /// Spill records a resume dispatch continues.
     SpillIn,
+    /// The BVH's nodes again, as `array<u32>` (the packet walk's one word per lane).
+    NodeWords,
+    /// The triangles again, as `array<u32>` (likewise, triangle-only scenes).
+    TriangleWords,
 }
 
 /// How a binding is accessed.
@@ -487,6 +503,14 @@ pub const BINDINGS: &[Binding] = &[
     ),
     b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
     b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
+    b(28, Resource::NodeWords, "node_words", "array<u32>", READ),
+    b(
+        29,
+        Resource::TriangleWords,
+        "triangle_words",
+        "array<u32>",
+        READ,
+    ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -591,6 +615,15 @@ impl KernelSpec {
                 if self.counters {
                     f.insert("COUNTERS");
                 }
+                if self.packet && f.contains("RESUME") && !f.contains("COST") {
+                    f.insert("PACKET");
+                    if self.packet_words {
+                        f.insert("PACKET_WORDS");
+                        if self.kinds.len() == 1 && self.kinds.contains(&Kind::Triangle) {
+                            f.insert("PACKET_TRIANGLES");
+                        }
+                    }
+                }
                 if self.aov {
                     f.insert("AOV");
                 }
@@ -642,6 +675,8 @@ impl KernelSpec {
                 Resource::Kind(k) => self.kinds.contains(&k),
                 Resource::Status => true,
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
+                Resource::NodeWords => has("PACKET_WORDS"),
+                Resource::TriangleWords => has("PACKET_TRIANGLES"),
             })
             .collect()
     }
@@ -692,6 +727,9 @@ impl KernelSpec {
                 }
                 if self.counters {
                     s.push_str(", counters");
+                }
+                if self.flags().contains("PACKET") {
+                    s.push_str(", packets");
                 }
             }
         }
@@ -967,7 +1005,7 @@ pub fn validate(src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::default(),
+        naga::valid::Capabilities::default() | naga::valid::Capabilities::SUBGROUP,
     )
     .validate(&module)
     .map_err(|e| e.emit_to_string(src))?;
@@ -999,6 +1037,8 @@ mod tests {
             planes: 2,
             bounded: 10,
             stack_size: 20,
+            packet: false,
+            packet_words: false,
         }
     }
 
@@ -1015,6 +1055,40 @@ mod tests {
         }
         sets.push(all);
         sets
+    }
+
+    /// The packet walk's kernels (BVH cast kernels on a device with subgroups) are valid WGSL
+    /// with the subgroup capability, and only those kernels get the flag.
+    #[test]
+    fn packet_kernels_validate() {
+        let mut packets = 0;
+        for kinds in kind_sets() {
+            let bounded = kinds.iter().any(|k| k.bounded());
+            for entry in [Entry::Cast, Entry::Probe] {
+                for shade in ShadeMode::ALL {
+                    for shadows in [false, true] {
+                        let mut s = spec(&kinds);
+                        s.packet = true;
+                        s.entry = entry;
+                        s.shade = shade;
+                        s.shadows = shadows;
+                        let src = s.source().unwrap();
+                        validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+                        // Only BVH cast kernels that count nothing walk by packets.
+                        let packet = s.flags().contains("PACKET");
+                        assert_eq!(
+                            packet,
+                            bounded && entry == Entry::Cast && shade != ShadeMode::Cost,
+                            "{}",
+                            s.name()
+                        );
+                        assert_eq!(src.contains("subgroupAdd"), packet);
+                        packets += usize::from(packet);
+                    }
+                }
+            }
+        }
+        assert!(packets > 10);
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

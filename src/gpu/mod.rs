@@ -222,7 +222,8 @@ impl Gpu {
     /// What pinhole asks of a device: the adapter's own limits (big scenes need big storage
     /// buffers, mixed scenes many of them) and timestamps where available.
     pub fn device_descriptor(adapter: &wgpu::Adapter) -> wgpu::DeviceDescriptor<'static> {
-        let wanted = wgpu::Features::TIMESTAMP_QUERY;
+        // Subgroups for the BVH's packet walk (kernel.rs `KernelSpec::packet`).
+        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP;
         wgpu::DeviceDescriptor {
             label: Some("pinhole"),
             required_features: adapter.features() & wanted,
@@ -235,6 +236,22 @@ impl Gpu {
     pub fn adapter_name(&self) -> String {
         describe(&self.info)
     }
+}
+
+/// Whether cast kernels on this device walk the BVH a subgroup at a time
+/// ([`kernel::KernelSpec::packet`]): where the device has subgroups, unless
+/// `PINHOLE_PACKET=0` (the per-ray walk, for comparing the two).
+pub fn packet_walk(device: &wgpu::Device) -> bool {
+    device.features().contains(wgpu::Features::SUBGROUP)
+        && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "0")
+}
+
+/// Whether the packet walk reads nodes (and triangles) a word per lane
+/// ([`kernel::KernelSpec::packet_words`]): where every subgroup has at least the 8 lanes a node's
+/// 8 words need, unless `PINHOLE_PACKET=lanes` (each lane reads the whole node, for comparison).
+pub fn packet_words(device: &wgpu::Device) -> bool {
+    device.adapter_info().subgroup_min_size >= 8
+        && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "lanes")
 }
 
 /// "name (backend, driver info)".

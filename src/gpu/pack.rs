@@ -413,6 +413,8 @@ impl Prepared {
             planes: self.planes,
             bounded: self.bounded,
             stack_size: self.stack_size,
+            packet: false,
+            packet_words: false,
         }
     }
 

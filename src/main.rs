@@ -7,9 +7,9 @@ use pinhole::Methods;
 use pinhole::accel::{AccelChoice, AccelKind, BuildParams};
 use pinhole::bench::Axis;
 use pinhole::geom::{SphereMethod, TriangleMethod};
-use pinhole::gpu::Gpu;
 use pinhole::gpu::kernel::{Entry, ShadeMode};
 use pinhole::gpu::renderer::DEFAULT_TILE;
+use pinhole::gpu::{Gpu, Walk};
 use pinhole::precision::Precision;
 use pinhole::render::{Caster, RenderOptions};
 use pinhole::scene::{Camera, FovSpan, Scene};
@@ -142,6 +142,10 @@ struct CastArgs {
     /// Tile edge in pixels: each tile is one dispatch and one submission.
     #[arg(long, default_value_t = DEFAULT_TILE)]
     tile: u32,
+    /// How camera rays walk the BVH: `auto` (a subgroup's 8 rays together from 1280×720
+    /// pixels on, where the device has subgroups), `per-ray` or `packet`. The image is the same.
+    #[arg(long, value_enum, default_value_t = Walk::Auto)]
+    walk: Walk,
 }
 
 /// How the scene is prepared for the GPU: which acceleration structure, with its tunables, and
@@ -591,6 +595,7 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
         aov,
         tile: a.tile,
         shadows: a.look.shadows == OnOff::On,
+        walk: a.walk,
         ..Default::default()
     })
 }

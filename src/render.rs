@@ -35,6 +35,8 @@ pub struct RenderOptions {
     pub cost_scale: f32,
     /// Whether the shaded mode casts shadow rays (`--shadows`).
     pub shadows: bool,
+    /// How camera rays walk the BVH (`--walk`): the same image either way.
+    pub walk: crate::gpu::Walk,
 }
 
 impl Default for RenderOptions {
@@ -50,6 +52,7 @@ impl Default for RenderOptions {
             tile: DEFAULT_TILE,
             cost_scale: 100.0,
             shadows: true,
+            walk: crate::gpu::Walk::Auto,
         }
     }
 }
@@ -120,6 +123,7 @@ impl Caster {
             cost_scale: opts.cost_scale,
             tile: opts.tile,
             shadows: opts.shadows,
+            walk: opts.walk,
         }
     }
 
@@ -141,7 +145,8 @@ impl Caster {
                 .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
         spec.counters = opts.counters;
         spec.shadows = opts.shadows;
-        spec.packet = crate::gpu::packet_walk(device);
+        spec.packet =
+            crate::gpu::packet_walk(device, opts.width as u64 * opts.height as u64, opts.walk);
         spec.packet_words = crate::gpu::packet_words(device);
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);

@@ -227,3 +227,72 @@ fn urchin_with_shadows_shades_as_the_reference() {
     assert_eq!(a.unexplained, 0, "{a:?}");
     assert!(a.within_fraction >= 0.999, "{a:?}");
 }
+
+/// The packet walk (a subgroup's 8 rays through the BVH together) gives the per-ray walk's
+/// image, AOVs and primitive ids bit for bit: on the urchin, whose walks run out of budget and
+/// are resumed from the packet's shared state, and on a mesh, at an odd size (partial tiles and
+/// subgroups), with shadows and without. `auto` picks the per-ray walk at these sizes, so this is
+/// the test that runs the packet walk on small images.
+#[test]
+fn the_packet_walk_gives_the_per_ray_image() {
+    use pinhole::gpu::Walk;
+    let g = common::gpu();
+    if !g.device.features().contains(wgpu::Features::SUBGROUP) {
+        eprintln!("SKIPPED: the device has no subgroups, so there is no packet walk to compare");
+        return;
+    }
+    let spot = Scene::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/meshes/spot.obj"
+    )))
+    .unwrap();
+    let cases = [
+        ("urchin", urchin(), Some(urchin_camera()), 48, 40),
+        ("spot", spot, None, 127, 93),
+    ];
+    for (name, scene, camera, w, h) in cases {
+        let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap_or_else(|e| panic!("{e}"));
+        for shadows in [false, true] {
+            let render = |caster: &mut Caster, walk| {
+                let opts = RenderOptions {
+                    camera,
+                    aov: true,
+                    shadows,
+                    walk,
+                    ..common::opts(w, h)
+                };
+                caster
+                    .render(&g.device, &g.queue, &scene, &opts)
+                    .unwrap_or_else(|e| panic!("{name}: {e}"))
+            };
+            let per_ray = render(&mut caster, Walk::PerRay);
+            let packet = render(&mut caster, Walk::Packet);
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{e}"));
+            let (a, b) = (&per_ray.readback, &packet.readback);
+            assert_eq!(packet.timing.unfinished, 0, "{name}");
+            assert!(
+                a.rgba == b.rgba,
+                "{name}, shadows {shadows}: colours differ"
+            );
+            assert!(
+                a.prim_ids == b.prim_ids,
+                "{name}, shadows {shadows}: primitives differ"
+            );
+            let bits = |r: &pinhole::gpu::renderer::Readback| {
+                bytemuck::cast_slice::<_, u8>(r.aov.as_deref().unwrap()).to_vec()
+            };
+            assert!(
+                bits(a) == bits(b),
+                "{name}, shadows {shadows}: t or normals differ"
+            );
+            if name == "urchin" && !shadows {
+                assert!(
+                    packet.timing.resumed > 0,
+                    "the urchin's packet walks were resumed"
+                );
+            }
+        }
+    }
+}

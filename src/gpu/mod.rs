@@ -238,12 +238,43 @@ impl Gpu {
     }
 }
 
-/// Whether cast kernels on this device walk the BVH a subgroup at a time
-/// ([`kernel::KernelSpec::packet`]): where the device has subgroups, unless
-/// `PINHOLE_PACKET=0` (the per-ray walk, for comparing the two).
-pub fn packet_walk(device: &wgpu::Device) -> bool {
-    device.features().contains(wgpu::Features::SUBGROUP)
-        && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "0")
+/// The image size (pixels) from which cast kernels walk the BVH a subgroup at a time. The packet
+/// visits the union of its 8 rays' nodes, which pays where neighbouring rays hit the same nodes:
+/// callgrind, kernel instructions packet against per ray (`--shadows off`; README, *Benchmarks*):
+/// bunny −15 % at 640×360, −29 % at 1280×720, −33 % at 1920×1080; the dragon, whose triangles are
+/// smaller than those pixels, +15 % at 640×360, −12 % at 1280×720, −23 % at 1920×1080; both lose
+/// at 128×128 (+36 %, +70 %), the size of the viewer's moving casts.
+pub const PACKET_MIN_PIXELS: u64 = 1280 * 720;
+
+/// How a cast walks the BVH: a ray per invocation, or the 8 rays of a subgroup together
+/// ([`kernel::KernelSpec::packet`]). The two give the same image, bit for bit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Walk {
+    /// The packet walk from 1280×720 pixels (`PACKET_MIN_PIXELS`) on, where the device has
+    /// subgroups; the environment's `PINHOLE_PACKET=0` or `=1` forces one or the other (for A/B
+    /// runs of commands that do not take `--walk`).
+    #[default]
+    Auto,
+    /// One ray per invocation.
+    PerRay,
+    /// A subgroup's rays together, at any image size (where the device has subgroups).
+    Packet,
+}
+
+/// Whether a cast of `pixels` rays on this device walks the BVH a subgroup at a time.
+pub fn packet_walk(device: &wgpu::Device, pixels: u64, walk: Walk) -> bool {
+    if !device.features().contains(wgpu::Features::SUBGROUP) {
+        return false;
+    }
+    match walk {
+        Walk::PerRay => false,
+        Walk::Packet => true,
+        Walk::Auto => match std::env::var("PINHOLE_PACKET").as_deref() {
+            Ok("0") => false,
+            Ok("1" | "lanes") => true,
+            _ => pixels >= PACKET_MIN_PIXELS,
+        },
+    }
 }
 
 /// Whether the packet walk reads nodes (and triangles) a word per lane

@@ -257,6 +257,8 @@ pub struct FrameParams {
     pub tile: u32,
     /// Whether the shaded mode casts shadow rays.
     pub shadows: bool,
+    /// How camera rays walk the BVH.
+    pub walk: crate::gpu::Walk,
 }
 
 /// A compiled kernel.
@@ -729,7 +731,11 @@ impl Renderer {
                 .kernel_spec(Entry::Cast, params.shade, target.has_aov(), params.methods);
         spec.counters = target.has_counters();
         spec.shadows = params.shadows;
-        spec.packet = crate::gpu::packet_walk(device);
+        spec.packet = crate::gpu::packet_walk(
+            device,
+            target.width as u64 * target.height as u64,
+            params.walk,
+        );
         spec.packet_words = crate::gpu::packet_words(device);
         let kernel = self.kernel(device, &spec)?;
         let cam = &params.camera;

@@ -138,6 +138,9 @@ impl Viewer {
             tile: DEFAULT_TILE,
             cost_scale: key.cost_scale,
             shadows: self.shadows,
+            // The packet walk from full-size stills on; moving casts are small enough that the
+            // per-ray walk is the faster (`gpu::PACKET_MIN_PIXELS`).
+            walk: crate::gpu::Walk::Auto,
         };
         let loaded = &mut self.loaded;
         let params = loaded.caster.params(&loaded.scene, &opts);

@@ -784,6 +784,33 @@ fn a_lost_device_is_replaced_not_a_crash() {
     );
 }
 
+/// Two scripted frames of `scene` in a 320×240 3D area with `extra` flags: the screenshot
+/// `dir/name.png` and its layout `dir/name.json`.
+fn scripted_shot(
+    x: &Xvfb,
+    dir: &Path,
+    scene: &Path,
+    name: &str,
+    extra: &[&str],
+) -> (image::RgbaImage, serde_json::Value) {
+    let png = dir.join(format!("{name}.png"));
+    let layout = dir.join(format!("{name}.json"));
+    let mut args = vec![
+        "--view-size",
+        "320x240",
+        "--frames",
+        "2",
+        "--screenshot",
+        png.to_str().unwrap(),
+        "--screenshot-layout",
+        layout.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let out = view(&x.display, scene, &args);
+    succeed(&format!("pinhole view {}", extra.join(" ")), &out);
+    (rgba(&png), read_json(&layout))
+}
+
 /// `--hide-panel` gives the whole window to the 3D area, still the exact `pinhole render` image;
 /// `--overlay` draws the frame-rate overlay over its top right corner and nowhere else.
 #[test]
@@ -793,23 +820,9 @@ fn the_panel_hides_and_the_overlay_shows() {
     let dir = outdir("hide-panel");
     let scene = scene_file("ray/snowman.ray");
     let shot = |name: &str, extra: &[&str]| {
-        let png = dir.join(format!("{name}.png"));
-        let layout = dir.join(format!("{name}.json"));
-        let mut args = vec![
-            "--view-size",
-            "320x240",
-            "--frames",
-            "2",
-            "--hide-panel",
-            "--screenshot",
-            png.to_str().unwrap(),
-            "--screenshot-layout",
-            layout.to_str().unwrap(),
-        ];
+        let mut args = vec!["--hide-panel"];
         args.extend_from_slice(extra);
-        let out = view(&x.display, &scene, &args);
-        succeed("pinhole view --hide-panel", &out);
-        (rgba(&png), read_json(&layout))
+        scripted_shot(&x, &dir, &scene, name, &args)
     };
     let (img, l) = shot("hidden", &[]);
     assert_eq!(l["image_rect"]["x"], 0, "no panel beside the 3D area: {l}");
@@ -861,24 +874,7 @@ fn the_panel_is_drawn_again_only_when_it_changes() {
     let Some(x) = Xvfb::start() else { return };
     let dir = outdir("panel-cache");
     let scene = scene_file("ray/snowman.ray");
-    let shot = |name: &str, extra: &[&str]| {
-        let png = dir.join(format!("{name}.png"));
-        let layout = dir.join(format!("{name}.json"));
-        let mut args = vec![
-            "--view-size",
-            "320x240",
-            "--frames",
-            "2",
-            "--screenshot",
-            png.to_str().unwrap(),
-            "--screenshot-layout",
-            layout.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let out = view(&x.display, &scene, &args);
-        succeed("pinhole view", &out);
-        (rgba(&png), read_json(&layout))
-    };
+    let shot = |name: &str, extra: &[&str]| scripted_shot(&x, &dir, &scene, name, extra);
     let (cached, l) = shot("cached", &[]);
     let draws = l["panel_draws"].as_u64().unwrap();
     assert!(draws >= 1, "the panel went through its texture: {l}");

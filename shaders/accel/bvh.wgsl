@@ -136,22 +136,32 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
     }
     // #if RESUME
     if walk_unfinished && may_spill {
-        let record = atomicAdd(&status[1], 1u);
-        if record < arrayLength(&spill_out) / SPILL_STRIDE {
-            walk_spill_record = record;
-            let base = record * SPILL_STRIDE + SPILL_HEAD;
-            spill_out[base] = sp;
-            spill_out[base + 1u] = index;
-            spill_out[base + 2u] = leaf;
-            spill_out[base + 3u] = leaf_end;
-            for (var i = 0u; i < sp; i++) {
-                spill_out[base + 4u + i] = stack_node[i];
-            }
-        }
+        bvh_spill(sp, index, leaf, leaf_end, &stack_node);
     }
     // #endif
     return hit;
 }
+
+// #if RESUME
+// Writes a walk's state (its pending nodes, the next node, the current leaf's untested slots)
+// into a spill record for a resume dispatch, if the buffer has one left; walk_spill_record says
+// which. The per-ray walk and the packet walk (each live lane its own record) share it, and so
+// the record's layout, which accel_trace_from reads back.
+fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<function, array<u32, STACK_SIZE>>) {
+    let record = atomicAdd(&status[1], 1u);
+    if record < arrayLength(&spill_out) / SPILL_STRIDE {
+        walk_spill_record = record;
+        let base = record * SPILL_STRIDE + SPILL_HEAD;
+        spill_out[base] = sp;
+        spill_out[base + 1u] = index;
+        spill_out[base + 2u] = leaf;
+        spill_out[base + 3u] = leaf_end;
+        for (var i = 0u; i < sp; i++) {
+            spill_out[base + 4u + i] = (*stack_node)[i];
+        }
+    }
+}
+// #endif
 
 fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
     return bvh_walk(o, d, inv_d, hit, false, WALK_BUDGET, walk_may_spill);
@@ -317,18 +327,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
         }
     }
     if walk_unfinished && walk_may_spill {
-        let record = atomicAdd(&status[1], 1u);
-        if record < arrayLength(&spill_out) / SPILL_STRIDE {
-            walk_spill_record = record;
-            let base = record * SPILL_STRIDE + SPILL_HEAD;
-            spill_out[base] = sp;
-            spill_out[base + 1u] = index;
-            spill_out[base + 2u] = leaf;
-            spill_out[base + 3u] = leaf_end;
-            for (var i = 0u; i < sp; i++) {
-                spill_out[base + 4u + i] = stack_node[i];
-            }
-        }
+        bvh_spill(sp, index, leaf, leaf_end, &stack_node);
     }
     return hit;
 }

@@ -181,6 +181,34 @@ pub(super) struct PanelJob {
     clear: [f32; 4],
 }
 
+/// A render pass into `view`, cleared to `clear` (egui's gamma-space colour, as eframe clears the
+/// window with it), in the form egui's renderer draws into.
+fn cleared_pass(
+    encoder: &mut wgpu::CommandEncoder,
+    view: &wgpu::TextureView,
+    clear: [f32; 4],
+) -> wgpu::RenderPass<'static> {
+    let [r, g, b, a] = clear.map(f64::from);
+    encoder
+        .begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("panel"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view,
+                resolve_target: None,
+                depth_slice: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        })
+        .forget_lifetime()
+}
+
 /// The paint callback in the panel's place: draws the texture if there is a job, then shows it.
 struct PanelImage {
     /// Taken by `prepare`, which egui calls once a frame.
@@ -321,25 +349,7 @@ impl PanelPainter {
         self.renderer
             .update_buffers(device, queue, encoder, &job.primitives, &screen);
         let Some(target) = &self.texture else { return };
-        let [r, g, b, a] = job.clear.map(f64::from);
-        let mut pass = encoder
-            .begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("panel"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &target.drawn_view,
-                    resolve_target: None,
-                    depth_slice: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            })
-            .forget_lifetime();
+        let mut pass = cleared_pass(encoder, &target.drawn_view, job.clear);
         self.renderer.render(&mut pass, &job.primitives, &screen);
         drop(pass);
         encoder.copy_texture_to_texture(
@@ -540,25 +550,8 @@ mod tests {
             size_in_pixels: size,
             pixels_per_point: ppp,
         };
-        let [r, g, b, a] = clear.map(f64::from);
-        let pass = |enc: &'_ mut wgpu::CommandEncoder, view: &wgpu::TextureView| {
-            enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: None,
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view,
-                    resolve_target: None,
-                    depth_slice: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            })
-            .forget_lifetime()
+        let pass = |enc: &mut wgpu::CommandEncoder, view: &wgpu::TextureView| {
+            cleared_pass(enc, view, clear)
         };
 
         // What eframe does: egui's renderer straight into the window.

@@ -11,21 +11,6 @@ struct Triangle {
     _pad2: u32,
 }
 
-// #if TEXELS
-// Triangle i is texels 3i .. 3i + 2 of triangle_texels, 4096 to a row (src/gpu/renderer.rs).
-fn triangle_fetch(i: u32) -> Triangle {
-    let k = 3u * i;
-    let a = textureLoad(triangle_texels, vec2<u32>(k & 4095u, k >> 12u), 0);
-    let b = textureLoad(triangle_texels, vec2<u32>((k + 1u) & 4095u, (k + 1u) >> 12u), 0);
-    let c = textureLoad(triangle_texels, vec2<u32>((k + 2u) & 4095u, (k + 2u) >> 12u), 0);
-    return Triangle(bitcast<vec3<f32>>(a.xyz), 0u, bitcast<vec3<f32>>(b.xyz), 0u, bitcast<vec3<f32>>(c.xyz), 0u);
-}
-// #else
-fn triangle_fetch(i: u32) -> Triangle {
-    return triangles[i];
-}
-// #endif
-
 // Unit vertex normals of a smooth triangle (src/gpu/layout.rs GpuTriangleNormals);
 // w is 1 where the triangle is smooth, 0 where it is shaded flat.
 struct TriangleNormals {
@@ -37,7 +22,7 @@ struct TriangleNormals {
 // The shading normal at `p` on triangle i: the vertex normals interpolated with the
 // barycentrics of p where the triangle has them, else the geometric normal (p1−p0)×(p2−p0).
 fn triangle_normal(i: u32, p: vec3<f32>) -> vec3<f32> {
-    let tri = triangle_fetch(i);
+    let tri = triangles[i];
     let e1 = tri.p1 - tri.p0;
     let e2 = tri.p2 - tri.p0;
     let ng = cross(e1, e2);

@@ -6,7 +6,7 @@
 fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {}
 
 fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
-    return triangle_intersect_tri(triangle_fetch(i), o, d, t_max);
+    return triangle_intersect_tri(triangles[i], o, d, t_max);
 }
 
 // The same test for a triangle already read (the packet walk reads it a word per lane).

@@ -107,7 +107,7 @@ impl Caster {
         prepared: Prepared,
     ) -> Result<Caster, GpuError> {
         Ok(Caster {
-            scene: GpuScene::upload(device, queue, prepared)?,
+            scene: GpuScene::upload(device, prepared)?,
             renderer: Renderer::new(device, queue),
         })
     }

@@ -20,23 +20,8 @@ struct BvhNode {
 
 alias AccelNode = BvhNode;
 
-// #if TEXELS
-// Node i is texels 2i and 2i + 1 of node_texels, TEXEL_ROW (4096) to a row (src/gpu/renderer.rs).
-fn bvh_node(i: u32) -> BvhNode {
-    let k = 2u * i;
-    let a = textureLoad(node_texels, vec2<u32>(k & 4095u, k >> 12u), 0);
-    let b = textureLoad(node_texels, vec2<u32>((k + 1u) & 4095u, (k + 1u) >> 12u), 0);
-    return BvhNode(bitcast<vec3<f32>>(a.xyz), a.w, bitcast<vec3<f32>>(b.xyz), b.w);
-}
-// #else
-fn bvh_node(i: u32) -> BvhNode {
-    return nodes[i];
-}
-// #endif
-
 fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
-    let n = bvh_node(i);
-    return slab_enter(n.min, n.max, o, inv_d, t_max);
+    return slab_enter(nodes[i].min, nodes[i].max, o, inv_d, t_max);
 }
 
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
@@ -100,7 +85,7 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
                 break;
             }
         } else if index != BVH_NO_NODE {
-            let node = bvh_node(index);
+            let node = nodes[index];
             // #if COST
             cost_steps += 1u;
             // #endif
@@ -273,7 +258,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             let count = subgroupBroadcast(w, 7u);
             let second = subgroupBroadcast(w, 3u);
             // #else
-            let node = bvh_node(index);
+            let node = nodes[index];
             let count = node.count;
             let second = node.index;
             // #endif

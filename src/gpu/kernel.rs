@@ -119,7 +119,6 @@ pub const FLAGS: &[&str] = &[
     "PACKET",
     "PACKET_WORDS",
     "PACKET_TRIANGLES",
-    "TEXELS",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -312,10 +311,6 @@ pub enum Resource {
     NodeWords,
     /// The triangles again, as `array<u32>` (likewise, triangle-only scenes).
     TriangleWords,
-    /// The BVH's nodes as texels of an `rgba32uint` texture (the `TEXELS` flag).
-    NodeTexels,
-    /// The triangles as texels of an `rgba32uint` texture (the `TEXELS` flag).
-    TriangleTexels,
 }
 
 /// How a binding is accessed.
@@ -340,8 +335,6 @@ pub enum BindingType {
     StorageWrite,
     /// `texture_storage_2d<rgba8unorm, write>`.
     ColorTexture,
-    /// `texture_2d<u32>`: an array stored as rgba32uint texels (see `TEXELS`).
-    DataTexture,
 }
 
 /// One binding of group 0.
@@ -518,20 +511,6 @@ pub const BINDINGS: &[Binding] = &[
         "array<u32>",
         READ,
     ),
-    b(
-        30,
-        Resource::NodeTexels,
-        "node_texels",
-        "texture_2d<u32>",
-        BindingType::DataTexture,
-    ),
-    b(
-        31,
-        Resource::TriangleTexels,
-        "triangle_texels",
-        "texture_2d<u32>",
-        BindingType::DataTexture,
-    ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -645,12 +624,6 @@ impl KernelSpec {
                         }
                     }
                 }
-                if self.accel == AccelKind::Bvh
-                    && f.contains("ACCEL")
-                    && std::env::var("PINHOLE_TEXELS").is_ok_and(|v| v == "1")
-                {
-                    f.insert("TEXELS");
-                }
                 if self.aov {
                     f.insert("AOV");
                 }
@@ -704,8 +677,6 @@ impl KernelSpec {
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
                 Resource::NodeWords => has("PACKET_WORDS"),
                 Resource::TriangleWords => has("PACKET_TRIANGLES"),
-                Resource::NodeTexels => has("TEXELS"),
-                Resource::TriangleTexels => has("TEXELS") && self.kinds.contains(&Kind::Triangle),
             })
             .collect()
     }
@@ -866,7 +837,7 @@ impl KernelSpec {
             let var = match b.ty {
                 BindingType::Params { .. } | BindingType::StorageRead => "var<storage, read>",
                 BindingType::StorageWrite => "var<storage, read_write>",
-                BindingType::ColorTexture | BindingType::DataTexture => "var",
+                BindingType::ColorTexture => "var",
             };
             let _ = writeln!(
                 s,

@@ -31,7 +31,6 @@ pub struct GpuScene {
     /// What was uploaded.
     pub prepared: Prepared,
     buffers: HashMap<Resource, wgpu::Buffer>,
-    texels: HashMap<Resource, wgpu::TextureView>,
     /// Bytes of all buffers.
     pub bytes: u64,
 }
@@ -104,46 +103,11 @@ fn storage_buffer<T: Pod>(
     Ok(buffer)
 }
 
-/// Texels per row of a data texture (kept in sync with shaders/ TEXEL_ROW_SHIFT).
-pub const TEXEL_ROW: u32 = 4096;
-
-fn texel_texture(device: &wgpu::Device, queue: &wgpu::Queue, data: &[u8]) -> wgpu::TextureView {
-    use wgpu::util::DeviceExt;
-    let n = (data.len() as u32).div_ceil(16);
-    let rows = n.div_ceil(TEXEL_ROW).max(1);
-    let mut padded = data.to_vec();
-    padded.resize((rows * TEXEL_ROW * 16) as usize, 0);
-    let texture = device.create_texture_with_data(
-        queue,
-        &wgpu::TextureDescriptor {
-            label: Some("texels"),
-            size: wgpu::Extent3d {
-                width: TEXEL_ROW,
-                height: rows,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Uint,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        },
-        wgpu::util::TextureDataOrder::LayerMajor,
-        &padded,
-    );
-    texture.create_view(&wgpu::TextureViewDescriptor::default())
-}
-
 impl GpuScene {
     /// Upload a prepared scene. Every buffer is checked against the adapter's limits before
     /// any is allocated; each packed CPU array is released once it is on the GPU (so
     /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded).
-    pub fn upload(
-        device: &wgpu::Device,
-        queue: &wgpu::Queue,
-        mut prepared: Prepared,
-    ) -> Result<GpuScene, GpuError> {
+    pub fn upload(device: &wgpu::Device, mut prepared: Prepared) -> Result<GpuScene, GpuError> {
         let what = |r: Resource| match r {
             Resource::Kind(k) => format!("{} array", k.name()),
             other => format!("{other:?} buffer"),
@@ -152,19 +116,10 @@ impl GpuScene {
             check_size(device, &what(r), data.len() as u64)?;
         }
         let mut buffers = HashMap::new();
-        let mut texels = HashMap::new();
         let mut bytes = 0;
         for (&r, data) in prepared.buffers.iter_mut() {
             if data.is_empty() {
                 continue;
-            }
-            let texel_resource = match r {
-                Resource::Accel(crate::accel::AccelBuffer::Nodes) => Some(Resource::NodeTexels),
-                Resource::Kind(crate::scene::Kind::Triangle) => Some(Resource::TriangleTexels),
-                _ => None,
-            };
-            if let Some(tr) = texel_resource {
-                texels.insert(tr, texel_texture(device, queue, data));
             }
             buffers.insert(r, storage_buffer(device, &what(r), data)?);
             bytes += data.len() as u64;
@@ -173,7 +128,6 @@ impl GpuScene {
         Ok(GpuScene {
             prepared,
             buffers,
-            texels,
             bytes,
         })
     }
@@ -621,11 +575,6 @@ impl Renderer {
                             min_binding_size: None,
                         }
                     }
-                    BindingType::DataTexture => wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Uint,
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
                     BindingType::ColorTexture => wgpu::BindingType::StorageTexture {
                         access: wgpu::StorageTextureAccess::WriteOnly,
                         format: wgpu::TextureFormat::Rgba8Unorm,
@@ -736,11 +685,6 @@ impl Renderer {
                     .get(&Resource::Accel(crate::accel::AccelBuffer::Nodes))
                     .ok_or_else(missing)?
                     .as_entire_binding(),
-                Resource::NodeTexels | Resource::TriangleTexels => {
-                    wgpu::BindingResource::TextureView(
-                        scene.texels.get(&b.resource).ok_or_else(missing)?,
-                    )
-                }
                 Resource::Counters => match (&rays, target.and_then(|t| t.counters.as_ref())) {
                     (
                         Some(ProbeBuffers {

@@ -18,12 +18,26 @@ fn camera_dir(px: vec2<u32>) -> vec3<f32> {
 // `spill_in`, each pass with a fresh loop count, until no ray is left or its pass limit is hit.
 const SPILL_HEAD: u32 = 15u;
 
+// Both entry points first copy the frame and tile records from their storage buffers into the
+// private `frame` and `tile` (the generated prelude declares both), and the structure its
+// header or root (accel_prologue), before any control flow.
+// Why: llvmpipe (Mesa 22.3, gallivm emit_load_mem) reads a storage buffer at one address for all
+// lanes with a single scalar load only where no lane can be inactive, outside all control flow;
+// anywhere else each word is a loop over the 8 lanes with a branch per lane. The kernel reads
+// the frame all over (camera, near plane, background, loop guard), nearly all of it under some
+// branch. callgrind, 256x256 rays of scenes/floor/sphere-miss.ray: 59.5 M kernel instructions
+// before, 34.6 M after (README, Benchmarks).
 @compute @workgroup_size(8, 8, 1)
 fn cast_rays(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(local_invocation_index) lane: u32,
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
+    frame = frame_buffer;
+    tile = tile_buffer;
+    // #if ACCEL
+    accel_prologue();
+    // #endif
     cast_main(gid.xy, lane, group.x, false);
 }
 
@@ -38,6 +52,11 @@ fn resume_rays(
     @builtin(local_invocation_index) lane: u32,
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
+    frame = frame_buffer;
+    tile = tile_buffer;
+    // #if ACCEL
+    accel_prologue();
+    // #endif
     cast_main(gid.xy, lane, group.x, true);
 }
 // #endif

@@ -6,6 +6,9 @@
 
 @compute @workgroup_size(64, 1, 1)
 fn probe_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
+    // #if ACCEL
+    accel_prologue();
+    // #endif
     let i = gid.x;
     if i >= arrayLength(&rays) {
         return;

@@ -24,6 +24,20 @@ fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
     return slab_enter(nodes[i].min, nodes[i].max, o, inv_d, t_max);
 }
 
+// The root node, copied by accel_prologue, which every entry point calls before any control
+// flow: on llvmpipe a read of one address for all lanes is a single load only there, and a loop
+// over the lanes anywhere else (cast.wgsl says more).
+var<private> bvh_root: BvhNode;
+
+fn accel_prologue() {
+    bvh_root = nodes[0];
+}
+
+// Entry distance into the root's box, or MISS.
+fn bvh_enter_root(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
+    return slab_enter(bvh_root.min, bvh_root.max, o, inv_d, t_max);
+}
+
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
 //
@@ -44,7 +58,7 @@ const BVH_NO_NODE: u32 = 0xffffffffu;
 const BVH_NO_RECORD: u32 = 0xffffffffu;
 
 fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
-    let root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit_in.t) < MISS);
+    let root = select(BVH_NO_NODE, 0u, bvh_enter_root(o, inv_d, hit_in.t) < MISS);
     return bvh_continue(o, d, inv_d, hit_in, any_hit, budget, may_spill, root, BVH_NO_RECORD);
 }
 
@@ -185,7 +199,7 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
     var root = BVH_NO_NODE;
     var at = BVH_NO_RECORD;
     if record == BVH_NO_RECORD {
-        root = select(BVH_NO_NODE, 0u, bvh_enter(0u, o, inv_d, hit.t) < MISS);
+        root = select(BVH_NO_NODE, 0u, bvh_enter_root(o, inv_d, hit.t) < MISS);
     } else {
         at = record * SPILL_STRIDE + SPILL_HEAD;
     }
@@ -223,7 +237,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
     var left = WALK_BUDGET;
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
-    let enters = live && bvh_enter(0u, o, inv_d, hit.t) < MISS;
+    let enters = live && bvh_enter_root(o, inv_d, hit.t) < MISS;
     var index = select(BVH_NO_NODE, 0u, subgroupAny(enters));
     var leaf = 0u;
     var leaf_end = 0u;

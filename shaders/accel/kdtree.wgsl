@@ -162,6 +162,9 @@ fn kd_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: b
     return hit;
 }
 
+// Nothing to copy ahead of control flow (bvh.wgsl says why the BVH does).
+fn accel_prologue() {}
+
 fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
     return kd_walk(o, d, inv_d, hit, false);
 }

@@ -143,6 +143,9 @@ fn octree_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hi
     return hit;
 }
 
+// Nothing to copy ahead of control flow (bvh.wgsl says why the BVH does).
+fn accel_prologue() {}
+
 fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
     return octree_walk(o, d, inv_d, hit, false);
 }

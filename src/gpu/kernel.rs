@@ -376,14 +376,14 @@ pub const BINDINGS: &[Binding] = &[
     b(
         0,
         Resource::Frame,
-        "frame",
+        "frame_buffer",
         "Frame",
         BindingType::Params { dynamic: false },
     ),
     b(
         1,
         Resource::Tile,
-        "tile",
+        "tile_buffer",
         "Tile",
         BindingType::Params { dynamic: true },
     ),
@@ -844,6 +844,11 @@ impl KernelSpec {
                 "@group(0) @binding({}) {var} {}: {};",
                 b.binding, b.name, b.wgsl_type
             );
+        }
+        if self.entry == Entry::Cast {
+            // The cast entry points copy the frame and tile records here before anything else
+            // (shaders/cast.wgsl says why), and every module reads these copies.
+            s.push_str("var<private> frame: Frame;\nvar<private> tile: Tile;\n");
         }
         s
     }

@@ -41,6 +41,25 @@ fn cast_rays(
     cast_main(gid.xy, lane, group.x, false);
 }
 
+// Pixels whose rays cannot reach the structure's bounds: the renderer works out the rectangle
+// of pixels the bounds' box can cover (src/gpu/renderer.rs cull_rect) and dispatches this entry
+// point over the rest of each tile. It writes what cast_rays writes for a ray that misses
+// everything (one finish_pixel for both), without tracing: on llvmpipe every instruction of a
+// kernel runs for every SIMD group whatever its lanes decide (README, Benchmarks), so a ray that
+// misses the root box still pays for one whole step of the walk, and its shading.
+@compute @workgroup_size(8, 8, 1)
+fn fill_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
+    frame = frame_buffer;
+    tile = tile_buffer;
+    if gid.x >= tile.size.x || gid.y >= tile.size.y {
+        return;
+    }
+    let px = tile.origin + gid.xy;
+    let d = camera_dir(px);
+    let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
+    finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT));
+}
+
 // #if RESUME
 // The same body with `resume` true: each entry point is its own pipeline, and the compiler
 // folds the constant, so camera rays carry none of the code that restores a spilled walk, and

@@ -146,6 +146,10 @@ struct CastArgs {
     /// pixels on, where the device has subgroups), `per-ray` or `packet`. The image is the same.
     #[arg(long, value_enum, default_value_t = Walk::Auto)]
     walk: Walk,
+    /// Cast every pixel, also those whose rays cannot reach the scene's bounds (by default those
+    /// are filled as misses without a cast). The image is the same.
+    #[arg(long)]
+    no_cull: bool,
 }
 
 /// How the scene is prepared for the GPU: which acceleration structure, with its tunables, and
@@ -596,6 +600,7 @@ fn options(scene: &Scene, a: &CastArgs, aov: bool) -> Result<RenderOptions> {
         tile: a.tile,
         shadows: a.look.shadows == OnOff::On,
         walk: a.walk,
+        cull: !a.no_cull,
         ..Default::default()
     })
 }
@@ -674,6 +679,7 @@ fn render(a: &RenderArgs) -> Result<()> {
             unfinished_rays: out.timing.unfinished,
             resumed_rays: out.timing.resumed,
             resume_passes: out.timing.resume_passes,
+            culled_pixels: out.timing.culled,
             kernel: out.kernel.clone(),
             kernel_compile_ms: out.compile_ms,
             adapter: gpu.adapter_name(),

@@ -37,6 +37,9 @@ pub struct RenderOptions {
     pub shadows: bool,
     /// How camera rays walk the BVH (`--walk`): the same image either way.
     pub walk: crate::gpu::Walk,
+    /// Whether pixels that cannot see the structure's bounds are filled without a cast
+    /// ([`crate::gpu::renderer::cull_rect`]; `--no-cull` turns it off): the same image either way.
+    pub cull: bool,
 }
 
 impl Default for RenderOptions {
@@ -53,6 +56,7 @@ impl Default for RenderOptions {
             cost_scale: 100.0,
             shadows: true,
             walk: crate::gpu::Walk::Auto,
+            cull: true,
         }
     }
 }
@@ -124,6 +128,7 @@ impl Caster {
             tile: opts.tile,
             shadows: opts.shadows,
             walk: opts.walk,
+            cull: opts.cull,
         }
     }
 

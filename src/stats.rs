@@ -175,6 +175,9 @@ pub struct RenderStats {
     pub resumed_rays: u64,
     /// Resume dispatches the frame needed.
     pub resume_passes: u32,
+    /// Pixels filled as misses without a cast: their rays cannot reach the scene's bounds
+    /// (`--no-cull` casts them too).
+    pub culled_pixels: u64,
     /// The kernel's name.
     pub kernel: String,
     /// Its compile time (module, pipeline and first dispatch), ms.

@@ -296,3 +296,117 @@ fn the_packet_walk_gives_the_per_ray_image() {
         }
     }
 }
+
+/// Culling (pixels whose rays cannot reach the scene's bounds are filled as misses without a
+/// cast) gives the very image, AOVs and primitive ids of casting every pixel, for cameras that
+/// see the mesh from outside (near, far and small, off to the side), from inside its box, with
+/// the box behind the eye, and straddling the eye's plane; and it skips pixels exactly where it
+/// can (none from inside the box or straddling it, all with the box behind).
+#[test]
+fn culled_pixels_match_cast_ones() {
+    let g = common::gpu();
+    let spot = Scene::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/meshes/spot.obj"
+    )))
+    .unwrap();
+    let b = spot.bounds();
+    let c = (b.min + b.max) / 2.0;
+    let r = (b.max - b.min).length() / 2.0;
+    let cam =
+        |eye: DVec3, at: DVec3| Camera::look_at(eye, at, DVec3::Y, 30f64.to_radians()).unwrap();
+    // (name, camera, pixels culled: Some(true) some, Some(false) none, None all).
+    let cases = [
+        (
+            "outside",
+            cam(c + DVec3::new(0.3, 0.2, 3.0) * r, c),
+            Some(true),
+        ),
+        (
+            "far",
+            cam(c + DVec3::new(0.0, 0.0, 40.0) * r, c),
+            Some(true),
+        ),
+        (
+            "aside",
+            cam(
+                c + DVec3::new(0.0, 0.0, 3.0) * r,
+                c + DVec3::new(1.2, 0.0, 0.0) * r,
+            ),
+            Some(true),
+        ),
+        ("inside", cam(c, c + DVec3::X), Some(false)),
+        (
+            "behind",
+            cam(
+                c + DVec3::new(0.0, 0.0, 3.0) * r,
+                c + DVec3::new(0.0, 0.0, 6.0) * r,
+            ),
+            None,
+        ),
+        // Beside the box, looking along z from its middle: its plane halves the box.
+        (
+            "straddling",
+            cam(
+                DVec3::new(b.max.x + (b.max.x - b.min.x), c.y, c.z),
+                DVec3::new(b.max.x + (b.max.x - b.min.x), c.y, c.z + 1.0),
+            ),
+            Some(false),
+        ),
+    ];
+    let mut caster = Caster::new(&g.device, &g.queue, &spot).unwrap_or_else(|e| panic!("{e}"));
+    let (w, h) = (97, 61);
+    for (name, camera, expect) in cases {
+        for shadows in [false, true] {
+            let render = |caster: &mut Caster, cull| {
+                let opts = RenderOptions {
+                    camera: Some(camera),
+                    aov: true,
+                    shadows,
+                    cull,
+                    ..common::opts(w, h)
+                };
+                caster
+                    .render(&g.device, &g.queue, &spot, &opts)
+                    .unwrap_or_else(|e| panic!("{name}: {e}"))
+            };
+            let all = render(&mut caster, false);
+            let culled = render(&mut caster, true);
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(all.timing.culled, 0, "{name}");
+            match expect {
+                Some(true) => assert!(
+                    culled.timing.culled > 0 && culled.timing.culled < (w * h) as u64,
+                    "{name}: {} pixels culled",
+                    culled.timing.culled
+                ),
+                Some(false) => assert_eq!(culled.timing.culled, 0, "{name}"),
+                None => assert_eq!(culled.timing.culled, (w * h) as u64, "{name}"),
+            }
+            let (a, b) = (&all.readback, &culled.readback);
+            assert!(
+                a.rgba == b.rgba,
+                "{name}, shadows {shadows}: colours differ"
+            );
+            assert!(
+                a.prim_ids == b.prim_ids,
+                "{name}, shadows {shadows}: primitives differ"
+            );
+            let bits = |r: &pinhole::gpu::renderer::Readback| {
+                bytemuck::cast_slice::<_, u8>(r.aov.as_deref().unwrap()).to_vec()
+            };
+            assert!(
+                bits(a) == bits(b),
+                "{name}, shadows {shadows}: t or normals differ"
+            );
+            if expect == Some(true) {
+                assert!(
+                    a.prim_ids.as_ref().unwrap().iter().any(|&p| p != u32::MAX),
+                    "{name}: the mesh is in the picture"
+                );
+            }
+        }
+    }
+}

@@ -65,6 +65,9 @@ pub struct KernelTiming {
     pub mrays_min: f64,
     /// At the fastest frame.
     pub mrays_max: f64,
+    /// Pixels of a frame filled as misses without a cast (they cannot see the scene's bounds:
+    /// [`crate::gpu::renderer::cull_rect`]); they count as rays in the Mrays/s.
+    pub culled_pixels: u64,
 }
 
 /// How many frames to run: `warmup` untimed, then `repeat` timed, in each of `rounds`.
@@ -104,21 +107,26 @@ pub fn time_frames(
     }
     let mut frames = Vec::with_capacity(repeat);
     let mut source = TimeSource::Timestamps;
+    let mut culled = 0;
     for _ in 0..repeat.max(1) {
         let t = caster
             .renderer
             .cast(device, queue, &caster.scene, &target, &params)?;
         source = t.source;
+        culled = t.culled;
         frames.push(t.gpu_ms);
     }
     let kernel = caster.renderer.kernel(device, &spec)?;
-    Ok(KernelTiming::from_frames(
-        kernel.name.clone(),
-        *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
-        source,
-        frames,
-        opts.width as f64 * opts.height as f64,
-    ))
+    Ok(KernelTiming {
+        culled_pixels: culled,
+        ..KernelTiming::from_frames(
+            kernel.name.clone(),
+            *kernel.compile_ms.lock().unwrap_or_else(|p| p.into_inner()),
+            source,
+            frames,
+            opts.width as f64 * opts.height as f64,
+        )
+    })
 }
 
 /// The GPU image with AOVs against the f64 reference for the same camera.
@@ -234,18 +242,22 @@ impl KernelTiming {
             median_ms,
             min_ms,
             max_ms,
+            culled_pixels: 0,
         }
     }
 
     /// The same kernel's figures over other `frames` of `rays` rays.
     pub fn with_frames(&self, frames: Vec<f64>, rays: f64) -> KernelTiming {
-        Self::from_frames(
-            self.kernel.clone(),
-            self.compile_ms,
-            self.source,
-            frames,
-            rays,
-        )
+        KernelTiming {
+            culled_pixels: self.culled_pixels,
+            ..Self::from_frames(
+                self.kernel.clone(),
+                self.compile_ms,
+                self.source,
+                frames,
+                rays,
+            )
+        }
     }
 }
 

@@ -80,6 +80,17 @@ pub fn scene_table(s: &SceneReport) -> String {
     for r in &s.rows {
         let _ = writeln!(t, "{}", row_cells(r));
     }
+    if let Some(r) = s.rows.first()
+        && r.timing.culled_pixels > 0
+    {
+        let pixels = s.width as u64 * s.height as u64;
+        let _ = writeln!(
+            t,
+            "\n{} of the {pixels} pixels ({:.1} %) cannot see the scene's bounds and are filled as misses without a cast (`PINHOLE_CULL=0` casts them); the Mrays/s count them as rays.",
+            r.timing.culled_pixels,
+            100.0 * r.timing.culled_pixels as f64 / pixels as f64
+        );
+    }
     if let Some(sh) = s.rows.first().and_then(|r| r.shadows.as_ref()) {
         let _ = writeln!(
             t,

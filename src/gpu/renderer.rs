@@ -9,6 +9,7 @@ use super::kernel::{Binding, BindingType, Entry, KernelSpec, Resource, ShadeMode
 use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile};
 use super::{GpuError, classify};
 use crate::Methods;
+use crate::geom::Aabb;
 use crate::gpu::pack::Prepared;
 use crate::scene::CameraFrame;
 use bytemuck::Pod;
@@ -22,6 +23,8 @@ pub const DEFAULT_TILE: u32 = 1024;
 
 /// The entry point of resume dispatches (shaders/cast.wgsl).
 const RESUME_ENTRY: &str = "resume_rays";
+/// The cast kernels' entry point for pixels outside [`cull_rect`].
+const FILL_ENTRY: &str = "fill_rays";
 
 /// Stride between tile records in the tile buffer (the dynamic-offset alignment).
 const TILE_STRIDE: u64 = 256;
@@ -259,6 +262,9 @@ pub struct FrameParams {
     pub shadows: bool,
     /// How camera rays walk the BVH.
     pub walk: crate::gpu::Walk,
+    /// Whether pixels outside [`cull_rect`] are filled without a cast (unless the environment
+    /// has `PINHOLE_CULL=0`, for A/B runs of commands without `--no-cull`).
+    pub cull: bool,
 }
 
 /// A compiled kernel.
@@ -276,6 +282,8 @@ pub struct Kernel {
     pipeline: wgpu::ComputePipeline,
     /// The `resume_rays` entry point, for kernels that spill (the RESUME flag).
     resume_pipeline: Option<wgpu::ComputePipeline>,
+    /// The `fill_rays` entry point of cast kernels: pixels outside [`cull_rect`].
+    fill_pipeline: Option<wgpu::ComputePipeline>,
 }
 
 /// How a frame's GPU time was measured.
@@ -310,6 +318,8 @@ pub struct FrameTiming {
     pub resumed: u64,
     /// Resume dispatches this frame needed (0 when every walk finished in its first).
     pub resume_passes: u32,
+    /// Pixels filled without a cast: they lie outside [`cull_rect`].
+    pub culled: u64,
 }
 
 /// The most resume dispatches one frame may take (each continues every spilled walk by
@@ -614,6 +624,16 @@ impl Renderer {
                     cache: None,
                 })
             });
+        let fill_pipeline = (spec.entry == Entry::Cast).then(|| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&format!("{name} (fill)")),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(FILL_ENTRY),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Shader {
                 kernel: name,
@@ -629,6 +649,7 @@ impl Renderer {
             layout,
             pipeline,
             resume_pipeline,
+            fill_pipeline,
         });
         self.kernels.insert(spec.clone(), kernel.clone());
         Ok(kernel)
@@ -766,37 +787,106 @@ impl Renderer {
             target.height,
             self.timestamps.is_some(),
         );
+        let flags = kernel.spec.flags();
+        // Counted traversal (the cost view, per-pixel counters) is left whole: the tests check
+        // its counts against the CPU walk's, ray for ray.
+        let rect = (params.cull
+            && std::env::var("PINHOLE_CULL").map_or(true, |v| v != "0")
+            && scene.prepared.planes == 0
+            && !scene.prepared.bounds.is_empty()
+            && !flags.contains("COST"))
+        .then(|| {
+            cull_rect(
+                &scene.prepared.bounds,
+                eye,
+                cam,
+                target.width,
+                target.height,
+            )
+        })
+        .flatten();
         // Record 0 is an empty tile: the first dispatch of a new kernel runs on it, untimed, so
         // that a driver's compile-on-first-use does not count as casting time.
-        let mut tiles = vec![GpuTile::default()];
+        let mut records = vec![GpuTile::default()];
+        let mut jobs = Vec::new();
+        let mut culled = 0;
         for y in (0..target.height).step_by(edge as usize) {
             for x in (0..target.width).step_by(edge as usize) {
-                tiles.push(GpuTile {
-                    origin: [x, y],
-                    size: [edge.min(target.width - x), edge.min(target.height - y)],
-                });
+                let tile = [
+                    x,
+                    y,
+                    (x + edge).min(target.width),
+                    (y + edge).min(target.height),
+                ];
+                let mut job = Vec::new();
+                let cast = match rect {
+                    None => tile,
+                    Some(r) => [
+                        tile[0].max(r[0]),
+                        tile[1].max(r[1]),
+                        tile[2].min(r[2]),
+                        tile[3].min(r[3]),
+                    ],
+                };
+                let mut push = |r: [u32; 4], fill: bool, job: &mut Vec<Dispatch>| {
+                    if r[0] < r[2] && r[1] < r[3] {
+                        job.push(Dispatch {
+                            record: records.len() as u32,
+                            fill,
+                            size: [r[2] - r[0], r[3] - r[1]],
+                        });
+                        records.push(GpuTile {
+                            origin: [r[0], r[1]],
+                            size: [r[2] - r[0], r[3] - r[1]],
+                        });
+                    }
+                };
+                if cast[0] < cast[2] && cast[1] < cast[3] {
+                    push(cast, false, &mut job);
+                    // The rest of the tile: the bands above and below the cast, then left and
+                    // right of it.
+                    push([tile[0], tile[1], tile[2], cast[1]], true, &mut job);
+                    push([tile[0], cast[3], tile[2], tile[3]], true, &mut job);
+                    push([tile[0], cast[1], cast[0], cast[3]], true, &mut job);
+                    push([cast[2], cast[1], tile[2], cast[3]], true, &mut job);
+                } else {
+                    push(tile, true, &mut job);
+                }
+                culled += job
+                    .iter()
+                    .filter(|d| d.fill)
+                    .map(|d| d.size[0] as u64 * d.size[1] as u64)
+                    .sum::<u64>();
+                jobs.push(job);
             }
         }
-        let n = tiles.len() as u32 - 1;
-        // Record n + 1 is the resume dispatches': width = their spill records.
-        if n + 2 > self.tile_capacity {
-            self.tiles = Self::tile_buffer(device, n + 2);
-            self.tile_capacity = n + 2;
+        let n = jobs.len() as u32;
+        // The last record is the resume dispatches': width = their spill records.
+        let resume_record = records.len() as u32;
+        if resume_record + 1 > self.tile_capacity {
+            self.tiles = Self::tile_buffer(device, resume_record + 1);
+            self.tile_capacity = resume_record + 1;
         }
         if let Some(ts) = &self.timestamps
             && ts.capacity < 2 * n
         {
             self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
         }
-        let mut records = vec![0u8; (TILE_STRIDE * (n as u64 + 1)) as usize];
-        for (i, t) in tiles.iter().enumerate() {
+        let mut bytes = vec![0u8; (TILE_STRIDE * resume_record as u64) as usize];
+        for (i, t) in records.iter().enumerate() {
             let at = i * TILE_STRIDE as usize;
-            records[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
+            bytes[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
         }
-        queue.write_buffer(&self.tiles, 0, &records);
+        queue.write_buffer(&self.tiles, 0, &bytes);
+        let tiles = Tiles {
+            jobs: &jobs,
+            resume_record,
+            edge,
+            culled,
+        };
         let resumable = kernel.spec.flags().contains("RESUME");
         let stride = 4 * kernel.spec.spill_stride() as u64;
-        let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles, edge)?;
+        let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
         if resumable {
             let capacity = self.spill[0].size() / stride;
             // More walks ran out of budget than the spill buffers hold: those finished as
@@ -810,14 +900,13 @@ impl Renderer {
                     Self::spill_buffer(device, bytes),
                     Self::spill_buffer(device, bytes),
                 ];
-                timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles, edge)?;
+                timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
             }
         }
         Ok(timing)
     }
 
     /// The tile dispatches of one frame, then the resume dispatches its spilled walks need.
-    #[allow(clippy::too_many_arguments)]
     fn cast_tiles(
         &mut self,
         device: &wgpu::Device,
@@ -825,10 +914,12 @@ impl Renderer {
         kernel: &Kernel,
         scene: &GpuScene,
         target: &Target,
-        tiles: &[GpuTile],
-        edge: u32,
+        tiles: &Tiles<'_>,
     ) -> Result<FrameTiming, GpuError> {
-        let n = tiles.len() as u32 - 1;
+        let n = tiles.jobs.len() as u32;
+        let fill_pipeline = kernel.fill_pipeline.as_ref().ok_or_else(|| {
+            GpuError::Validation(format!("kernel `{}` has no fill entry", kernel.name))
+        })?;
         queue.write_buffer(&self.status, 0, &[0u8; 16]);
         let bind_group = self.bind_group(device, kernel, scene, Some(target), None, false)?;
 
@@ -841,9 +932,11 @@ impl Renderer {
             let mut enc = device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&kernel.pipeline);
                 pass.set_bind_group(0, &bind_group, &[0]);
-                pass.dispatch_workgroups(1, 1, 1);
+                for pipeline in [&kernel.pipeline, fill_pipeline] {
+                    pass.set_pipeline(pipeline);
+                    pass.dispatch_workgroups(1, 1, 1);
+                }
             }
             queue.submit([enc.finish()]);
             wait(device, "compiling the kernel")?;
@@ -851,7 +944,7 @@ impl Renderer {
                 start.elapsed().as_secs_f64() * 1e3;
         }
         let start = Instant::now();
-        for (i, t) in tiles.iter().enumerate().skip(1).map(|(i, t)| (i - 1, t)) {
+        for (i, job) in tiles.jobs.iter().enumerate() {
             let mut enc = device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -864,9 +957,15 @@ impl Renderer {
                         }
                     }),
                 });
-                pass.set_pipeline(&kernel.pipeline);
-                pass.set_bind_group(0, &bind_group, &[((i as u64 + 1) * TILE_STRIDE) as u32]);
-                pass.dispatch_workgroups(t.size[0].div_ceil(wx), t.size[1].div_ceil(wy), 1);
+                for d in job {
+                    pass.set_pipeline(if d.fill {
+                        fill_pipeline
+                    } else {
+                        &kernel.pipeline
+                    });
+                    pass.set_bind_group(0, &bind_group, &[(d.record as u64 * TILE_STRIDE) as u32]);
+                    pass.dispatch_workgroups(d.size[0].div_ceil(wx), d.size[1].div_ceil(wy), 1);
+                }
             }
             if i as u32 + 1 == n
                 && let Some(ts) = &self.timestamps
@@ -906,7 +1005,7 @@ impl Renderer {
             };
             queue.write_buffer(
                 &self.tiles,
-                (n as u64 + 1) * TILE_STRIDE,
+                tiles.resume_record as u64 * TILE_STRIDE,
                 bytemuck::bytes_of(&record),
             );
             queue.write_buffer(&self.status, 4, &[0u8; 4]);
@@ -919,7 +1018,11 @@ impl Renderer {
                 pass.set_pipeline(kernel.resume_pipeline.as_ref().ok_or_else(|| {
                     GpuError::Validation(format!("kernel `{}` has no resume entry", kernel.name))
                 })?);
-                pass.set_bind_group(0, &bind_group, &[((n as u64 + 1) * TILE_STRIDE) as u32]);
+                pass.set_bind_group(
+                    0,
+                    &bind_group,
+                    &[(tiles.resume_record as u64 * TILE_STRIDE) as u32],
+                );
                 pass.dispatch_workgroups(count.div_ceil(64), 1, 1);
             }
             queue.submit([enc.finish()]);
@@ -931,10 +1034,11 @@ impl Renderer {
             source: self.time_source(),
             wall_ms: wall_ms + extra_ms,
             tiles: n,
-            tile: edge,
+            tile: tiles.edge,
             unfinished,
             resumed,
             resume_passes: passes,
+            culled: tiles.culled,
         })
     }
 
@@ -1148,6 +1252,88 @@ struct ProbeBuffers<'a> {
     ids: &'a wgpu::Buffer,
     /// Two `vec4<u32>` of counters per ray, when the traversal cost is asked for.
     counters: Option<&'a wgpu::Buffer>,
+}
+
+/// One dispatch of a frame: a record of the tile buffer, cast or filled.
+struct Dispatch {
+    record: u32,
+    fill: bool,
+    size: [u32; 2],
+}
+
+/// A frame's dispatches, a list per tile (each tile one timed pass).
+struct Tiles<'a> {
+    jobs: &'a [Vec<Dispatch>],
+    resume_record: u32,
+    edge: u32,
+    culled: u64,
+}
+
+/// The pixels `[x0, y0, x1, y1)` whose camera rays may meet the box `bounds` (in the frame of
+/// `eye`), or `None` where that cannot be told (the box reaches behind the eye's plane, or the
+/// camera is degenerate). Every other pixel's ray misses the box, and so the structure inside
+/// it: the renderer fills those pixels as misses without casting them (`fill_rays`), which on
+/// llvmpipe saves a whole step of the walk per ray (README, Benchmarks).
+///
+/// The ray through pixel (x, y) has the direction `towards + u·right + v·up` with
+/// u = 2(x + ½)/w − 1 and v = 1 − 2(y + ½)/h (shaders/cast.wgsl camera_dir). Each corner of the
+/// box, written as s·(towards + u·right + v·up) from the eye, gives its (u, v); with every corner
+/// in front of the eye (s > 0) the box's picture lies inside the rectangle of theirs, which is
+/// widened by 2 pixels each way so that no rounding of the f32 rays or boxes can lose a pixel.
+/// A box wholly behind the eye's plane gives the empty rectangle.
+pub fn cull_rect(
+    bounds: &Aabb,
+    eye: DVec3,
+    cam: &CameraFrame,
+    width: u32,
+    height: u32,
+) -> Option<[u32; 4]> {
+    let m = glam::DMat3::from_cols(cam.towards, cam.right, cam.up);
+    let det = m.determinant();
+    let scale = cam.towards.length() * cam.right.length() * cam.up.length();
+    if !det.is_finite() || det.abs() <= 1e-12 * scale {
+        return None;
+    }
+    let inv = m.inverse();
+    // Outward by a millionth of the box's size and position, for the f32 rounding of the
+    // primitives packed inside it.
+    let pad = 1e-6 * (bounds.max - bounds.min + bounds.min.abs().max(bounds.max.abs()));
+    let (lo, hi) = (bounds.min - pad, bounds.max + pad);
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    let (mut front, mut behind) = (0, 0);
+    for i in 0..8 {
+        let c = DVec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        );
+        let rel = c - eye;
+        let q = inv * rel;
+        let eps = 1e-9 * rel.length();
+        if q.x > eps {
+            front += 1;
+            u0 = u0.min(q.y / q.x);
+            u1 = u1.max(q.y / q.x);
+            v0 = v0.min(q.z / q.x);
+            v1 = v1.max(q.z / q.x);
+        } else if q.x < -eps {
+            behind += 1;
+        }
+    }
+    if behind == 8 {
+        return Some([0, 0, 0, 0]);
+    }
+    if front < 8 || !(u0.is_finite() && u1.is_finite() && v0.is_finite() && v1.is_finite()) {
+        return None;
+    }
+    let (w, h) = (width as f64, height as f64);
+    // Pixel coordinates of (u, v): x = (u + 1)·w/2 − ½, y = (1 − v)·h/2 − ½.
+    let clamp = |p: f64, n: f64| p.clamp(0.0, n) as u32;
+    let x0 = clamp(((u0 + 1.0) * w / 2.0 - 0.5).floor() - 2.0, w);
+    let x1 = clamp(((u1 + 1.0) * w / 2.0 - 0.5).ceil() + 3.0, w);
+    let y0 = clamp(((1.0 - v1) * h / 2.0 - 0.5).floor() - 2.0, h);
+    let y1 = clamp(((1.0 - v0) * h / 2.0 - 0.5).ceil() + 3.0, h);
+    Some([x0, y0, x1, y1])
 }
 
 /// Distances from `eye` to the nearest and farthest points of the scene's bounds, for the depth

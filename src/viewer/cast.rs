@@ -141,6 +141,8 @@ impl Viewer {
             // The packet walk from full-size stills on; moving casts are small enough that the
             // per-ray walk is the faster (`gpu::PACKET_MIN_PIXELS`).
             walk: crate::gpu::Walk::Auto,
+            // Pixels that cannot see the scene's bounds are filled without a cast.
+            cull: true,
         };
         let loaded = &mut self.loaded;
         let params = loaded.caster.params(&loaded.scene, &opts);

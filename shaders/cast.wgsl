@@ -38,9 +38,6 @@ fn cast_rays(
     // #if ACCEL
     accel_prologue();
     // #endif
-    // #if LIGHTS_COPIED
-    shade_prologue();
-    // #endif
     cast_main(gid.xy, lane, group.x, false);
 }
 
@@ -78,9 +75,6 @@ fn resume_rays(
     tile = tile_buffer;
     // #if ACCEL
     accel_prologue();
-    // #endif
-    // #if LIGHTS_COPIED
-    shade_prologue();
     // #endif
     cast_main(gid.xy, lane, group.x, true);
 }

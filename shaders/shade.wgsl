@@ -49,21 +49,6 @@ var<private> shade_suspended_light: u32;
 // #endif
 // #endif
 
-// #if LIGHTS_COPIED
-// A few lights (src/gpu/kernel.rs LIGHTS_COPIED_MAX) are copied here by shade_prologue, which the
-// cast entry points call before any control flow: there a read of one address for all lanes is
-// a single load on llvmpipe, where under the branches of shading each word of each light was a
-// loop over the lanes (cast.wgsl says more). The copy's loop has a constant count, which the
-// compiler unrolls.
-var<private> light_list: array<Light, LIGHT_COUNT>;
-
-fn shade_prologue() {
-    for (var i = 0u; i < LIGHT_COUNT; i++) {
-        light_list[i] = lights[i];
-    }
-}
-// #endif
-
 // #if SHADED
 fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
     let m = materials[material];
@@ -81,11 +66,7 @@ fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
     // #endif
     // #endif
     for (var i = first; i < LIGHT_COUNT; i++) {
-        // #if LIGHTS_COPIED
-        let l = light_list[i];
-        // #else
         let l = lights[i];
-        // #endif
         var to_light: vec3<f32>;
         var intensity = l.color;
         var dist = MISS;

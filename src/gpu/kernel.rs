@@ -119,14 +119,7 @@ pub const FLAGS: &[&str] = &[
     "PACKET",
     "PACKET_WORDS",
     "PACKET_TRIANGLES",
-    "LIGHTS_COPIED",
 ];
-
-/// Scenes with at most this many lights have them copied into the kernel's private memory
-/// before any control flow (the `LIGHTS_COPIED` flag, shaders/shade.wgsl `shade_prologue`); more
-/// are read from their buffer where shading needs them, so that no kernel holds a long array per
-/// invocation.
-pub const LIGHTS_COPIED_MAX: u32 = 4;
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
 pub const MAX_STACK: u32 = 256;
@@ -640,9 +633,6 @@ impl KernelSpec {
                 }
                 if shaded && self.lights.count > 0 {
                     f.insert("LIGHTS");
-                    if self.lights.count <= LIGHTS_COPIED_MAX {
-                        f.insert("LIGHTS_COPIED");
-                    }
                     if self.lights.directional {
                         f.insert("LIGHT_DIRECTIONAL");
                     }

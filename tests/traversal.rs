@@ -272,21 +272,7 @@ fn the_packet_walk_gives_the_per_ray_image() {
                 .unwrap_or_else(|e| panic!("{e}"));
             let (a, b) = (&per_ray.readback, &packet.readback);
             assert_eq!(packet.timing.unfinished, 0, "{name}");
-            assert!(
-                a.rgba == b.rgba,
-                "{name}, shadows {shadows}: colours differ"
-            );
-            assert!(
-                a.prim_ids == b.prim_ids,
-                "{name}, shadows {shadows}: primitives differ"
-            );
-            let bits = |r: &pinhole::gpu::renderer::Readback| {
-                bytemuck::cast_slice::<_, u8>(r.aov.as_deref().unwrap()).to_vec()
-            };
-            assert!(
-                bits(a) == bits(b),
-                "{name}, shadows {shadows}: t or normals differ"
-            );
+            assert_same_pixels(a, b, &format!("{name}, shadows {shadows}"));
             if name == "urchin" && !shadows {
                 assert!(
                     packet.timing.resumed > 0,
@@ -295,6 +281,21 @@ fn the_packet_walk_gives_the_per_ray_image() {
             }
         }
     }
+}
+
+/// Two frames of the same scene and camera agree bit for bit: colours, primitive ids, and the
+/// t and normal of every pixel.
+fn assert_same_pixels(
+    a: &pinhole::gpu::renderer::Readback,
+    b: &pinhole::gpu::renderer::Readback,
+    what: &str,
+) {
+    assert!(a.rgba == b.rgba, "{what}: colours differ");
+    assert!(a.prim_ids == b.prim_ids, "{what}: primitives differ");
+    let bits = |r: &pinhole::gpu::renderer::Readback| {
+        bytemuck::cast_slice::<_, u8>(r.aov.as_deref().unwrap()).to_vec()
+    };
+    assert!(bits(a) == bits(b), "{what}: t or normals differ");
 }
 
 /// Culling (pixels whose rays cannot reach the scene's bounds are filled as misses without a
@@ -386,21 +387,7 @@ fn culled_pixels_match_cast_ones() {
                 None => assert_eq!(culled.timing.culled, (w * h) as u64, "{name}"),
             }
             let (a, b) = (&all.readback, &culled.readback);
-            assert!(
-                a.rgba == b.rgba,
-                "{name}, shadows {shadows}: colours differ"
-            );
-            assert!(
-                a.prim_ids == b.prim_ids,
-                "{name}, shadows {shadows}: primitives differ"
-            );
-            let bits = |r: &pinhole::gpu::renderer::Readback| {
-                bytemuck::cast_slice::<_, u8>(r.aov.as_deref().unwrap()).to_vec()
-            };
-            assert!(
-                bits(a) == bits(b),
-                "{name}, shadows {shadows}: t or normals differ"
-            );
+            assert_same_pixels(a, b, &format!("{name}, shadows {shadows}"));
             if expect == Some(true) {
                 assert!(
                     a.prim_ids.as_ref().unwrap().iter().any(|&p| p != u32::MAX),

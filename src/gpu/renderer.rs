@@ -603,37 +603,23 @@ impl Renderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(&name),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some(spec.entry.name()),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        // Resume dispatches run their own entry point (cast.wgsl says why); llvmpipe compiles it
-        // on its first dispatch, so a scene that never spills never pays for it.
-        let resume_pipeline =
-            (spec.entry == Entry::Cast && spec.flags().contains("RESUME")).then(|| {
-                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(&format!("{name} (resume)")),
-                    layout: Some(&pipeline_layout),
-                    module: &module,
-                    entry_point: Some(RESUME_ENTRY),
-                    compilation_options: Default::default(),
-                    cache: None,
-                })
-            });
-        let fill_pipeline = (spec.entry == Entry::Cast).then(|| {
+        let entry_pipeline = |label: &str, entry: &str| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(&format!("{name} (fill)")),
+                label: Some(label),
                 layout: Some(&pipeline_layout),
                 module: &module,
-                entry_point: Some(FILL_ENTRY),
+                entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
             })
-        });
+        };
+        let pipeline = entry_pipeline(&name, spec.entry.name());
+        // Resume dispatches run their own entry point (cast.wgsl says why); llvmpipe compiles it
+        // on its first dispatch, so a scene that never spills never pays for it.
+        let resume_pipeline = (spec.entry == Entry::Cast && spec.flags().contains("RESUME"))
+            .then(|| entry_pipeline(&format!("{name} (resume)"), RESUME_ENTRY));
+        let fill_pipeline = (spec.entry == Entry::Cast)
+            .then(|| entry_pipeline(&format!("{name} (fill)"), FILL_ENTRY));
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Shader {
                 kernel: name,

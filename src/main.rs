@@ -142,8 +142,9 @@ struct CastArgs {
     /// Tile edge in pixels: each tile is one dispatch and one submission.
     #[arg(long, default_value_t = DEFAULT_TILE)]
     tile: u32,
-    /// How camera rays walk the BVH: `auto` (a subgroup's 8 rays together from 1280×720
-    /// pixels on, where the device has subgroups), `per-ray` or `packet`. The image is the same.
+    /// How camera rays walk the BVH: `auto` (a subgroup's 8 rays together where the image has
+    /// at least as many pixels as the scene has primitives and the device has subgroups),
+    /// `per-ray` or `packet`. The image is the same.
     #[arg(long, value_enum, default_value_t = Walk::Auto)]
     walk: Walk,
     /// Cast every pixel, also those whose rays cannot reach the scene's bounds (by default those

@@ -150,8 +150,12 @@ impl Caster {
                 .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
         spec.counters = opts.counters;
         spec.shadows = opts.shadows;
-        spec.packet =
-            crate::gpu::packet_walk(device, opts.width as u64 * opts.height as u64, opts.walk);
+        spec.packet = crate::gpu::packet_walk(
+            device,
+            opts.width as u64 * opts.height as u64,
+            self.scene.prepared.bounded as u64,
+            opts.walk,
+        );
         spec.packet_words = crate::gpu::packet_words(device);
         let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);

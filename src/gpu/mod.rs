@@ -238,20 +238,25 @@ impl Gpu {
     }
 }
 
-/// The image size (pixels) from which cast kernels walk the BVH a subgroup at a time. The packet
-/// visits the union of its 8 rays' nodes, which pays where neighbouring rays hit the same nodes:
-/// callgrind, kernel instructions packet against per ray (`--shadows off`; README, *Benchmarks*):
-/// bunny −15 % at 640×360, −29 % at 1280×720, −33 % at 1920×1080; the dragon, whose triangles are
-/// smaller than those pixels, +15 % at 640×360, −12 % at 1280×720, −23 % at 1920×1080; both lose
-/// at 128×128 (+36 %, +70 %), the size of the viewer's moving casts.
-pub const PACKET_MIN_PIXELS: u64 = 1280 * 720;
+/// Whether the packet walk pays for a cast of `pixels` rays into a structure of `primitives`:
+/// where the image has at least as many pixels as the scene has primitives. The packet visits
+/// the union of its 8 rays' nodes, which pays where neighbouring rays meet the same nodes, that
+/// is where primitives cover several pixels each; the ratio of pixels to primitives is the
+/// proxy for that. callgrind, kernel instructions packet against per ray (`--shadows off`;
+/// README, *Benchmarks*): bunny (69,451 triangles) +36 % at 128×128, −15 % at 640×360, −29 % at
+/// 1280×720, −33 % at 1920×1080; dragon (871,414) +70 % at 128×128, +6.5 % at 512×512, +15 % at
+/// 640×360, −12 % at 1280×720, −23 % at 1920×1080; at 512×512, balls.nff −22 %, gears.nff −22 %,
+/// rings.nff −21 %, tetra.nff −29 %.
+pub fn packet_pays(pixels: u64, primitives: u64) -> bool {
+    pixels >= primitives
+}
 
 /// How a cast walks the BVH: a ray per invocation, or the 8 rays of a subgroup together
 /// ([`kernel::KernelSpec::packet`]). The two give the same image, bit for bit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Walk {
-    /// The packet walk from 1280×720 pixels (`PACKET_MIN_PIXELS`) on, where the device has
-    /// subgroups; the environment's `PINHOLE_PACKET=0` or `=1` forces one or the other (for A/B
+    /// The packet walk where the image has at least as many pixels as the scene has primitives
+    /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or `=1` forces one or the other (for A/B
     /// runs of commands that do not take `--walk`).
     #[default]
     Auto,
@@ -261,8 +266,9 @@ pub enum Walk {
     Packet,
 }
 
-/// Whether a cast of `pixels` rays on this device walks the BVH a subgroup at a time.
-pub fn packet_walk(device: &wgpu::Device, pixels: u64, walk: Walk) -> bool {
+/// Whether a cast of `pixels` rays into a structure of `primitives` walks the BVH a subgroup at
+/// a time on this device.
+pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Walk) -> bool {
     if !device.features().contains(wgpu::Features::SUBGROUP) {
         return false;
     }
@@ -272,7 +278,7 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, walk: Walk) -> bool {
         Walk::Auto => match std::env::var("PINHOLE_PACKET").as_deref() {
             Ok("0") => false,
             Ok("1" | "lanes") => true,
-            _ => pixels >= PACKET_MIN_PIXELS,
+            _ => packet_pays(pixels, primitives),
         },
     }
 }

@@ -741,6 +741,7 @@ impl Renderer {
         spec.packet = crate::gpu::packet_walk(
             device,
             target.width as u64 * target.height as u64,
+            scene.prepared.bounded as u64,
             params.walk,
         );
         spec.packet_words = crate::gpu::packet_words(device);

@@ -138,8 +138,8 @@ impl Viewer {
             tile: DEFAULT_TILE,
             cost_scale: key.cost_scale,
             shadows: self.shadows,
-            // The packet walk from full-size stills on; moving casts are small enough that the
-            // per-ray walk is the faster (`gpu::PACKET_MIN_PIXELS`).
+            // The packet walk where the cast has at least as many pixels as the scene has
+            // primitives (`gpu::packet_pays`): small moving casts of big meshes walk per ray.
             walk: crate::gpu::Walk::Auto,
             // Pixels that cannot see the scene's bounds are filled without a cast.
             cull: true,

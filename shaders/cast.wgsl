@@ -10,6 +10,12 @@ fn camera_dir(px: vec2<u32>) -> vec3<f32> {
     return normalize(frame.towards + frame.right * u + frame.up * v);
 }
 
+// Where the camera ray along d starts: at the near plane (src/scene/mod.rs
+// CameraFrame::near_distance), or the eye; t is added back. Cast and fill rays share it.
+fn near_start(d: vec3<f32>) -> f32 {
+    return select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
+}
+
 // Rays whose BVH walk runs out of its budget (bvh.wgsl says why it has one) are spilled to
 // `spill_out` as records of SPILL_STRIDE words: the pixel, the start offset t0, the hit so far,
 // the cost counters, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
@@ -56,7 +62,7 @@ fn fill_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let px = tile.origin + gid.xy;
     let d = camera_dir(px);
-    let t0 = select(0.0, frame.near / dot(d, frame.towards), frame.near > 0.0);
+    let t0 = near_start(d);
     finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT));
 }
 
@@ -149,9 +155,7 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         }
         px = tile.origin + gid;
         // #endif
-        // Cast from the near plane (src/scene/mod.rs CameraFrame::near_distance); t is added back.
-        let d0 = camera_dir(px);
-        t0 = select(0.0, frame.near / dot(d0, frame.towards), frame.near > 0.0);
+        t0 = near_start(camera_dir(px));
     // #if RESUME
     }
     // #endif

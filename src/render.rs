@@ -5,7 +5,7 @@ use crate::Methods;
 use crate::accel::{AccelChoice, BuildParams};
 use crate::error::Error;
 use crate::gpu::GpuError;
-use crate::gpu::kernel::{Entry, ShadeMode};
+use crate::gpu::kernel::ShadeMode;
 use crate::gpu::pack::Prepared;
 use crate::gpu::renderer::{
     DEFAULT_TILE, FrameParams, FrameTiming, GpuScene, Readback, Renderer, Target,
@@ -144,21 +144,10 @@ impl Caster {
         if opts.counters {
             target = target.with_counters(device)?;
         }
-        let mut spec =
-            self.scene
-                .prepared
-                .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
-        spec.counters = opts.counters;
-        spec.shadows = opts.shadows;
-        spec.packet = crate::gpu::packet_walk(
-            device,
-            opts.width as u64 * opts.height as u64,
-            self.scene.prepared.bounded as u64,
-            opts.walk,
-        );
-        spec.packet_words = crate::gpu::packet_words(device);
-        let kernel = self.renderer.kernel(device, &spec)?;
         let params = self.params(scene, opts);
+        let kernel = self
+            .renderer
+            .cast_kernel(device, &self.scene, &target, &params)?;
         let timing = self
             .renderer
             .cast(device, queue, &self.scene, &target, &params)?;

@@ -15,7 +15,6 @@ use crate::accel::{AccelChoice, AccelKind, AccelStats, BuildParams, SceneAccel};
 use crate::error::Error;
 use crate::geom::{SphereMethod, TriangleMethod};
 use crate::gpu::GpuError;
-use crate::gpu::kernel::Entry;
 use crate::gpu::pack::Prepared;
 use crate::gpu::renderer::TimeSource;
 use crate::precision::Precision;
@@ -94,12 +93,6 @@ pub fn time_frames(
     let Runs { warmup, repeat, .. } = runs;
     let target = crate::gpu::renderer::Target::new(device, opts.width, opts.height, opts.aov)?;
     let params = caster.params(scene, opts);
-    let mut spec =
-        caster
-            .scene
-            .prepared
-            .kernel_spec(Entry::Cast, opts.shade, opts.aov, opts.methods);
-    spec.shadows = opts.shadows;
     for _ in 0..warmup {
         caster
             .renderer
@@ -116,7 +109,9 @@ pub fn time_frames(
         culled = t.culled;
         frames.push(t.gpu_ms);
     }
-    let kernel = caster.renderer.kernel(device, &spec)?;
+    let kernel = caster
+        .renderer
+        .cast_kernel(device, &caster.scene, &target, &params)?;
     Ok(KernelTiming {
         culled_pixels: culled,
         ..KernelTiming::from_frames(

@@ -256,8 +256,8 @@ pub fn packet_pays(pixels: u64, primitives: u64) -> bool {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Walk {
     /// The packet walk where the image has at least as many pixels as the scene has primitives
-    /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or `=1` forces one or the other (for A/B
-    /// runs of commands that do not take `--walk`).
+    /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or
+    /// `=1` forces one or the other (for A/B runs of commands that do not take `--walk`).
     #[default]
     Auto,
     /// One ray per invocation.

@@ -277,6 +277,8 @@ pub struct Kernel {
     /// (drivers such as llvmpipe compile on first use).
     pub compile_ms: std::sync::Mutex<f64>,
     warmed: std::sync::atomic::AtomicBool,
+    /// Whether the fill pipeline has had its first, untimed dispatch.
+    fill_warmed: std::sync::atomic::AtomicBool,
     bindings: Vec<Binding>,
     layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
@@ -631,6 +633,7 @@ impl Renderer {
             name,
             compile_ms: std::sync::Mutex::new(start.elapsed().as_secs_f64() * 1e3),
             warmed: false.into(),
+            fill_warmed: false.into(),
             bindings,
             layout,
             pipeline,
@@ -720,18 +723,16 @@ impl Renderer {
         }))
     }
 
-    /// Cast one frame into `target` and wait for it; returns its timing.
-    ///
-    /// The image is split into `params.tile`-sized tiles, each dispatched and submitted on its
-    /// own. Casts AOVs exactly when `target` has AOV buffers.
-    pub fn cast(
+    /// The kernel [`Renderer::cast`] runs for a frame of `params` into `target` (created on
+    /// first use): the one place that derives a cast's kernel spec, so that callers who report
+    /// the kernel's name or compile time get the kernel that was cast.
+    pub fn cast_kernel(
         &mut self,
         device: &wgpu::Device,
-        queue: &wgpu::Queue,
         scene: &GpuScene,
         target: &Target,
         params: &FrameParams,
-    ) -> Result<FrameTiming, GpuError> {
+    ) -> Result<Arc<Kernel>, GpuError> {
         let mut spec =
             scene
                 .prepared
@@ -745,7 +746,22 @@ impl Renderer {
             params.walk,
         );
         spec.packet_words = crate::gpu::packet_words(device);
-        let kernel = self.kernel(device, &spec)?;
+        self.kernel(device, &spec)
+    }
+
+    /// Cast one frame into `target` and wait for it; returns its timing.
+    ///
+    /// The image is split into `params.tile`-sized tiles, each dispatched and submitted on its
+    /// own. Casts AOVs exactly when `target` has AOV buffers.
+    pub fn cast(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &GpuScene,
+        target: &Target,
+        params: &FrameParams,
+    ) -> Result<FrameTiming, GpuError> {
+        let kernel = self.cast_kernel(device, scene, target, params)?;
         let cam = &params.camera;
         // The eye in the frame the scene was packed in, subtracted in f64 before rounding.
         let accel = &scene.prepared.accel;
@@ -911,16 +927,25 @@ impl Renderer {
         let bind_group = self.bind_group(device, kernel, scene, Some(target), None, false)?;
 
         let (wx, wy) = Entry::Cast.workgroup();
-        if !kernel
-            .warmed
-            .swap(true, std::sync::atomic::Ordering::Relaxed)
-        {
+        // Each pipeline's first dispatch (llvmpipe's compile) runs untimed on the empty record;
+        // the fill pipeline's only once a frame fills pixels, so that frames that fill none (no
+        // culling, planes, counted kernels) never compile it.
+        use std::sync::atomic::Ordering::Relaxed;
+        let fills = tiles.culled > 0;
+        let cold: Vec<&wgpu::ComputePipeline> = [
+            (!kernel.warmed.swap(true, Relaxed)).then_some(&kernel.pipeline),
+            (fills && !kernel.fill_warmed.swap(true, Relaxed)).then_some(fill_pipeline),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if !cold.is_empty() {
             let start = Instant::now();
             let mut enc = device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 pass.set_bind_group(0, &bind_group, &[0]);
-                for pipeline in [&kernel.pipeline, fill_pipeline] {
+                for pipeline in cold {
                     pass.set_pipeline(pipeline);
                     pass.dispatch_workgroups(1, 1, 1);
                 }

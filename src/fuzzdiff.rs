@@ -1190,7 +1190,10 @@ impl Batcher {
                 let bytes: &[u8] = match b.resource {
                     Resource::Rays => bytemuck::cast_slice(rays),
                     Resource::Aov | Resource::PrimIds => continue,
-                    r => prepared.buffers.get(&r).map_or(&[][..], Vec::as_slice),
+                    r => prepared
+                        .buffers
+                        .get(&r.data())
+                        .map_or(&[][..], Vec::as_slice),
                 };
                 let buf = data.entry(b.resource).or_default();
                 let at = buf.len().next_multiple_of(align);

@@ -298,6 +298,74 @@ fn assert_same_pixels(
     assert!(bits(a) == bits(b), "{what}: t or normals differ");
 }
 
+/// A triangle-only scene's walk fetches its triangles from the BVH's node buffer, where they are
+/// copied after the nodes (`Prepared::fetch_triangles_with_nodes`), and on a device whose
+/// binding limit leaves no room for the copy, reads them from the triangle array: both give the
+/// same image, AOVs and primitive ids bit for bit, per-ray and packet walks, with shadows and
+/// without.
+#[test]
+fn triangles_fetched_with_the_nodes_give_the_separate_reads_image() {
+    use pinhole::gpu::{Gpu, Walk};
+    let g = common::gpu();
+    let spot = Scene::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/meshes/spot.obj"
+    )))
+    .unwrap();
+    let carried = Caster::new(&g.device, &g.queue, &spot).unwrap_or_else(|e| panic!("{e}"));
+    let at = carried
+        .scene
+        .prepared
+        .triangles_at
+        .expect("the triangles are carried in the node buffer");
+    // A device whose binding limit holds every buffer alone, but not the triangles after the
+    // nodes with the 16 bytes the last fetch reads beyond them.
+    let (nodes, triangles) = (at as u64 * 16, carried.scene.prepared.bounded as u64 * 48);
+    let mut desc = Gpu::device_descriptor(&g.adapter);
+    desc.required_limits.max_storage_buffer_binding_size = nodes + triangles;
+    let (device, queue) = pollster::block_on(g.adapter.request_device(&desc)).unwrap();
+    let separate = Caster::new(&device, &queue, &spot).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(separate.scene.prepared.triangles_at, None);
+    let (w, h) = (97, 61);
+    let mut casters = [(carried, &g.device, &g.queue), (separate, &device, &queue)];
+    for walk in [Walk::PerRay, Walk::Packet] {
+        if walk == Walk::Packet && !g.device.features().contains(wgpu::Features::SUBGROUP) {
+            eprintln!("SKIPPED (packet walk): the device has no subgroups");
+            continue;
+        }
+        for shadows in [false, true] {
+            let opts = RenderOptions {
+                aov: true,
+                shadows,
+                walk,
+                ..common::opts(w, h)
+            };
+            let [a, b] = casters.each_mut().map(|(caster, device, queue)| {
+                caster
+                    .render(device, queue, &spot, &opts)
+                    .unwrap_or_else(|e| panic!("{walk:?}, shadows {shadows}: {e}"))
+            });
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_same_pixels(
+                &a.readback,
+                &b.readback,
+                &format!("{walk:?}, shadows {shadows}"),
+            );
+            assert!(
+                a.readback
+                    .prim_ids
+                    .as_ref()
+                    .unwrap()
+                    .iter()
+                    .any(|&p| p != u32::MAX),
+                "the mesh is in the picture"
+            );
+        }
+    }
+}
+
 /// Culling (pixels whose rays cannot reach the scene's bounds are filled as misses without a
 /// cast) gives the very image, AOVs and primitive ids of casting every pixel, for cameras that
 /// see the mesh from outside (near, far and small, off to the side), from inside its box, with

@@ -1,16 +1,20 @@
 // Traversal of the flattened binary BVH (src/accel/bvh.rs), one ray per invocation.
 //
-// Stack-based, nearer child first: at an interior node both children's boxes are tested, the
-// traversal descends into the nearer and pushes the farther; a popped node's children are tested
-// against the closest hit so far. Resumable: see bvh_walk. At most one node is pushed per
-// level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
+// Stack-based, nearer child first: at an interior node both children's boxes are tested (they lie
+// side by side, one fetch), the traversal descends into the nearer and pushes the farther; a
+// popped node's children are tested against the closest hit so far. Resumable: see bvh_walk. At
+// most one node is pushed per level below the root, and STACK_SIZE is the depth of this scene's tree (the builder keeps every
 // tree within src/accel/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
-// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes` and STACK_SIZE.
+// Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes`, `node_quads` (the same
+// buffer as vec4 words; with PACKET_WORDS `node_words`, as words) and STACK_SIZE; with
+// WALK_TRIANGLES, BVH_TRIANGLES_AT.
 
-// One node of the flattened BVH, kept in sync with src/accel/bvh.rs FlatNode.
-// Interior: `index` is the second child (the first is the next node), `count` is 0.
-// Leaf: `index` is the first slot, `count` the number of primitives (slots index..index+count).
+// One node of the flattened BVH, kept in sync with src/accel/bvh.rs FlatNode. The root is node
+// 0, and every interior node's two children lie side by side.
+// Interior: `index` is the first child (the second is index + 1), `count` is 0.
+// Leaf: `index` is the first slot, `count` the number of primitives (slots index..index+count),
+// 1 to 255.
 struct BvhNode {
     min: vec3<f32>,
     index: u32,
@@ -19,10 +23,6 @@ struct BvhNode {
 }
 
 alias AccelNode = BvhNode;
-
-fn bvh_enter(i: u32, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
-    return slab_enter(nodes[i].min, nodes[i].max, o, inv_d, t_max);
-}
 
 // The root node, copied by accel_prologue, which every entry point calls before any control
 // flow: on llvmpipe a read of one address for all lanes is a single load only there, and a loop
@@ -38,11 +38,63 @@ fn bvh_enter_root(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
     return slab_enter(bvh_root.min, bvh_root.max, o, inv_d, t_max);
 }
 
+// What a walk has still to do with a node whose box a ray entered, as one word (an "item"): a
+// leaf's slots as count << 24 | first slot, an interior node's children as the index of the
+// first (its top byte 0). The renderer refuses trees whose slots or nodes need more than 24 bits
+// (src/gpu/renderer.rs), and the builder makes no leaf of more than 255 primitives.
+fn bvh_item(index: u32, count: u32) -> u32 {
+    return (count << 24u) | index;
+}
+
+// No item: the root's box is not entered. (As an item it would read as a leaf of 255, so it is
+// tested for before bvh_take, never taken.)
+const BVH_NO_ITEM: u32 = 0xffffffffu;
+
+// Take up an item: a leaf's slots become the ones to test (leaf..leaf_end), an interior node's
+// children the pair to visit next (index). Each item taken is one traversal step, as each node
+// visited was before the children were laid side by side: the counts stay comparable.
+fn bvh_take(item: u32, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, index: ptr<function, u32>) {
+    // #if COST
+    cost_steps += 1u;
+    // #endif
+    let count = item >> 24u;
+    if count > 0u {
+        *leaf = item & 0xffffffu;
+        *leaf_end = *leaf + count;
+    } else {
+        *index = item;
+    }
+}
+
+// The item of the root, if the ray enters its box.
+fn bvh_root_item(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> u32 {
+    return select(BVH_NO_ITEM, bvh_item(bvh_root.index, bvh_root.count), bvh_enter_root(o, inv_d, t_max) < MISS);
+}
+
+// The 16 words a walk's iteration fetches (each lane its own), as four vec4: the pair of
+// children at `index` (a node is two vec4: min and index, max and count), or with WALK_TRIANGLES
+// where the lane is in a leaf, its next triangle (three vec4: p0, p1, p2, each with an unused w;
+// the fourth is the next triangle's and unused). The triangles follow the nodes in the same
+// buffer (src/gpu/pack.rs fetch_triangles_with_nodes), so that every iteration, node visit or
+// triangle test, costs one fetch: on llvmpipe each vec4 the lanes read at their own offsets is a
+// loop over the lanes, and an iteration runs both the node and the triangle code whatever its
+// lanes do.
+struct BvhFetch {
+    q0: vec4<u32>,
+    q1: vec4<u32>,
+    q2: vec4<u32>,
+    q3: vec4<u32>,
+}
+
+fn bvh_fetch(at: u32) -> BvhFetch {
+    return BvhFetch(node_quads[at], node_quads[at + 1u], node_quads[at + 2u], node_quads[at + 3u]);
+}
+
 // ANY_HIT turns the closest-hit walk into an any-hit one: it returns at the first primitive
 // nearer than t_max. The two queries share this one walk so that they cannot drift apart.
 //
 // The walk is one flat loop whose every iteration does one unit of work (test one primitive of
-// the current leaf, or visit one node) and then, if that left it with nothing in hand, pops one
+// the current leaf, or visit one node: test its two children) and then, if that left it with nothing in hand, pops one
 // stack entry; it stops after `budget` iterations.
 // Why: llvmpipe (lavapipe) ends every loop of an invocation once its SIMD group has run 65,535
 // loop iterations in all (Mesa's LP_MAX_TGSI_LOOP_ITERATIONS, a counter shared by every loop of
@@ -58,26 +110,37 @@ const BVH_NO_NODE: u32 = 0xffffffffu;
 const BVH_NO_RECORD: u32 = 0xffffffffu;
 
 fn bvh_walk(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
-    let root = select(BVH_NO_NODE, 0u, bvh_enter_root(o, inv_d, hit_in.t) < MISS);
+    let root = bvh_root_item(o, inv_d, hit_in.t);
     return bvh_continue(o, d, inv_d, hit_in, any_hit, budget, may_spill, root, BVH_NO_RECORD);
 }
 
-// Walk from `root` (a fresh walk) or from the state in spill_in at `resume` (a resumed one).
+// #if WALK_TRIANGLES
+// The triangle in a fetch's first three vec4.
+fn bvh_fetched_triangle(f: BvhFetch) -> Triangle {
+    return Triangle(bitcast<vec3<f32>>(f.q0.xyz), 0u, bitcast<vec3<f32>>(f.q1.xyz), 0u, bitcast<vec3<f32>>(f.q2.xyz), 0u);
+}
+// #endif
+
+// Walk from the item `root` (a fresh walk) or from the state in spill_in at `resume` (a resumed
+// one).
 fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool, root: u32, resume: u32) -> Hit {
     var hit = hit_in;
     var left = budget;
-    // Pending nodes. Their entry distances are not kept: a popped node entered beyond the
+    // Pending items. Their entry distances are not kept: a popped node entered beyond the
     // closest hit is visited, and its children, whose boxes lie in its box and so are entered no
     // earlier, are dropped by their slab tests against that hit (a popped leaf's primitives are
     // tested, and cannot be closer). On llvmpipe this costs no kernel time (the extra visits
     // balance the saved stores and loads) and saves a fifth of the compile (README, Benchmarks).
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
-    // The next node to visit, or BVH_NO_NODE when the next step pops the stack.
-    var index = root;
+    // The pair of children to visit next, or BVH_NO_NODE.
+    var index = BVH_NO_NODE;
     // The current leaf's slots not yet tested: leaf..leaf_end.
     var leaf = 0u;
     var leaf_end = 0u;
+    if root != BVH_NO_ITEM {
+        bvh_take(root, &leaf, &leaf_end, &index);
+    }
     // #if RESUME
     if resume != BVH_NO_RECORD {
         sp = min(spill_in[resume], STACK_SIZE);
@@ -92,45 +155,55 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
     walk_unfinished = false;
     walk_spill_record = BVH_NO_RECORD;
     loop {
-        if leaf < leaf_end {
+        let in_leaf = leaf < leaf_end;
+        // #if WALK_TRIANGLES
+        let f = bvh_fetch(select(select(index, 0u, index == BVH_NO_NODE) * 2u, BVH_TRIANGLES_AT + leaf * 3u, in_leaf));
+        // #endif
+        if in_leaf {
             let slot = leaf;
             leaf += 1u;
+            // #if WALK_TRIANGLES
+            // #if COST
+            cost_tests += 1u;
+            // #endif
+            let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
+            if t < hit.t {
+                hit = Hit(t, slot);
+                if any_hit {
+                    break;
+                }
+            }
+            // #else
             if closer(slot, o, d, &hit) && any_hit {
                 break;
             }
-        } else if index != BVH_NO_NODE {
-            let node = nodes[index];
-            // #if COST
-            cost_steps += 1u;
             // #endif
-            if node.count > 0u {
-                leaf = node.index;
-                leaf_end = node.index + node.count;
-                index = BVH_NO_NODE;
-            } else {
-                let a = index + 1u;
-                let b = node.index;
-                let ta = bvh_enter(a, o, inv_d, hit.t);
-                let tb = bvh_enter(b, o, inv_d, hit.t);
-                let a_first = ta <= tb;
-                let t_near = min(ta, tb);
-                let t_far = max(ta, tb);
-                index = BVH_NO_NODE;
-                if t_near < MISS {
-                    if t_far < MISS {
-                        if sp < STACK_SIZE {
-                            stack_node[sp] = select(a, b, a_first);
-                            sp += 1u;
-                            stack_pushed(sp);
-                        } else {
-                            stack_overflowed();
-                        }
+        } else if index != BVH_NO_NODE {
+            // #if !WALK_TRIANGLES
+            let f = bvh_fetch(index * 2u);
+            // #endif
+            let ta = slab_enter(bitcast<vec3<f32>>(f.q0.xyz), bitcast<vec3<f32>>(f.q1.xyz), o, inv_d, hit.t);
+            let tb = slab_enter(bitcast<vec3<f32>>(f.q2.xyz), bitcast<vec3<f32>>(f.q3.xyz), o, inv_d, hit.t);
+            let item_a = bvh_item(f.q0.w, f.q1.w);
+            let item_b = bvh_item(f.q2.w, f.q3.w);
+            let a_first = ta <= tb;
+            let t_near = min(ta, tb);
+            let t_far = max(ta, tb);
+            index = BVH_NO_NODE;
+            if t_near < MISS {
+                if t_far < MISS {
+                    if sp < STACK_SIZE {
+                        stack_node[sp] = select(item_a, item_b, a_first);
+                        sp += 1u;
+                        stack_pushed(sp);
+                    } else {
+                        stack_overflowed();
                     }
-                    index = select(b, a, a_first);
                 }
+                bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
             }
         }
-        // A lane left with nothing in hand pops its next pending node in the same iteration,
+        // A lane left with nothing in hand pops its next pending item in the same iteration,
         // with the hit as this iteration's test left it, so that no iteration is a pop alone: on
         // llvmpipe a SIMD group's iteration costs about as much whatever its lanes do (pinhole
         // render of the bunny at 128x128 under callgrind: 5.6 % fewer kernel instructions).
@@ -138,9 +211,9 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             if sp == 0u {
                 break;
             }
-            // Pop the nearest pending node.
+            // Pop the nearest pending item.
             sp -= 1u;
-            index = stack_node[sp];
+            bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
         }
         left -= 1u;
         if left == 0u {
@@ -157,9 +230,9 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
 }
 
 // #if RESUME
-// Writes a walk's state (its pending nodes, the next node, the current leaf's untested slots)
-// into a spill record for a resume dispatch, if the buffer has one left; walk_spill_record says
-// which. The per-ray walk and the packet walk (each live lane its own record) share it, and so
+// Writes a walk's state (its pending items, the next pair of children, the current leaf's
+// untested slots) into a spill record for a resume dispatch, if the buffer has one left;
+// walk_spill_record says which. The per-ray walk and the packet walk (each live lane its own record) share it, and so
 // the record's layout, which accel_trace_from reads back.
 fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<function, array<u32, STACK_SIZE>>) {
     let record = atomicAdd(&status[1], 1u);
@@ -196,10 +269,10 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
         return bvh_packet(o, d, inv_d, hit, packet_lane_active);
     }
     // #endif
-    var root = BVH_NO_NODE;
+    var root = BVH_NO_ITEM;
     var at = BVH_NO_RECORD;
     if record == BVH_NO_RECORD {
-        root = select(BVH_NO_NODE, 0u, bvh_enter_root(o, inv_d, hit.t) < MISS);
+        root = bvh_root_item(o, inv_d, hit.t);
     } else {
         at = record * SPILL_STRIDE + SPILL_HEAD;
     }
@@ -209,7 +282,7 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
 // The continuation of the shadow walk spilled in spill_in's record `record`.
 fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32, record: u32) -> bool {
     let at = record * SPILL_STRIDE + SPILL_HEAD;
-    return bvh_continue(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill, BVH_NO_NODE, at).slot != NO_HIT;
+    return bvh_continue(o, d, inv_d, Hit(t_max, NO_HIT), true, SHADOW_BUDGET, walk_may_spill, BVH_NO_ITEM, at).slot != NO_HIT;
 }
 // #endif
 
@@ -228,7 +301,8 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
 var<private> packet_lane_active: bool;
 // #if PACKET_WORDS
-// The word of a node this lane reads (its lane in the subgroup, mod 8).
+// The words of a fetch this lane reads: this one and the one 8 words on (its lane in the
+// subgroup, mod 8).
 var<private> packet_word: u32;
 // #endif
 
@@ -237,27 +311,43 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
     var left = WALK_BUDGET;
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
-    let enters = live && bvh_enter_root(o, inv_d, hit.t) < MISS;
-    var index = select(BVH_NO_NODE, 0u, subgroupAny(enters));
+    var index = BVH_NO_NODE;
     var leaf = 0u;
     var leaf_end = 0u;
+    let enters = live && bvh_enter_root(o, inv_d, hit.t) < MISS;
+    if subgroupAny(enters) {
+        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &leaf, &leaf_end, &index);
+    }
     walk_unfinished = false;
     walk_spill_record = BVH_NO_RECORD;
     loop {
-        if leaf < leaf_end {
+        let in_leaf = leaf < leaf_end;
+        // #if WALK_TRIANGLES
+        let at = select(select(index, 0u, index == BVH_NO_NODE) * 2u, BVH_TRIANGLES_AT + leaf * 3u, in_leaf);
+        // #else
+        let at = select(index, 0u, index == BVH_NO_NODE) * 2u;
+        // #endif
+        // #if PACKET_WORDS
+        // Each lane reads two of the iteration's 16 words (on llvmpipe a read at the lanes' own
+        // offsets is a loop over the lanes, one load per lane and word: reading a vec4 a lane
+        // costs more, pinhole render of the bunny at 256x256 under callgrind: 4.6 % more kernel
+        // instructions), and the lanes share them with subgroupBroadcast.
+        let w0 = node_words[at * 4u + packet_word];
+        let w1 = node_words[at * 4u + 8u + packet_word];
+        let f = BvhFetch(
+            vec4<u32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u)),
+            vec4<u32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u)),
+            vec4<u32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u)),
+            vec4<u32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u)),
+        );
+        // #else
+        let f = bvh_fetch(at);
+        // #endif
+        if in_leaf {
             let slot = leaf;
             leaf += 1u;
-            // #if PACKET_TRIANGLES
-            // The triangle's 12 words (three points, each padded to four) in two reads of a word
-            // per lane (lanes 4-7 of the second read words of the next triangle, unused).
-            let w0 = bitcast<f32>(triangle_words[slot * 12u + packet_word]);
-            let w1 = bitcast<f32>(triangle_words[slot * 12u + 8u + packet_word]);
-            let tri = Triangle(
-                vec3<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u)), 0u,
-                vec3<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u)), 0u,
-                vec3<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u)), 0u,
-            );
-            let t = triangle_intersect_tri(tri, o, d, hit.t);
+            // #if WALK_TRIANGLES
+            let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
             if t < hit.t {
                 hit = Hit(t, slot);
             }
@@ -265,66 +355,37 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             _ = closer(slot, o, d, &hit);
             // #endif
         } else if index != BVH_NO_NODE {
-            // #if PACKET_WORDS
-            // Each lane reads one word of the node (on llvmpipe a read at the lanes' own offsets
-            // is a loop over the lanes, one load per lane and word), and the lanes share them.
-            let w = node_words[index * 8u + packet_word];
-            let count = subgroupBroadcast(w, 7u);
-            let second = subgroupBroadcast(w, 3u);
-            // #else
-            let node = nodes[index];
-            let count = node.count;
-            let second = node.index;
-            // #endif
-            // #if COST
-            cost_steps += 1u;
-            // #endif
-            if count > 0u {
-                leaf = second;
-                leaf_end = second + count;
-                index = BVH_NO_NODE;
-            } else {
-                let a = index + 1u;
-                let b = second;
-                // #if PACKET_WORDS
-                let wa = bitcast<f32>(node_words[a * 8u + packet_word]);
-                let wb = bitcast<f32>(node_words[b * 8u + packet_word]);
-                let a_lo = vec3<f32>(subgroupBroadcast(wa, 0u), subgroupBroadcast(wa, 1u), subgroupBroadcast(wa, 2u));
-                let a_hi = vec3<f32>(subgroupBroadcast(wa, 4u), subgroupBroadcast(wa, 5u), subgroupBroadcast(wa, 6u));
-                let b_lo = vec3<f32>(subgroupBroadcast(wb, 0u), subgroupBroadcast(wb, 1u), subgroupBroadcast(wb, 2u));
-                let b_hi = vec3<f32>(subgroupBroadcast(wb, 4u), subgroupBroadcast(wb, 5u), subgroupBroadcast(wb, 6u));
-                let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
-                let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
-                // #else
-                let ta = bvh_enter(a, o, inv_d, hit.t);
-                let tb = bvh_enter(b, o, inv_d, hit.t);
-                // #endif
-                let in_a = live && ta < MISS;
-                let in_b = live && tb < MISS;
-                // One vote (on llvmpipe each is a loop over the lanes) counts, in four bytes, the
-                // lanes entering a, entering b, taking a first (it alone is entered, or it is the
-                // nearer) and taking b first.
-                let near_a = in_a && (!in_b || ta <= tb);
-                let near_b = in_b && !near_a;
-                let votes = subgroupAdd(select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b));
-                let go_a = (votes & 0xffu) != 0u;
-                let go_b = (votes & 0xff00u) != 0u;
-                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
-                index = BVH_NO_NODE;
-                if go_a && go_b {
-                    if sp < STACK_SIZE {
-                        stack_node[sp] = select(a, b, a_first);
-                        sp += 1u;
-                        stack_pushed(sp);
-                    } else {
-                        stack_overflowed();
-                    }
-                    index = select(b, a, a_first);
-                } else if go_a {
-                    index = a;
-                } else if go_b {
-                    index = b;
+            let a_lo = bitcast<vec3<f32>>(f.q0.xyz);
+            let a_hi = bitcast<vec3<f32>>(f.q1.xyz);
+            let b_lo = bitcast<vec3<f32>>(f.q2.xyz);
+            let b_hi = bitcast<vec3<f32>>(f.q3.xyz);
+            let item_a = bvh_item(f.q0.w, f.q1.w);
+            let item_b = bvh_item(f.q2.w, f.q3.w);
+            let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
+            let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
+            let in_a = live && ta < MISS;
+            let in_b = live && tb < MISS;
+            // One vote (on llvmpipe each is a loop over the lanes) counts, in four bytes, the
+            // lanes entering a, entering b, taking a first (it alone is entered, or it is the
+            // nearer) and taking b first.
+            let near_a = in_a && (!in_b || ta <= tb);
+            let near_b = in_b && !near_a;
+            let votes = subgroupAdd(select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b));
+            let go_a = (votes & 0xffu) != 0u;
+            let go_b = (votes & 0xff00u) != 0u;
+            let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
+            index = BVH_NO_NODE;
+            if go_a && go_b {
+                if sp < STACK_SIZE {
+                    stack_node[sp] = select(item_a, item_b, a_first);
+                    sp += 1u;
+                    stack_pushed(sp);
+                } else {
+                    stack_overflowed();
                 }
+                bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
+            } else if go_a || go_b {
+                bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
             }
         }
         if leaf >= leaf_end && index == BVH_NO_NODE {
@@ -332,7 +393,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
                 break;
             }
             sp -= 1u;
-            index = stack_node[sp];
+            bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
         }
         left -= 1u;
         if left == 0u {

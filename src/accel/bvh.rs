@@ -1,10 +1,11 @@
-//! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened depth-first into the
-//! 32-byte nodes the GPU walks (`shaders/accel/bvh.wgsl`).
+//! Bounding volume hierarchy: a binned-SAH build tree on the CPU, flattened into the 32-byte
+//! nodes the GPU walks (`shaders/accel/bvh.wgsl`), with every node's two children side by side.
 //!
 //! Two types, as in pbrt-v4: [`BuildNode`] is the tree the builder makes (f64 bounds, boxed
 //! children; the CPU reference walks it), [`FlatNode`] is the array the kernel reads. The builder
 //! never makes a tree deeper than [`MAX_DEPTH`], which is the size of the kernel's traversal
-//! stack, so the stack cannot overflow whatever the scene.
+//! stack, so the stack cannot overflow whatever the scene, nor a leaf of more than
+//! [`MAX_LEAF_COUNT`] primitives, which the walk packs into 8 bits.
 
 use super::{Accel, AccelBuffer, AccelKind, AccelStats, PrimTest};
 use crate::geom::{Aabb, Ray};
@@ -14,6 +15,18 @@ use glam::DVec3;
 /// Deepest level a leaf may sit at (the root is level 0). The WGSL traversal stack holds this
 /// many entries: traversal pushes at most one node per level it descends.
 pub const MAX_DEPTH: usize = 64;
+
+/// The most primitives a leaf holds, whatever `max_leaf` asks: the walk carries a pending leaf
+/// as one word, its count in the top 8 bits (shaders/accel/bvh.wgsl `bvh_item`).
+pub const MAX_LEAF_COUNT: usize = 255;
+
+/// Levels kept below the SAH's depth limit for splitting a leaf of more than
+/// [`MAX_LEAF_COUNT`] primitives (one the limit forced) into halves: 2^16 × 255 leaves hold more
+/// than the 2^24 primitives the GPU walk can address.
+const SPLIT_LEVELS: usize = 16;
+
+/// The SAH recursion's depth limit: a node this deep becomes a leaf, split by slot if too big.
+pub const SAH_DEPTH: usize = MAX_DEPTH - SPLIT_LEVELS;
 
 /// Number of bins per axis of the binned SAH.
 const BINS: usize = 32;
@@ -60,20 +73,22 @@ pub enum BuildContent {
 
 /// A node of the flattened tree, as the kernel reads it.
 ///
-/// The array is in depth-first order: an interior node's first child directly follows it, so
-/// only the second child's index is stored. Kept in sync with `BvhNode` in `shaders/accel/bvh.wgsl`.
+/// The root is node 0; every interior node's two children lie side by side (the pairs in
+/// depth-first order), so that the walk reads both children's boxes, and what each holds, in
+/// one 64-byte fetch (Aila & Laine 2009 keep the same two boxes in the parent). Kept in sync
+/// with `BvhNode` in `shaders/accel/bvh.wgsl`.
 ///
 /// | field | interior node | leaf |
 /// |---|---|---|
 /// | `min`, `max` | bounds of the subtree | bounds of its primitives |
-/// | `index` | index of the second child (the first is at `self + 1`) | first slot in the primitive arrays |
-/// | `count` | 0 | number of primitives (≥ 1) |
+/// | `index` | index of the first child (the second is at `index + 1`) | first slot in the primitive arrays |
+/// | `count` | 0 | number of primitives (1 ..= [`MAX_LEAF_COUNT`]) |
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct FlatNode {
     /// Smallest corner, rounded down to f32.
     pub min: [f32; 3],
-    /// Second child (interior) or first slot (leaf).
+    /// First child (interior) or first slot (leaf).
     pub index: u32,
     /// Largest corner, rounded up to f32.
     pub max: [f32; 3],
@@ -136,10 +151,10 @@ impl Bvh {
         Self::build_with(bounds, MAX_LEAF_SIZE)
     }
 
-    /// [`Bvh::build`] with leaves of at most `max_leaf` primitives (at least 1) where a split
-    /// can separate them; the SAH decides below that.
+    /// [`Bvh::build`] with leaves of at most `max_leaf` primitives (at least 1, at most
+    /// [`MAX_LEAF_COUNT`]) where a split can separate them; the SAH decides below that.
     pub fn build_with(bounds: &[Aabb], max_leaf: usize) -> Bvh {
-        let max_leaf = max_leaf.max(1);
+        let max_leaf = max_leaf.clamp(1, MAX_LEAF_COUNT);
         assert!(bounds.len() < u32::MAX as usize);
         if bounds.is_empty() {
             let root = BuildNode {
@@ -168,9 +183,9 @@ impl Bvh {
             .collect();
         let root = build_node(&mut items, 0, 0, max_leaf);
         let order: Vec<u32> = items.iter().map(|it| it.prim).collect();
-        let mut nodes = Vec::new();
         let mut stats = BvhStats::default();
-        flatten(&root, 0, &mut nodes, &mut stats);
+        let mut nodes = vec![flat_record(&root)];
+        flatten(&root, 0, 0, &mut nodes, &mut stats);
         let root_area = root.bounds.surface_area();
         stats.sah_cost = if root_area > 0.0 {
             sah_cost(&root) / root_area
@@ -204,12 +219,28 @@ impl Bvh {
     }
 }
 
-fn leaf(items: &[Item], offset: usize) -> BuildNode {
+/// A leaf of `items`, or where they are more than [`MAX_LEAF_COUNT`] (the SAH's depth limit
+/// forced the leaf), a subtree of leaves splitting them in halves by slot.
+fn leaf(items: &[Item], offset: usize, depth: usize) -> BuildNode {
+    let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(&it.bounds));
+    let n = items.len();
+    if n > MAX_LEAF_COUNT && depth < MAX_DEPTH {
+        let mid = n / 2;
+        let a = leaf(&items[..mid], offset, depth + 1);
+        let b = leaf(&items[mid..], offset + mid, depth + 1);
+        return BuildNode {
+            bounds,
+            content: BuildContent::Interior {
+                children: Box::new([a, b]),
+                axis: 0,
+            },
+        };
+    }
     BuildNode {
-        bounds: items.iter().fold(Aabb::EMPTY, |b, it| b.union(&it.bounds)),
+        bounds,
         content: BuildContent::Leaf {
             first: offset as u32,
-            count: items.len() as u32,
+            count: n as u32,
         },
     }
 }
@@ -217,8 +248,8 @@ fn leaf(items: &[Item], offset: usize) -> BuildNode {
 /// Build the subtree over `items`, which occupy slots `offset..offset + items.len()`.
 fn build_node(items: &mut [Item], offset: usize, depth: usize, max_leaf: usize) -> BuildNode {
     let n = items.len();
-    if n == 1 || depth >= MAX_DEPTH {
-        return leaf(items, offset);
+    if n == 1 || depth >= SAH_DEPTH {
+        return leaf(items, offset, depth);
     }
     let (bounds, cbounds) = node_bounds(items);
     let extent = cbounds.diagonal();
@@ -270,7 +301,7 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize, max_leaf: usize) 
     });
     let (axis, mid) = match split {
         Some((cost, _, _)) if cost >= leaf_cost && n <= max_leaf => {
-            return leaf(items, offset);
+            return leaf(items, offset, depth);
         }
         Some((_, axis, bin)) => {
             let lo = cbounds.min[axis];
@@ -281,7 +312,7 @@ fn build_node(items: &mut [Item], offset: usize, depth: usize, max_leaf: usize) 
             // All centroids coincide: no plane separates them. Split the list in half so that
             // leaves stay small (both halves have the same bounds, the cost is honest).
             if n <= max_leaf {
-                return leaf(items, offset);
+                return leaf(items, offset, depth);
             }
             (0, n / 2)
         }
@@ -381,33 +412,45 @@ fn partition(items: &mut [Item], left: impl Fn(&Item) -> bool) -> usize {
     i
 }
 
-/// Append `node`'s subtree to `out` in depth-first order; returns the node's index.
-fn flatten(node: &BuildNode, depth: usize, out: &mut Vec<FlatNode>, stats: &mut BvhStats) -> usize {
-    let index = out.len();
+/// `node`'s record, its `index` and `count` still to be filled in by [`flatten`].
+fn flat_record(node: &BuildNode) -> FlatNode {
     let (min, max) = round_out(&node.bounds);
-    out.push(FlatNode {
+    FlatNode {
         min,
         index: 0,
         max,
         count: 0,
-    });
+    }
+}
+
+/// Fill in the record of `node`, already at `out[at]`: a leaf's slots, or an interior node's
+/// children, appended side by side, then their subtrees (depth-first, so that a subtree's pairs
+/// lie together).
+fn flatten(
+    node: &BuildNode,
+    at: usize,
+    depth: usize,
+    out: &mut Vec<FlatNode>,
+    stats: &mut BvhStats,
+) {
     stats.nodes += 1;
     match &node.content {
         BuildContent::Leaf { first, count } => {
             stats.leaves += 1;
             stats.depth = stats.depth.max(depth);
             stats.max_leaf_size = stats.max_leaf_size.max(*count as usize);
-            out[index].index = *first;
-            out[index].count = *count;
+            out[at].index = *first;
+            out[at].count = *count;
         }
         BuildContent::Interior { children, .. } => {
-            let first = flatten(&children[0], depth + 1, out, stats);
-            debug_assert_eq!(first, index + 1);
-            let second = flatten(&children[1], depth + 1, out, stats);
-            out[index].index = second as u32;
+            let first = out.len();
+            out[at].index = first as u32;
+            out.push(flat_record(&children[0]));
+            out.push(flat_record(&children[1]));
+            flatten(&children[0], first, depth + 1, out, stats);
+            flatten(&children[1], first + 1, depth + 1, out, stats);
         }
     }
-    index
 }
 
 impl Bvh {
@@ -490,14 +533,15 @@ impl Accel for Bvh {
             gpu_bytes: self.gpu_bytes(),
             expected_steps: s.expected_steps,
             expected_tests: s.expected_tests,
-            capped: s.depth >= MAX_DEPTH,
+            capped: s.depth >= SAH_DEPTH,
         }
     }
 
     fn warnings(&self) -> Vec<String> {
-        if self.stats.depth >= MAX_DEPTH {
+        if self.stats.depth >= SAH_DEPTH {
             vec![format!(
-                "the BVH reached its depth limit ({MAX_DEPTH}): some leaves hold more than {MAX_LEAF_SIZE} primitives"
+                "the BVH reached its depth limit ({SAH_DEPTH}): some leaves hold more than {} primitives",
+                MAX_LEAF_SIZE.min(MAX_LEAF_COUNT)
             )]
         } else {
             Vec::new()
@@ -609,34 +653,35 @@ mod tests {
             bounds: &[Aabb],
             flat: usize,
             leaves_seen: &mut Vec<u32>,
-        ) -> usize {
+        ) {
             let f = bvh.nodes[flat];
             let (min, max) = round_out(&node.bounds);
             assert_eq!((f.min, f.max), (min, max));
             match &node.content {
                 BuildContent::Leaf { first, count } => {
                     assert_eq!((f.index, f.count), (*first, *count));
+                    assert!((1..=MAX_LEAF_COUNT as u32).contains(count));
                     for s in *first..first + count {
                         let p = bvh.order[s as usize];
                         assert!(node.bounds.contains(&bounds[p as usize]));
                         leaves_seen.push(s);
                     }
-                    flat + 1
                 }
                 BuildContent::Interior { children, .. } => {
                     assert_eq!(f.count, 0);
+                    assert!(f.index as usize > flat, "children after their parent");
                     for c in children.iter() {
                         assert!(node.bounds.contains(&c.bounds), "child outside parent");
                     }
-                    let next = walk(&children[0], bvh, bounds, flat + 1, leaves_seen);
-                    assert_eq!(f.index as usize, next, "second child index");
-                    walk(&children[1], bvh, bounds, next, leaves_seen)
+                    walk(&children[0], bvh, bounds, f.index as usize, leaves_seen);
+                    walk(&children[1], bvh, bounds, f.index as usize + 1, leaves_seen);
                 }
             }
         }
         let mut slots = Vec::new();
-        let end = walk(&bvh.root, bvh, bounds, 0, &mut slots);
-        assert_eq!(end, bvh.nodes.len());
+        walk(&bvh.root, bvh, bounds, 0, &mut slots);
+        assert_eq!(bvh.nodes.len(), 2 * bvh.stats.leaves - 1);
+        assert_eq!(bvh.nodes.len(), bvh.stats.nodes);
         slots.sort_unstable();
         assert!(
             slots.iter().enumerate().all(|(i, &s)| i as u32 == s),
@@ -678,7 +723,20 @@ mod tests {
             .collect();
         let bvh = Bvh::build(&b);
         check_invariants(&bvh, &b);
-        assert_eq!(bvh.stats.depth, MAX_DEPTH);
+        // The SAH peels one box a level down to its limit, and the leaf it is then left with
+        // (952 boxes) is split in halves twice to fit MAX_LEAF_COUNT.
+        assert_eq!(bvh.stats.depth, SAH_DEPTH + 2);
+        assert!(bvh.stats.max_leaf_size <= MAX_LEAF_COUNT);
+        assert!(bvh.stats().capped);
+    }
+
+    #[test]
+    fn leaves_beyond_the_count_limit_are_split() {
+        // A leaf size above MAX_LEAF_COUNT is clamped to it.
+        let b = vec![Aabb::new(DVec3::ZERO, DVec3::ONE); 1000];
+        let bvh = Bvh::build_with(&b, 10_000);
+        check_invariants(&bvh, &b);
+        assert_eq!(bvh.stats.max_leaf_size, 250);
     }
 
     #[test]

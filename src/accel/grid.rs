@@ -1041,6 +1041,7 @@ mod tests {
             stack_size: 1,
             packet: false,
             packet_words: false,
+            triangles_at: None,
         }
     }
 

@@ -118,7 +118,7 @@ pub const FLAGS: &[&str] = &[
     "RESUME",
     "PACKET",
     "PACKET_WORDS",
-    "PACKET_TRIANGLES",
+    "WALK_TRIANGLES",
 ];
 
 /// The largest traversal stack a kernel may declare; every structure's builder stays within it.
@@ -261,10 +261,15 @@ pub struct KernelSpec {
     /// [`wgpu::Features::SUBGROUP`] (see [`super::packet_walk`]); kernels that count traversal
     /// steps keep the per-ray walk, whose counts the tests check.
     pub packet: bool,
-    /// With `packet`: the packet walk reads a node as one word per lane and hands the words
-    /// round with subgroupBroadcast (the `PACKET_WORDS` flag; needs subgroups of 8 lanes or
-    /// more).
+    /// With `packet`: the packet walk reads each iteration's fetch (16 words) as two words per
+    /// lane and hands the words round with subgroupBroadcast (the `PACKET_WORDS` flag; needs
+    /// subgroups of 8 lanes or more).
     pub packet_words: bool,
+    /// Where the BVH node buffer holds the triangles too, after the nodes (triangle-only scenes
+    /// whose two fit one binding, src/gpu/pack.rs): the index, in 16-byte words, of slot 0's
+    /// triangle. The walk then fetches a triangle as it fetches a pair of nodes, one fetch an
+    /// iteration (the `WALK_TRIANGLES` flag, shaders/accel/bvh.wgsl `bvh_fetch`).
+    pub triangles_at: Option<u32>,
 }
 
 /// What a binding holds; the renderer maps each to its buffer.
@@ -307,10 +312,23 @@ pub enum Resource {
     SpillOut,
     /// Spill records a resume dispatch continues.
     SpillIn,
-    /// The BVH's nodes again, as `array<u32>` (the packet walk's one word per lane).
+    /// The BVH's nodes again, as `array<u32>` (the packet walk's two words per lane).
     NodeWords,
-    /// The triangles again, as `array<u32>` (likewise, triangle-only scenes).
-    TriangleWords,
+    /// The BVH's nodes again, as `array<vec4<u32>>` (the walk's fetch of a pair of children, or
+    /// of a triangle where the node buffer holds them too).
+    NodeQuads,
+}
+
+impl Resource {
+    /// The resource whose data this binding reads: the BVH's node buffer bound again as words
+    /// ([`Resource::NodeWords`], [`Resource::NodeQuads`]) is the structure's nodes; any other is
+    /// itself. Every caller that binds a scene's buffers maps through this.
+    pub fn data(self) -> Resource {
+        match self {
+            Resource::NodeWords | Resource::NodeQuads => Resource::Accel(AccelBuffer::Nodes),
+            r => r,
+        }
+    }
 }
 
 /// How a binding is accessed.
@@ -506,9 +524,9 @@ pub const BINDINGS: &[Binding] = &[
     b(28, Resource::NodeWords, "node_words", "array<u32>", READ),
     b(
         29,
-        Resource::TriangleWords,
-        "triangle_words",
-        "array<u32>",
+        Resource::NodeQuads,
+        "node_quads",
+        "array<vec4<u32>>",
         READ,
     ),
 ];
@@ -584,6 +602,10 @@ impl KernelSpec {
         }
         if self.kinds.iter().any(|k| k.bounded()) {
             f.insert("ACCEL");
+            let triangles_only = self.kinds.len() == 1 && self.kinds.contains(&Kind::Triangle);
+            if self.accel == AccelKind::Bvh && triangles_only && self.triangles_at.is_some() {
+                f.insert("WALK_TRIANGLES");
+            }
         }
         if self.smooth && self.kinds.contains(&Kind::Triangle) {
             f.insert("SMOOTH");
@@ -619,9 +641,6 @@ impl KernelSpec {
                     f.insert("PACKET");
                     if self.packet_words {
                         f.insert("PACKET_WORDS");
-                        if self.kinds.len() == 1 && self.kinds.contains(&Kind::Triangle) {
-                            f.insert("PACKET_TRIANGLES");
-                        }
                     }
                 }
                 if self.aov {
@@ -676,7 +695,7 @@ impl KernelSpec {
                 Resource::Status => true,
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
                 Resource::NodeWords => has("PACKET_WORDS"),
-                Resource::TriangleWords => has("PACKET_TRIANGLES"),
+                Resource::NodeQuads => has("ACCEL") && self.accel == AccelKind::Bvh,
             })
             .collect()
     }
@@ -828,6 +847,9 @@ impl KernelSpec {
         let _ = writeln!(s, "const SHADOW_BUDGET: u32 = {shadow}u;");
         if self.flags().contains("RESUME") {
             let _ = writeln!(s, "const SPILL_STRIDE: u32 = {}u;", self.spill_stride());
+        }
+        if let (true, Some(at)) = (self.flags().contains("WALK_TRIANGLES"), self.triangles_at) {
+            let _ = writeln!(s, "const BVH_TRIANGLES_AT: u32 = {at}u;");
         }
         if self.kinds.contains(&Kind::Plane) {
             let _ = writeln!(s, "const PLANE_COUNT: u32 = {}u;", self.planes);
@@ -1044,6 +1066,7 @@ mod tests {
             stack_size: 20,
             packet: false,
             packet_words: false,
+            triangles_at: None,
         }
     }
 
@@ -1077,6 +1100,9 @@ mod tests {
                         s.entry = entry;
                         s.shade = shade;
                         s.shadows = shadows;
+                        // Both ways of reading a fetch, with and without triangles in it.
+                        s.packet_words = shadows;
+                        s.triangles_at = (shade != ShadeMode::Depth).then_some(64);
                         let src = s.source().unwrap();
                         validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
                         // Only BVH cast kernels that count nothing walk by packets.
@@ -1118,8 +1144,16 @@ mod tests {
                                 specular: aov,
                             };
                             s.shadows = !aov || smooth;
+                            s.triangles_at = aov.then_some(64);
                             let src = s.source().unwrap();
                             validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+                            // Only triangle-only BVH kernels fetch triangles with the nodes.
+                            assert_eq!(
+                                s.flags().contains("WALK_TRIANGLES"),
+                                aov && kinds == [Kind::Triangle],
+                                "{}",
+                                s.name()
+                            );
                             checked += 1;
                         }
                     }
@@ -1139,6 +1173,7 @@ mod tests {
                     s.triangle = triangle;
                     s.sphere = sphere;
                     s.lights = LightSet::default();
+                    s.triangles_at = Some(64);
                     validate(&s.source().unwrap()).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
                     checked += 1;
                 }

@@ -46,6 +46,17 @@ pub enum GpuError {
         /// The limit.
         limit: u64,
     },
+    /// A BVH beyond what the GPU walk addresses: it carries a pending node or leaf as one word,
+    /// 24 bits of node or slot index and 8 of leaf size (shaders/accel/bvh.wgsl `bvh_item`).
+    #[error("the scene's BVH has {need} {what}, more than the {limit} its GPU walk can address")]
+    BvhTooLarge {
+        /// What there are too many of.
+        what: &'static str,
+        /// How many.
+        need: u64,
+        /// The most the walk takes.
+        limit: u64,
+    },
     /// The device ran out of memory.
     #[error("the GPU ran out of memory while {during}: {message}")]
     OutOfMemory {
@@ -283,9 +294,10 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Wa
     }
 }
 
-/// Whether the packet walk reads nodes (and triangles) a word per lane
-/// ([`kernel::KernelSpec::packet_words`]): where every subgroup has at least the 8 lanes a node's
-/// 8 words need, unless `PINHOLE_PACKET=lanes` (each lane reads the whole node, for comparison).
+/// Whether the packet walk reads each iteration's fetch (a pair of nodes, or a triangle) a
+/// word per lane and the word 8 on ([`kernel::KernelSpec::packet_words`]): where every subgroup
+/// has at least the 8 lanes that needs, unless `PINHOLE_PACKET=lanes` (each lane reads the whole
+/// fetch, for comparison).
 pub fn packet_words(device: &wgpu::Device) -> bool {
     device.adapter_info().subgroup_min_size >= 8
         && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "lanes")

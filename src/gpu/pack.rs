@@ -9,7 +9,7 @@
 //! the traversal reads.
 
 use crate::Methods;
-use crate::accel::{AccelChoice, AccelKind, BuildParams, SceneAccel};
+use crate::accel::{AccelBuffer, AccelChoice, AccelKind, BuildParams, SceneAccel};
 use crate::geom::Aabb;
 use crate::gpu::kernel::{Entry, KIND_SHIFT, KernelSpec, LightSet, Resource, ShadeMode, kind_code};
 use crate::gpu::layout::*;
@@ -45,6 +45,8 @@ pub struct Prepared {
     /// Traversal stack entries the kernel needs: what the structure asks for, or for the
     /// generic kernel the most any BVH may need.
     pub stack_size: u32,
+    /// Where the BVH node buffer holds the triangles too ([`KernelSpec::triangles_at`]).
+    pub triangles_at: Option<u32>,
 }
 
 fn f3(v: DVec3) -> [f32; 3] {
@@ -386,6 +388,7 @@ impl Prepared {
             light_set,
             bounds: accel.bounds,
             stack_size,
+            triangles_at: None,
             accel,
         }
     }
@@ -415,7 +418,43 @@ impl Prepared {
             stack_size: self.stack_size,
             packet: false,
             packet_words: false,
+            triangles_at: self.triangles_at,
         }
+    }
+
+    /// Where the scene is triangles only in a BVH, copy the triangles (in slot order) after the
+    /// nodes in the node buffer, so that the walk fetches a triangle as it fetches a pair of
+    /// nodes, one fetch an iteration (shaders/accel/bvh.wgsl `bvh_fetch`), if the two fit in
+    /// `binding_limit` bytes; sets [`Prepared::triangles_at`]. The triangle array stays, for the
+    /// shading. [`super::renderer::GpuScene::upload`] calls it with the device's limit.
+    pub fn fetch_triangles_with_nodes(&mut self, binding_limit: u64) {
+        if self.triangles_at.is_some()
+            || self.accel.kind() != AccelKind::Bvh
+            || self.kinds.len() != 1
+            || !self.kinds.contains(&Kind::Triangle)
+        {
+            return;
+        }
+        let (Some(tris), Some(nodes)) = (
+            self.buffers.get(&Resource::Kind(Kind::Triangle)),
+            self.buffers.get(&Resource::Accel(AccelBuffer::Nodes)),
+        ) else {
+            return;
+        };
+        // The fetch of the last triangle reads one 16-byte word beyond it.
+        let len = nodes.len() + tris.len() + 16;
+        if len as u64 > binding_limit || nodes.len() % 16 != 0 {
+            return;
+        }
+        let at = (nodes.len() / 16) as u32;
+        let tris = tris.clone();
+        let nodes = self
+            .buffers
+            .get_mut(&Resource::Accel(AccelBuffer::Nodes))
+            .expect("looked up above");
+        nodes.extend_from_slice(&tris);
+        nodes.extend_from_slice(&[0; 16]);
+        self.triangles_at = Some(at);
     }
 
     /// Bytes of scene data on the GPU (the structure and primitive arrays; not the image).

@@ -109,14 +109,35 @@ fn storage_buffer<T: Pod>(
 impl GpuScene {
     /// Upload a prepared scene. Every buffer is checked against the adapter's limits before
     /// any is allocated; each packed CPU array is released once it is on the GPU (so
-    /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded).
+    /// `prepared.buffers` is empty afterwards; `bytes` says how much was uploaded). A scene of
+    /// triangles only in a BVH gets its triangles in the node buffer too, where the device's
+    /// binding limit allows ([`Prepared::fetch_triangles_with_nodes`]).
     pub fn upload(device: &wgpu::Device, mut prepared: Prepared) -> Result<GpuScene, GpuError> {
         let what = |r: Resource| match r {
             Resource::Kind(k) => format!("{} array", k.name()),
             other => format!("{other:?} buffer"),
         };
+        let limits = device.limits();
+        prepared.fetch_triangles_with_nodes(
+            limits
+                .max_storage_buffer_binding_size
+                .min(limits.max_buffer_size),
+        );
         for (&r, data) in &prepared.buffers {
             check_size(device, &what(r), data.len() as u64)?;
+        }
+        if prepared.accel.kind() == crate::accel::AccelKind::Bvh {
+            let stats = prepared.accel.accel.stats();
+            let index_limit = 1u64 << 24;
+            for (what, need, limit) in [
+                ("primitives", prepared.bounded as u64, index_limit),
+                ("nodes", stats.nodes as u64, index_limit),
+                ("primitives in one leaf", stats.max_leaf_size as u64, 255),
+            ] {
+                if need > limit {
+                    return Err(GpuError::BvhTooLarge { what, need, limit });
+                }
+            }
         }
         let mut buffers = HashMap::new();
         let mut bytes = 0;
@@ -685,16 +706,6 @@ impl Renderer {
                 Resource::Status => self.status.as_entire_binding(),
                 Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
                 Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
-                Resource::TriangleWords => scene
-                    .buffers
-                    .get(&Resource::Kind(crate::scene::Kind::Triangle))
-                    .ok_or_else(missing)?
-                    .as_entire_binding(),
-                Resource::NodeWords => scene
-                    .buffers
-                    .get(&Resource::Accel(crate::accel::AccelBuffer::Nodes))
-                    .ok_or_else(missing)?
-                    .as_entire_binding(),
                 Resource::Counters => match (&rays, target.and_then(|t| t.counters.as_ref())) {
                     (
                         Some(ProbeBuffers {
@@ -707,7 +718,7 @@ impl Renderer {
                 },
                 r => scene
                     .buffers
-                    .get(&r)
+                    .get(&r.data())
                     .ok_or_else(missing)?
                     .as_entire_binding(),
             };

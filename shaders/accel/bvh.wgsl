@@ -7,7 +7,7 @@
 // tree within src/accel/bvh.rs MAX_DEPTH), so the stack cannot overflow.
 //
 // Needs ray.wgsl, `closer` from trace.wgsl, and from the prelude `nodes`, `node_quads` (the same
-// buffer as vec4 words; with PACKET_WORDS `node_words`, as words) and STACK_SIZE; with
+// buffer as vec4 words; with PACKET_WORDS `node_words`, as pairs of words) and STACK_SIZE; with
 // WALK_TRIANGLES, BVH_TRIANGLES_AT.
 
 // One node of the flattened BVH, kept in sync with src/accel/bvh.rs FlatNode. The root is node
@@ -301,8 +301,7 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
 var<private> packet_lane_active: bool;
 // #if PACKET_WORDS
-// The words of a fetch this lane reads: this one and the one 8 words on (its lane in the
-// subgroup, mod 8).
+// The pair of words of a fetch this lane reads (its lane in the subgroup, mod 8).
 var<private> packet_word: u32;
 // #endif
 
@@ -328,17 +327,17 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
         let at = select(index, 0u, index == BVH_NO_NODE) * 2u;
         // #endif
         // #if PACKET_WORDS
-        // Each lane reads two of the iteration's 16 words (on llvmpipe a read at the lanes' own
-        // offsets is a loop over the lanes, one load per lane and word: reading a vec4 a lane
-        // costs more, pinhole render of the bunny at 256x256 under callgrind: 4.6 % more kernel
-        // instructions), and the lanes share them with subgroupBroadcast.
-        let w0 = node_words[at * 4u + packet_word];
-        let w1 = node_words[at * 4u + 8u + packet_word];
+        // Each lane reads two of the iteration's 16 words, as one vec2, and the lanes share them
+        // with subgroupBroadcast. On llvmpipe a read at the lanes' own offsets is a loop over
+        // the lanes with a load per word inside, so one vec2 read is one loop where two words
+        // were two (pinhole render of the bunny at 256x256, packet walk, under callgrind: 6.8 %
+        // fewer kernel instructions); a vec4 a lane (lanes 0-3, 4-7 again) costs 4.6 % more.
+        let w = node_words[at * 2u + packet_word];
         let f = BvhFetch(
-            vec4<u32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u)),
-            vec4<u32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u)),
-            vec4<u32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u)),
-            vec4<u32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u)),
+            vec4<u32>(subgroupBroadcast(w.x, 0u), subgroupBroadcast(w.y, 0u), subgroupBroadcast(w.x, 1u), subgroupBroadcast(w.y, 1u)),
+            vec4<u32>(subgroupBroadcast(w.x, 2u), subgroupBroadcast(w.y, 2u), subgroupBroadcast(w.x, 3u), subgroupBroadcast(w.y, 3u)),
+            vec4<u32>(subgroupBroadcast(w.x, 4u), subgroupBroadcast(w.y, 4u), subgroupBroadcast(w.x, 5u), subgroupBroadcast(w.y, 5u)),
+            vec4<u32>(subgroupBroadcast(w.x, 6u), subgroupBroadcast(w.y, 6u), subgroupBroadcast(w.x, 7u), subgroupBroadcast(w.y, 7u)),
         );
         // #else
         let f = bvh_fetch(at);

@@ -261,8 +261,8 @@ pub struct KernelSpec {
     /// [`wgpu::Features::SUBGROUP`] (see [`super::packet_walk`]); kernels that count traversal
     /// steps keep the per-ray walk, whose counts the tests check.
     pub packet: bool,
-    /// With `packet`: the packet walk reads each iteration's fetch (16 words) as two words per
-    /// lane and hands the words round with subgroupBroadcast (the `PACKET_WORDS` flag; needs
+    /// With `packet`: the packet walk reads each iteration's fetch (16 words) as a pair of words
+    /// per lane and hands the words round with subgroupBroadcast (the `PACKET_WORDS` flag; needs
     /// subgroups of 8 lanes or more).
     pub packet_words: bool,
     /// Where the BVH node buffer holds the triangles too, after the nodes (triangle-only scenes
@@ -312,7 +312,7 @@ pub enum Resource {
     SpillOut,
     /// Spill records a resume dispatch continues.
     SpillIn,
-    /// The BVH's nodes again, as `array<u32>` (the packet walk's two words per lane).
+    /// The BVH's nodes again, as `array<vec2<u32>>` (the packet walk's two words per lane).
     NodeWords,
     /// The BVH's nodes again, as `array<vec4<u32>>` (the walk's fetch of a pair of children, or
     /// of a triangle where the node buffer holds them too).
@@ -521,7 +521,13 @@ pub const BINDINGS: &[Binding] = &[
     ),
     b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
     b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
-    b(28, Resource::NodeWords, "node_words", "array<u32>", READ),
+    b(
+        28,
+        Resource::NodeWords,
+        "node_words",
+        "array<vec2<u32>>",
+        READ,
+    ),
     b(
         29,
         Resource::NodeQuads,

@@ -295,7 +295,7 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Wa
 }
 
 /// Whether the packet walk reads each iteration's fetch (a pair of nodes, or a triangle) a
-/// word per lane and the word 8 on ([`kernel::KernelSpec::packet_words`]): where every subgroup
+/// pair of words per lane ([`kernel::KernelSpec::packet_words`]): where every subgroup
 /// has at least the 8 lanes that needs, unless `PINHOLE_PACKET=lanes` (each lane reads the whole
 /// fetch, for comparison).
 pub fn packet_words(device: &wgpu::Device) -> bool {

@@ -262,8 +262,9 @@ pub struct KernelSpec {
     /// steps keep the per-ray walk, whose counts the tests check.
     pub packet: bool,
     /// With `packet`: the packet walk reads each iteration's fetch (16 words) as a pair of words
-    /// per lane and hands the words round with subgroupBroadcast (the `PACKET_WORDS` flag; needs
-    /// subgroups of 8 lanes or more).
+    /// per lane and hands the words round with subgroupBroadcast, and sums its votes by
+    /// broadcasts from the 8 lanes (the `PACKET_WORDS` flag; needs subgroups of exactly 8
+    /// lanes, see [`super::packet_words`]).
     pub packet_words: bool,
     /// Where the BVH node buffer holds the triangles too, after the nodes (triangle-only scenes
     /// whose two fit one binding, src/gpu/pack.rs): the index, in 16-byte words, of slot 0's
@@ -1119,7 +1120,8 @@ mod tests {
                             "{}",
                             s.name()
                         );
-                        assert_eq!(src.contains("subgroupAdd"), packet);
+                        assert_eq!(src.contains("subgroupAny"), packet);
+                        assert_eq!(src.contains("subgroupAdd(vote)"), packet && !s.packet_words);
                         packets += usize::from(packet);
                     }
                 }

@@ -294,12 +294,16 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Wa
     }
 }
 
-/// Whether the packet walk reads each iteration's fetch (a pair of nodes, or a triangle) a
-/// pair of words per lane ([`kernel::KernelSpec::packet_words`]): where every subgroup
-/// has at least the 8 lanes that needs, unless `PINHOLE_PACKET=lanes` (each lane reads the whole
-/// fetch, for comparison).
+/// Whether the packet walk shares its work between the lanes as llvmpipe wants it
+/// ([`kernel::KernelSpec::packet_words`]): each lane reads a pair of the words of each
+/// iteration's fetch (a pair of nodes, or a triangle), and the votes are summed from the 8
+/// lanes by broadcasts. Both need subgroups of exactly 8 lanes (llvmpipe's, on 256-bit SIMD);
+/// `PINHOLE_PACKET=lanes` turns it off (each lane reads the whole fetch, and the votes are one
+/// `subgroupAdd`, as on any other device), for comparison.
 pub fn packet_words(device: &wgpu::Device) -> bool {
-    device.adapter_info().subgroup_min_size >= 8
+    let info = device.adapter_info();
+    info.subgroup_min_size == 8
+        && info.subgroup_max_size == 8
         && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "lanes")
 }
 

@@ -250,23 +250,23 @@ impl Gpu {
 }
 
 /// Whether the packet walk pays for a cast of `pixels` rays into a structure of `primitives`:
-/// where the image has at least as many pixels as the scene has primitives. The packet visits
-/// the union of its 8 rays' nodes, which pays where neighbouring rays meet the same nodes, that
-/// is where primitives cover several pixels each; the ratio of pixels to primitives is the
-/// proxy for that. callgrind, kernel instructions packet against per ray (`--shadows off`;
-/// README, *Benchmarks*): bunny (69,451 triangles) +36 % at 128×128, −15 % at 640×360, −29 % at
-/// 1280×720, −33 % at 1920×1080; dragon (871,414) +70 % at 128×128, +6.5 % at 512×512, +15 % at
-/// 640×360, −12 % at 1280×720, −23 % at 1920×1080; at 512×512, balls.nff −22 %, gears.nff −22 %,
-/// rings.nff −21 %, tetra.nff −29 %.
+/// where the image has at least one pixel for every two primitives. The packet visits the union
+/// of its 8 rays' nodes, which pays where neighbouring rays meet the same nodes, that is where
+/// primitives are not much smaller than pixels; the ratio of pixels to primitives is the proxy
+/// for that. callgrind, kernel instructions packet against per ray (`--shadows off`; README,
+/// *Benchmarks*, *One fetch an iteration*): bunny (69,451 triangles) +9 % at 128×128 (0.24
+/// pixels a primitive), ±0 % at 160×160 (0.37), −7 % at 192×192 (0.53), −16 % at 256×256
+/// (0.94, before the votes by broadcast); dragon (871,414) −23 % at 960×540 (0.59); every case
+/// from one pixel a primitive on, meshes and the NFF scenes, gains more.
 pub fn packet_pays(pixels: u64, primitives: u64) -> bool {
-    pixels >= primitives
+    2 * pixels >= primitives
 }
 
 /// How a cast walks the BVH: a ray per invocation, or the 8 rays of a subgroup together
 /// ([`kernel::KernelSpec::packet`]). The two give the same image, bit for bit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Walk {
-    /// The packet walk where the image has at least as many pixels as the scene has primitives
+    /// The packet walk where the image has at least one pixel for every two primitives
     /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or
     /// `=1` forces one or the other (for A/B runs of commands that do not take `--walk`).
     #[default]

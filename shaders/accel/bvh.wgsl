@@ -66,6 +66,18 @@ fn bvh_take(item: u32, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, i
     }
 }
 
+// Push a pending item; where the stack is full (the builder's depth bound makes that
+// impossible, trace.wgsl says so), drop it and report it.
+fn bvh_push(item: u32, stack: ptr<function, array<u32, STACK_SIZE>>, sp: ptr<function, u32>) {
+    if *sp < STACK_SIZE {
+        (*stack)[*sp] = item;
+        *sp += 1u;
+        stack_pushed(*sp);
+    } else {
+        stack_overflowed();
+    }
+}
+
 // The item of the root, if the ray enters its box.
 fn bvh_root_item(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> u32 {
     return select(BVH_NO_ITEM, bvh_item(bvh_root.index, bvh_root.count), bvh_enter_root(o, inv_d, t_max) < MISS);
@@ -192,13 +204,7 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             index = BVH_NO_NODE;
             if t_near < MISS {
                 if t_far < MISS {
-                    if sp < STACK_SIZE {
-                        stack_node[sp] = select(item_a, item_b, a_first);
-                        sp += 1u;
-                        stack_pushed(sp);
-                    } else {
-                        stack_overflowed();
-                    }
+                    bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
                 }
                 bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
             }
@@ -382,13 +388,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
             index = BVH_NO_NODE;
             if go_a && go_b {
-                if sp < STACK_SIZE {
-                    stack_node[sp] = select(item_a, item_b, a_first);
-                    sp += 1u;
-                    stack_pushed(sp);
-                } else {
-                    stack_overflowed();
-                }
+                bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
                 bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
             } else if go_a || go_b {
                 bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);

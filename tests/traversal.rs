@@ -14,6 +14,15 @@ use pinhole::scene::{Camera, Scene};
 use std::fmt::Write as _;
 use std::path::Path;
 
+/// Keenan Crane's spot (scenes/meshes/spot.obj, 5,856 triangles).
+fn spot() -> Scene {
+    Scene::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/meshes/spot.obj"
+    )))
+    .unwrap()
+}
+
 /// A quad at z = −1 behind 40,000 slivers (zero-width in effect) whose boxes all cover the
 /// view: every ray tests every sliver before it reaches the quad.
 fn urchin() -> Scene {
@@ -241,11 +250,7 @@ fn the_packet_walk_gives_the_per_ray_image() {
         eprintln!("SKIPPED: the device has no subgroups, so there is no packet walk to compare");
         return;
     }
-    let spot = Scene::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenes/meshes/spot.obj"
-    )))
-    .unwrap();
+    let spot = spot();
     let cases = [
         ("urchin", urchin(), Some(urchin_camera()), 48, 40),
         ("spot", spot, None, 127, 93),
@@ -307,11 +312,7 @@ fn assert_same_pixels(
 fn triangles_fetched_with_the_nodes_give_the_separate_reads_image() {
     use pinhole::gpu::{Gpu, Walk};
     let g = common::gpu();
-    let spot = Scene::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenes/meshes/spot.obj"
-    )))
-    .unwrap();
+    let spot = spot();
     let carried = Caster::new(&g.device, &g.queue, &spot).unwrap_or_else(|e| panic!("{e}"));
     let at = carried
         .scene
@@ -374,11 +375,7 @@ fn triangles_fetched_with_the_nodes_give_the_separate_reads_image() {
 #[test]
 fn culled_pixels_match_cast_ones() {
     let g = common::gpu();
-    let spot = Scene::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenes/meshes/spot.obj"
-    )))
-    .unwrap();
+    let spot = spot();
     let b = spot.bounds();
     let c = (b.min + b.max) / 2.0;
     let r = (b.max - b.min).length() / 2.0;

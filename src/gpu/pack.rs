@@ -447,13 +447,16 @@ impl Prepared {
             return;
         }
         let at = (nodes.len() / 16) as u32;
-        let tris = tris.clone();
-        let nodes = self
+        // Taken out of the map while it grows, so that the triangles are read in place.
+        let mut nodes = self
             .buffers
-            .get_mut(&Resource::Accel(AccelBuffer::Nodes))
+            .remove(&Resource::Accel(AccelBuffer::Nodes))
             .expect("looked up above");
-        nodes.extend_from_slice(&tris);
+        nodes.reserve_exact(len - nodes.len());
+        nodes.extend_from_slice(&self.buffers[&Resource::Kind(Kind::Triangle)]);
         nodes.extend_from_slice(&[0; 16]);
+        self.buffers
+            .insert(Resource::Accel(AccelBuffer::Nodes), nodes);
         self.triangles_at = Some(at);
     }
 

@@ -132,7 +132,11 @@ impl GpuScene {
             for (what, need, limit) in [
                 ("primitives", prepared.bounded as u64, index_limit),
                 ("nodes", stats.nodes as u64, index_limit),
-                ("primitives in one leaf", stats.max_leaf_size as u64, 255),
+                (
+                    "primitives in one leaf",
+                    stats.max_leaf_size as u64,
+                    crate::accel::bvh::MAX_LEAF_COUNT as u64,
+                ),
             ] {
                 if need > limit {
                     return Err(GpuError::BvhTooLarge { what, need, limit });

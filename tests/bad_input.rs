@@ -14,7 +14,7 @@
 
 mod common;
 
-use common::root;
+use common::{root, xdg_runtime_dir};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -112,12 +112,7 @@ fn launcher() {
     let Some(file) = std::env::var_os(LAUNCH_ENV) else {
         return;
     };
-    let xdg = std::env::temp_dir().join(format!("pinhole-xdg-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&xdg).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
+    let xdg = xdg_runtime_dir();
     let start = Instant::now();
     let mut child = Command::new(env!("CARGO_BIN_EXE_pinhole"))
         .arg("info")

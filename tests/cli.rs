@@ -8,14 +8,7 @@ use std::process::Command;
 
 fn pinhole() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_pinhole"));
-    let xdg = std::env::temp_dir().join(format!("pinhole-xdg-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&xdg).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
-    c.env("XDG_RUNTIME_DIR", xdg);
+    c.env("XDG_RUNTIME_DIR", xdg_runtime_dir());
     c
 }
 

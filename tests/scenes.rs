@@ -188,7 +188,8 @@ fn accel_invariants_on_spd_and_primitive_scenes() {
 
 /// Write `files` into a fresh temporary directory and load the first.
 fn load_text(files: &[(&str, &str)]) -> Result<Scene, String> {
-    let dir = tempdir();
+    let tmp = tempdir();
+    let dir = tmp.path();
     for (name, text) in files {
         let p = dir.join(name);
         if let Some(parent) = p.parent() {
@@ -199,16 +200,12 @@ fn load_text(files: &[(&str, &str)]) -> Result<Scene, String> {
     Scene::load(&dir.join(files[0].0)).map_err(|e| e.to_string())
 }
 
-fn tempdir() -> std::path::PathBuf {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    static N: AtomicUsize = AtomicUsize::new(0);
-    let d = std::env::temp_dir().join(format!(
-        "pinhole-scenes-{}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh temporary directory, removed when dropped.
+fn tempdir() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("pinhole-scenes-")
+        .tempdir()
+        .unwrap()
 }
 
 const MATERIAL: &str = "#material 0 0 0  0.1 0.1 0.1  0.5 0.5 0.5  0 0 0 1  0 0 0  1  -1 !!\n";
@@ -563,7 +560,8 @@ fn byte_order_marks_are_skipped() {
 #[cfg(unix)]
 #[test]
 fn only_regular_files_are_read() {
-    let dir = tempdir();
+    let tmp = tempdir();
+    let dir = tmp.path();
     let zero = dir.join("z.obj");
     std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
     let e = Scene::load(&zero).unwrap_err().to_string();

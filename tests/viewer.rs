@@ -87,20 +87,9 @@ impl Drop for Xvfb {
     }
 }
 
-fn xdg_dir() -> PathBuf {
-    let xdg = std::env::temp_dir().join(format!("pinhole-xdg-viewer-{}", std::process::id()));
-    std::fs::create_dir_all(&xdg).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
-    xdg
-}
-
 fn pinhole() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_pinhole"));
-    c.env("XDG_RUNTIME_DIR", xdg_dir());
+    c.env("XDG_RUNTIME_DIR", xdg_runtime_dir());
     c
 }
 

@@ -1200,9 +1200,11 @@ mod scene_tests {
             }
         };
         // A flat scene too: a 12 × 12 sheet of quads in z = 0.
-        let dir = std::env::temp_dir().join(format!("pinhole-grid-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let sheet = dir.join("sheet.obj");
+        let dir = tempfile::Builder::new()
+            .prefix("pinhole-grid-")
+            .tempdir()
+            .unwrap();
+        let sheet = dir.path().join("sheet.obj");
         let mut obj = String::new();
         for y in 0..=12 {
             for x in 0..=12 {

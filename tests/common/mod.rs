@@ -53,16 +53,29 @@ pub fn gpu() -> &'static Gpu {
     })
 }
 
+/// A private XDG_RUNTIME_DIR for lavapipe, which complains on every start where there is none:
+/// one folder a user, made once and reused by every test process and every `pinhole` it starts
+/// (a folder a process left thousands of them in the temporary directory).
+pub fn xdg_runtime_dir() -> PathBuf {
+    // SAFETY: getuid has no preconditions and cannot fail.
+    #[cfg(unix)]
+    let user = unsafe { libc::getuid() }.to_string();
+    #[cfg(not(unix))]
+    let user = "user";
+    let dir = std::env::temp_dir().join(format!("pinhole-test-xdg-{user}"));
+    let _ = std::fs::create_dir_all(&dir);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+    }
+    dir
+}
+
 /// Lavapipe complains about a missing XDG_RUNTIME_DIR on every start; give it a private one.
 fn quiet_lavapipe() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        let dir = std::env::temp_dir().join(format!("pinhole-xdg-{}", std::process::id()));
-        let _ = std::fs::create_dir_all(&dir);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
-        }
+        let dir = xdg_runtime_dir();
         // SAFETY: called once, from the first test to need the GPU, before wgpu starts threads.
         unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
     }

@@ -311,6 +311,39 @@ var<private> packet_lane_active: bool;
 var<private> packet_word: u32;
 // #endif
 
+// The 16 words at `at` (bvh_fetch's), as the packet walk reads them.
+fn bvh_packet_fetch(at: u32) -> BvhFetch {
+    // #if PACKET_WORDS
+    // Each lane reads two of the 16 words, as one vec2, and the lanes share them with
+    // subgroupBroadcast. On llvmpipe a read at the lanes' own offsets is a loop over the lanes
+    // with a load per word inside, so one vec2 read is one loop where two words were two
+    // (pinhole render of the bunny at 256x256, packet walk, under callgrind: 6.8 % fewer kernel
+    // instructions); a vec4 a lane (lanes 0-3, 4-7 again) costs 4.6 % more.
+    let w = node_words[at * 2u + packet_word];
+    return BvhFetch(
+        vec4<u32>(subgroupBroadcast(w.x, 0u), subgroupBroadcast(w.y, 0u), subgroupBroadcast(w.x, 1u), subgroupBroadcast(w.y, 1u)),
+        vec4<u32>(subgroupBroadcast(w.x, 2u), subgroupBroadcast(w.y, 2u), subgroupBroadcast(w.x, 3u), subgroupBroadcast(w.y, 3u)),
+        vec4<u32>(subgroupBroadcast(w.x, 4u), subgroupBroadcast(w.y, 4u), subgroupBroadcast(w.x, 5u), subgroupBroadcast(w.y, 5u)),
+        vec4<u32>(subgroupBroadcast(w.x, 6u), subgroupBroadcast(w.y, 6u), subgroupBroadcast(w.x, 7u), subgroupBroadcast(w.y, 7u)),
+    );
+    // #else
+    return bvh_fetch(at);
+    // #endif
+}
+
+// The walk's loops are while-while (Aila & Laine 2009), not the per-ray walk's one flat loop:
+// a loop of node visits, then a loop of the leaf's primitive tests, as long as there is work.
+// On llvmpipe every pass of a loop runs all of its body, under a mask where lanes differ, so
+// the flat loop pays a node visit and a primitive test on every iteration whichever it does;
+// here the walk's control flow is uniform, and each loop's body holds only its own work. Each
+// loop pops where its work runs out, and carries on if the item it took is its kind (a node
+// for the first, a leaf for the second), so that only a leaf's end that pops a node costs a
+// pass of the outer loop. Visits, tests and pops come in the flat loop's order, so the hits are
+// the same, bit for bit, and so are the step and test counts (README, Benchmarks).
+//
+// llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the three loops; so
+// does `left`, except on the leaf loop's pass at the end of the walk or of its budget (at most
+// one a walk), which the budget's spare (src/gpu/kernel.rs budgets) covers.
 fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
     var hit = hit_in;
     var left = WALK_BUDGET;
@@ -326,32 +359,63 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
     walk_unfinished = false;
     walk_spill_record = BVH_NO_RECORD;
     loop {
-        let in_leaf = leaf < leaf_end;
-        // #if WALK_TRIANGLES
-        let at = select(select(index, 0u, index == BVH_NO_NODE) * 2u, BVH_TRIANGLES_AT + leaf * 3u, in_leaf);
-        // #else
-        let at = select(index, 0u, index == BVH_NO_NODE) * 2u;
-        // #endif
-        // #if PACKET_WORDS
-        // Each lane reads two of the iteration's 16 words, as one vec2, and the lanes share them
-        // with subgroupBroadcast. On llvmpipe a read at the lanes' own offsets is a loop over
-        // the lanes with a load per word inside, so one vec2 read is one loop where two words
-        // were two (pinhole render of the bunny at 256x256, packet walk, under callgrind: 6.8 %
-        // fewer kernel instructions); a vec4 a lane (lanes 0-3, 4-7 again) costs 4.6 % more.
-        let w = node_words[at * 2u + packet_word];
-        let f = BvhFetch(
-            vec4<u32>(subgroupBroadcast(w.x, 0u), subgroupBroadcast(w.y, 0u), subgroupBroadcast(w.x, 1u), subgroupBroadcast(w.y, 1u)),
-            vec4<u32>(subgroupBroadcast(w.x, 2u), subgroupBroadcast(w.y, 2u), subgroupBroadcast(w.x, 3u), subgroupBroadcast(w.y, 3u)),
-            vec4<u32>(subgroupBroadcast(w.x, 4u), subgroupBroadcast(w.y, 4u), subgroupBroadcast(w.x, 5u), subgroupBroadcast(w.y, 5u)),
-            vec4<u32>(subgroupBroadcast(w.x, 6u), subgroupBroadcast(w.y, 6u), subgroupBroadcast(w.x, 7u), subgroupBroadcast(w.y, 7u)),
-        );
-        // #else
-        let f = bvh_fetch(at);
-        // #endif
-        if in_leaf {
+        // Visit nodes until the walk holds a leaf, or nothing at all. `left` is at least 1 here.
+        loop {
+            if index != BVH_NO_NODE {
+                let f = bvh_packet_fetch(index * 2u);
+                let a_lo = bitcast<vec3<f32>>(f.q0.xyz);
+                let a_hi = bitcast<vec3<f32>>(f.q1.xyz);
+                let b_lo = bitcast<vec3<f32>>(f.q2.xyz);
+                let b_hi = bitcast<vec3<f32>>(f.q3.xyz);
+                let item_a = bvh_item(f.q0.w, f.q1.w);
+                let item_b = bvh_item(f.q2.w, f.q3.w);
+                let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
+                let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
+                let in_a = live && ta < MISS;
+                let in_b = live && tb < MISS;
+                // One vote counts, in four bytes, the lanes entering a, entering b, taking a
+                // first (it alone is entered, or it is the nearer) and taking b first.
+                let near_a = in_a && (!in_b || ta <= tb);
+                let near_b = in_b && !near_a;
+                let vote = select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b);
+                // #if PACKET_WORDS
+                // On llvmpipe a subgroupAdd is a loop over the lanes; with the subgroup's 8
+                // lanes all here (the walk's control flow is uniform), eight broadcasts from
+                // constant lanes add the same (bunny at 256x256 under callgrind: 5.4 % fewer
+                // kernel instructions).
+                let votes = subgroupBroadcast(vote, 0u) + subgroupBroadcast(vote, 1u) + subgroupBroadcast(vote, 2u) + subgroupBroadcast(vote, 3u) + subgroupBroadcast(vote, 4u) + subgroupBroadcast(vote, 5u) + subgroupBroadcast(vote, 6u) + subgroupBroadcast(vote, 7u);
+                // #else
+                let votes = subgroupAdd(vote);
+                // #endif
+                let go_a = (votes & 0xffu) != 0u;
+                let go_b = (votes & 0xff00u) != 0u;
+                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
+                index = BVH_NO_NODE;
+                if go_a && go_b {
+                    bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
+                    bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
+                } else if go_a || go_b {
+                    bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
+                }
+            }
+            if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
+                sp -= 1u;
+                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            }
+            left -= 1u;
+            if index == BVH_NO_NODE || left == 0u {
+                break;
+            }
+        }
+        // Test the leaf's primitives, and those of every leaf popped after it.
+        loop {
+            if leaf >= leaf_end || left == 0u {
+                break;
+            }
             let slot = leaf;
             leaf += 1u;
             // #if WALK_TRIANGLES
+            let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
             let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
             if t < hit.t {
                 hit = Hit(t, slot);
@@ -359,53 +423,24 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             // #else
             _ = closer(slot, o, d, &hit);
             // #endif
-        } else if index != BVH_NO_NODE {
-            let a_lo = bitcast<vec3<f32>>(f.q0.xyz);
-            let a_hi = bitcast<vec3<f32>>(f.q1.xyz);
-            let b_lo = bitcast<vec3<f32>>(f.q2.xyz);
-            let b_hi = bitcast<vec3<f32>>(f.q3.xyz);
-            let item_a = bvh_item(f.q0.w, f.q1.w);
-            let item_b = bvh_item(f.q2.w, f.q3.w);
-            let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
-            let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
-            let in_a = live && ta < MISS;
-            let in_b = live && tb < MISS;
-            // One vote counts, in four bytes, the lanes entering a, entering b, taking a first
-            // (it alone is entered, or it is the nearer) and taking b first.
-            let near_a = in_a && (!in_b || ta <= tb);
-            let near_b = in_b && !near_a;
-            let vote = select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b);
-            // #if PACKET_WORDS
-            // On llvmpipe a subgroupAdd is a loop over the lanes; with the subgroup's 8 lanes all
-            // here (the walk's control flow is uniform), eight broadcasts from constant lanes
-            // add the same (bunny at 256x256 under callgrind: 5.4 % fewer kernel instructions).
-            let votes = subgroupBroadcast(vote, 0u) + subgroupBroadcast(vote, 1u) + subgroupBroadcast(vote, 2u) + subgroupBroadcast(vote, 3u) + subgroupBroadcast(vote, 4u) + subgroupBroadcast(vote, 5u) + subgroupBroadcast(vote, 6u) + subgroupBroadcast(vote, 7u);
-            // #else
-            let votes = subgroupAdd(vote);
-            // #endif
-            let go_a = (votes & 0xffu) != 0u;
-            let go_b = (votes & 0xff00u) != 0u;
-            let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
-            index = BVH_NO_NODE;
-            if go_a && go_b {
-                bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
-                bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
-            } else if go_a || go_b {
-                bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
+            if leaf >= leaf_end && sp > 0u {
+                sp -= 1u;
+                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
             }
-        }
-        if leaf >= leaf_end && index == BVH_NO_NODE {
-            if sp == 0u {
+            left -= 1u;
+            if leaf >= leaf_end {
                 break;
             }
-            sp -= 1u;
-            bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
         }
-        left -= 1u;
-        if left == 0u {
-            walk_unfinished = live && (leaf < leaf_end || index != BVH_NO_NODE || sp > 0u);
+        if leaf >= leaf_end && index == BVH_NO_NODE && sp == 0u {
             break;
         }
+        // Work is left: a node the last leaf's pop took, or what the budget cut off.
+        if left <= 1u {
+            walk_unfinished = live;
+            break;
+        }
+        left -= 1u;
     }
     if walk_unfinished && walk_may_spill {
         bvh_spill(sp, index, leaf, leaf_end, &stack_node);

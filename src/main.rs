@@ -143,7 +143,7 @@ struct CastArgs {
     #[arg(long, default_value_t = DEFAULT_TILE)]
     tile: u32,
     /// How camera rays walk the BVH: `auto` (a subgroup's 8 rays together where the image has
-    /// at least one pixel for every two primitives and the device has subgroups),
+    /// at least one pixel for every 64 primitives and the device has subgroups),
     /// `per-ray` or `packet`. The image is the same.
     #[arg(long, value_enum, default_value_t = Walk::Auto)]
     walk: Walk,

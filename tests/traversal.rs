@@ -240,8 +240,8 @@ fn urchin_with_shadows_shades_as_the_reference() {
 /// The packet walk (a subgroup's 8 rays through the BVH together) gives the per-ray walk's
 /// image, AOVs and primitive ids bit for bit: on the urchin, whose walks run out of budget and
 /// are resumed from the packet's shared state, and on a mesh, at an odd size (partial tiles and
-/// subgroups), with shadows and without. Both walks are asked for by name: `auto` picks by the
-/// ratio of pixels to primitives (`gpu::packet_pays`), which these cases straddle.
+/// subgroups), with shadows and without. Both walks are asked for by name, whichever `auto`
+/// would pick by the ratio of pixels to primitives (`gpu::packet_pays`).
 #[test]
 fn the_packet_walk_gives_the_per_ray_image() {
     use pinhole::gpu::Walk;

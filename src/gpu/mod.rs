@@ -250,23 +250,24 @@ impl Gpu {
 }
 
 /// Whether the packet walk pays for a cast of `pixels` rays into a structure of `primitives`:
-/// where the image has at least one pixel for every two primitives. The packet visits the union
+/// where the image has at least one pixel for every 64 primitives. The packet visits the union
 /// of its 8 rays' nodes, which pays where neighbouring rays meet the same nodes, that is where
 /// primitives are not much smaller than pixels; the ratio of pixels to primitives is the proxy
-/// for that. callgrind, kernel instructions packet against per ray (`--shadows off`; README,
-/// *Benchmarks*, *One fetch an iteration*): bunny (69,451 triangles) +9 % at 128×128 (0.24
-/// pixels a primitive), ±0 % at 160×160 (0.37), −7 % at 192×192 (0.53), −16 % at 256×256
-/// (0.94, before the votes by broadcast); dragon (871,414) −23 % at 960×540 (0.59); every case
-/// from one pixel a primitive on, meshes and the NFF scenes, gains more.
+/// for that. Since the packet walk's loops are while-while (shaders/accel/bvh.wgsl
+/// `bvh_packet`), it wins down to very small images: callgrind, kernel instructions packet
+/// against per ray (`--shadows off`; README, *Benchmarks*, *While-while*): bunny (69,451
+/// triangles) −5 % at 64×64 (0.059 pixels a primitive), −15 % at 96×96, −20 % at 128×128;
+/// dragon (871,414) −8 % at 128×128 (one pixel for 53 primitives), and +7 % at 64×64 (one for
+/// 213), where the rays of a packet share too few nodes.
 pub fn packet_pays(pixels: u64, primitives: u64) -> bool {
-    2 * pixels >= primitives
+    64 * pixels >= primitives
 }
 
 /// How a cast walks the BVH: a ray per invocation, or the 8 rays of a subgroup together
 /// ([`kernel::KernelSpec::packet`]). The two give the same image, bit for bit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Walk {
-    /// The packet walk where the image has at least one pixel for every two primitives
+    /// The packet walk where the image has at least one pixel for every 64 primitives
     /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or
     /// `=1` forces one or the other (for A/B runs of commands that do not take `--walk`).
     #[default]

@@ -138,8 +138,8 @@ impl Viewer {
             tile: DEFAULT_TILE,
             cost_scale: key.cost_scale,
             shadows: self.shadows,
-            // The packet walk where the cast has at least one pixel for every two primitives
-            // (`gpu::packet_pays`): small moving casts of big meshes walk per ray.
+            // The packet walk where the cast has at least one pixel for every 64 primitives
+            // (`gpu::packet_pays`): only tiny moving casts of big meshes walk per ray.
             walk: crate::gpu::Walk::Auto,
             // Pixels that cannot see the scene's bounds are filled without a cast.
             cull: true,

@@ -301,7 +301,7 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // enters it (nearer than that lane's closest hit), the nearer first as most lanes see it. Each
 // lane sees a superset of the nodes its own walk visits, and keeps its own closest hit, so the
 // answer is its own walk's. Lanes whose pixel lies outside the tile (`live` false) stay in the
-// loop and never vote. A walk out of budget spills the subgroup's state as each active lane's
+// loops and never vote. A walk out of budget spills the subgroup's state as each active lane's
 // own (the shared stack holds every node that lane still needs), for the per-ray resume pass.
 // naga 30 takes the subgroup builtins without `enable subgroups;` (it rejects the directive as not
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).

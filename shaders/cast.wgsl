@@ -168,6 +168,12 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     // #endif
         hit = trace_from(o, d, hit, record);
         // #if PACKET
+        // #if PACKET_SHADOWS
+        // Still in uniform control flow, every lane here: the shadow rays walk as packets too.
+        if !resume {
+            packet_shadows(o, d, hit, packet_lane_active && !walk_unfinished);
+        }
+        // #endif
         if !resume && !packet_lane_active {
             return;
         }

@@ -49,6 +49,92 @@ var<private> shade_suspended_light: u32;
 // #endif
 // #endif
 
+// #if LIGHTS
+// What light i gives the point p with the unit normal n (facing the eye): the unit direction
+// towards it, the distance to it (MISS for a directional light), its intensity there, N·L, and
+// whether it reaches p at all (the SPD convention: not where N·L ≤ 0, nor where the intensity
+// is zero), before any shadow ray.
+struct LightRay {
+    to_light: vec3<f32>,
+    dist: f32,
+    intensity: vec3<f32>,
+    n_dot_l: f32,
+    reaches: bool,
+}
+
+fn light_ray(i: u32, p: vec3<f32>, n: vec3<f32>) -> LightRay {
+    let l = lights[i];
+    var to_light: vec3<f32>;
+    var intensity = l.color;
+    var dist = MISS;
+    switch l.kind {
+        // #if LIGHT_DIRECTIONAL
+        case 1u: {
+            to_light = -l.vector;
+        }
+        // #endif
+        default: {
+            let v = l.vector - p;
+            dist = length(v);
+            to_light = v / dist;
+            let att = l.attenuation.x + dist * (l.attenuation.y + dist * l.attenuation.z);
+            intensity = intensity / max(att, 1e-20);
+            // #if LIGHT_SPOT
+            if l.kind == 2u {
+                let cos_axis = dot(-to_light, l.spot_dir);
+                intensity = select(vec3<f32>(0.0), intensity * pow(max(cos_axis, 0.0), l.spot_exponent), cos_axis >= l.spot_cos);
+            }
+            // #endif
+        }
+    }
+    let n_dot_l = dot(n, to_light);
+    let reaches = !(n_dot_l <= 0.0 || all(intensity == vec3<f32>(0.0)));
+    return LightRay(to_light, dist, intensity, n_dot_l, reaches);
+}
+// #endif
+
+// #if PACKET_SHADOWS
+// The packet walk for shadow rays (issue 11): in the cast kernel, right after the camera rays'
+// packet walk, while every lane of the subgroup is still there, the shadow ray of each light
+// from each lane's hit walks the BVH as a packet too (an any-hit walk, shaders/accel/bvh.wgsl
+// bvh_packet), and its answer is kept here, a bit a light: known, and blocked. The shading
+// takes a known answer; a lane whose camera ray missed, was cut short or was resumed, or whose
+// packet shadow walk ran out of budget, has none, and casts that shadow ray itself as before
+// (occluded, with its own budget, spill and resume). The answers are the per-ray walk's: both
+// test the same triangles with the same test, and a blocked ray is one with any hit before the
+// light. Only for kernels without planes (their test comes before the walk in `occluded`) and
+// with at most 32 lights (src/gpu/kernel.rs).
+var<private> packet_shadow_known: u32;
+var<private> packet_shadow_blocked: u32;
+
+// `lit`: whether this lane's camera ray is finished and its pixel in the tile. Must be called in
+// uniform control flow, by every lane of the subgroup.
+fn packet_shadows(o: vec3<f32>, d: vec3<f32>, hit: Hit, lit: bool) {
+    packet_shadow_known = 0u;
+    packet_shadow_blocked = 0u;
+    // The camera walk's outcome, which cast.wgsl reads after this.
+    let unfinished = walk_unfinished;
+    let record = walk_spill_record;
+    let found = lit && hit.slot != NO_HIT;
+    // As finish_pixel and shade_surface compute them (a lane without a hit computes garbage it
+    // never uses).
+    let p = o + d * hit.t;
+    let n = facing(normal_slot(select(0u, hit.slot, found), p), d);
+    let o_shadow = offset_ray(p, n);
+    for (var i = 0u; i < LIGHT_COUNT; i++) {
+        let lr = light_ray(i, p, n);
+        let need = found && lr.reaches;
+        setup_ray(o_shadow, lr.to_light);
+        let h = bvh_packet(o_shadow, lr.to_light, safe_inverse(lr.to_light), Hit(lr.dist, NO_HIT), need, true, SHADOW_BUDGET, false);
+        let bit = 1u << i;
+        packet_shadow_known |= select(0u, bit, need && !walk_unfinished);
+        packet_shadow_blocked |= select(0u, bit, h.slot != NO_HIT);
+    }
+    walk_unfinished = unfinished;
+    walk_spill_record = record;
+}
+// #endif
+
 // #if SHADED
 fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
     let m = materials[material];
@@ -66,47 +152,38 @@ fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
     // #endif
     // #endif
     for (var i = first; i < LIGHT_COUNT; i++) {
-        let l = lights[i];
-        var to_light: vec3<f32>;
-        var intensity = l.color;
-        var dist = MISS;
-        switch l.kind {
-            // #if LIGHT_DIRECTIONAL
-            case 1u: {
-                to_light = -l.vector;
-            }
-            // #endif
-            default: {
-                let v = l.vector - p;
-                dist = length(v);
-                to_light = v / dist;
-                let att = l.attenuation.x + dist * (l.attenuation.y + dist * l.attenuation.z);
-                intensity = intensity / max(att, 1e-20);
-                // #if LIGHT_SPOT
-                if l.kind == 2u {
-                    let cos_axis = dot(-to_light, l.spot_dir);
-                    intensity = select(vec3<f32>(0.0), intensity * pow(max(cos_axis, 0.0), l.spot_exponent), cos_axis >= l.spot_cos);
-                }
-                // #endif
-            }
-        }
-        let n_dot_l = dot(n, to_light);
-        if n_dot_l <= 0.0 || all(intensity == vec3<f32>(0.0)) {
+        let lr = light_ray(i, p, n);
+        let to_light = lr.to_light;
+        let intensity = lr.intensity;
+        let n_dot_l = lr.n_dot_l;
+        if !lr.reaches {
             continue;
         }
         // #if SHADOWS
         var blocked: bool;
+        // #if PACKET_SHADOWS
+        if (packet_shadow_known & (1u << i)) != 0u {
+            // The cast's packet pass answered it (packet_shadows below).
+            blocked = (packet_shadow_blocked & (1u << i)) != 0u;
+            walk_unfinished = false;
+        } else {
+        // #endif
         // #if RESUME
         if i == first && shade_from_record > 0u {
-            blocked = occluded_from(o_shadow, to_light, dist, shade_from_record - 1u);
+            blocked = occluded_from(o_shadow, to_light, lr.dist, shade_from_record - 1u);
         } else {
         // #endif
             // #if COST
             cost_shadow_rays += 1u;
             // #endif
-            blocked = occluded(o_shadow, to_light, dist);
+            blocked = occluded(o_shadow, to_light, lr.dist);
         // #if RESUME
         }
+        // #endif
+        // #if PACKET_SHADOWS
+        }
+        // #endif
+        // #if RESUME
         if walk_unfinished && walk_spill_record != 0xffffffffu {
             shade_suspended = true;
             shade_suspended_light = i;

@@ -272,7 +272,7 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
     // A camera ray's fresh walk goes with its subgroup's (the cast entry point's `record` is the
     // constant all ones, so its pipeline holds only this walk; the resume pipeline's is per ray).
     if record == BVH_NO_RECORD {
-        return bvh_packet(o, d, inv_d, hit, packet_lane_active);
+        return bvh_packet(o, d, inv_d, hit, packet_lane_active, false, WALK_BUDGET, walk_may_spill);
     }
     // #endif
     var root = BVH_NO_ITEM;
@@ -344,9 +344,24 @@ fn bvh_packet_fetch(at: u32) -> BvhFetch {
 // llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the three loops; so
 // does `left`, except on the leaf loop's pass at the end of the walk or of its budget (at most
 // one a walk), which the budget's spare (src/gpu/kernel.rs budgets) covers.
-fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: bool) -> Hit {
+// Whether `b` holds in some lane of the subgroup; every lane must be here.
+fn packet_any(b: bool) -> bool {
+    // #if PACKET_WORDS
+    let v = select(0u, 1u, b);
+    return (subgroupBroadcast(v, 0u) | subgroupBroadcast(v, 1u) | subgroupBroadcast(v, 2u) | subgroupBroadcast(v, 3u) | subgroupBroadcast(v, 4u) | subgroupBroadcast(v, 5u) | subgroupBroadcast(v, 6u) | subgroupBroadcast(v, 7u)) != 0u;
+    // #else
+    return subgroupAny(b);
+    // #endif
+}
+
+// `live_in`: whether this lane's ray takes part (a lane that does not still walks, and never
+// votes). With `any_hit` (shadow rays, shade.wgsl packet_shadows) a lane leaves the vote at its
+// first hit nearer than hit_in.t, and the walk ends when no lane is left. A walk out of budget
+// spills where `may_spill`; else it leaves walk_unfinished set in its live lanes.
+fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in: bool, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
     var hit = hit_in;
-    var left = WALK_BUDGET;
+    var live = live_in;
+    var left = budget;
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
     var index = BVH_NO_NODE;
@@ -417,12 +432,21 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
             // #if WALK_TRIANGLES
             let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
             let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
-            if t < hit.t {
+            let nearer = t < hit.t;
+            if nearer {
                 hit = Hit(t, slot);
             }
             // #else
-            _ = closer(slot, o, d, &hit);
+            let nearer = closer(slot, o, d, &hit);
             // #endif
+            if any_hit {
+                live = live && !nearer;
+                if !packet_any(live) {
+                    // Every lane has its answer: nothing left to do.
+                    leaf = leaf_end;
+                    sp = 0u;
+                }
+            }
             if leaf >= leaf_end && sp > 0u {
                 sp -= 1u;
                 bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
@@ -442,7 +466,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live: b
         }
         left -= 1u;
     }
-    if walk_unfinished && walk_may_spill {
+    if walk_unfinished && may_spill {
         bvh_spill(sp, index, leaf, leaf_end, &stack_node);
     }
     return hit;

@@ -118,6 +118,7 @@ pub const FLAGS: &[&str] = &[
     "RESUME",
     "PACKET",
     "PACKET_WORDS",
+    "PACKET_SHADOWS",
     "WALK_TRIANGLES",
 ];
 
@@ -671,6 +672,9 @@ impl KernelSpec {
                         }
                         if self.shadows {
                             f.insert("SHADOWS");
+                            if self.packet_shadows(&f) {
+                                f.insert("PACKET_SHADOWS");
+                            }
                         }
                     }
                 }
@@ -819,15 +823,30 @@ impl KernelSpec {
     /// the polygon tests' own loops (polygons are rare and small; `loops_intact` catches the
     /// rest). A walk that needs more, camera or shadow ray, is spilled and resumed in another
     /// dispatch (a probe ray's is counted as unfinished).
+    ///
+    /// Where shadow rays walk as packets first (`PACKET_SHADOWS`), each shadow ray may take two
+    /// walks, the packet's and its own, so each gets half of its share.
     pub fn budgets(&self) -> (u32, u32) {
         let spare = LOOP_LIMIT - 1024 - 2 * MAX_STACK;
         let walk = spare / 2;
         let shadow = if self.shadows && self.lights.count > 0 {
-            (spare - walk) / self.lights.count
+            let walks = if self.flags().contains("PACKET_SHADOWS") {
+                2
+            } else {
+                1
+            };
+            (spare - walk) / (self.lights.count * walks)
         } else {
             spare - walk
         };
         (walk, shadow.max(1))
+    }
+
+    /// Whether the shadow rays of a cast kernel with these flags (the packet walk, shadows) walk
+    /// as packets too (shaders/shade.wgsl `packet_shadows`): where the kernel has no planes,
+    /// whose test `occluded` makes before the walk, and at most 32 lights, a bit each.
+    fn packet_shadows(&self, f: &BTreeSet<&'static str>) -> bool {
+        f.contains("PACKET") && !f.contains("PLANE") && self.lights.count <= 32
     }
 
     /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
@@ -1097,18 +1116,19 @@ mod tests {
     #[test]
     fn packet_kernels_validate() {
         let mut packets = 0;
+        let mut packet_shadows = [0; 2];
         for kinds in kind_sets() {
             let bounded = kinds.iter().any(|k| k.bounded());
             for entry in [Entry::Cast, Entry::Probe] {
                 for shade in ShadeMode::ALL {
-                    for shadows in [false, true] {
+                    for (shadows, words) in [(false, false), (true, false), (true, true)] {
                         let mut s = spec(&kinds);
                         s.packet = true;
                         s.entry = entry;
                         s.shade = shade;
                         s.shadows = shadows;
                         // Both ways of reading a fetch, with and without triangles in it.
-                        s.packet_words = shadows;
+                        s.packet_words = words;
                         s.triangles_at = (shade != ShadeMode::Depth).then_some(64);
                         let src = s.source().unwrap();
                         validate(&src).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
@@ -1123,11 +1143,28 @@ mod tests {
                         assert_eq!(src.contains("subgroupAny"), packet);
                         assert_eq!(src.contains("subgroupAdd(vote)"), packet && !s.packet_words);
                         packets += usize::from(packet);
+                        // Shadow rays walk as packets in shaded packet kernels with shadows and
+                        // no planes.
+                        let f = s.flags();
+                        assert_eq!(
+                            f.contains("PACKET_SHADOWS"),
+                            packet && f.contains("SHADOWS") && !f.contains("PLANE"),
+                            "{}",
+                            s.name()
+                        );
+                        assert_eq!(
+                            src.contains("fn packet_shadows"),
+                            f.contains("PACKET_SHADOWS")
+                        );
+                        if f.contains("PACKET_SHADOWS") {
+                            packet_shadows[usize::from(words)] += 1;
+                        }
                     }
                 }
             }
         }
         assert!(packets > 10);
+        assert!(packet_shadows.iter().all(|&n| n > 2), "{packet_shadows:?}");
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

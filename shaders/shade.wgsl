@@ -163,7 +163,7 @@ fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> 
         var blocked: bool;
         // #if PACKET_SHADOWS
         if (packet_shadow_known & (1u << i)) != 0u {
-            // The cast's packet pass answered it (packet_shadows below).
+            // The cast's packet pass answered it (packet_shadows above).
             blocked = (packet_shadow_blocked & (1u << i)) != 0u;
             walk_unfinished = false;
         } else {

@@ -342,8 +342,9 @@ fn bvh_packet_fetch(at: u32) -> BvhFetch {
 // the same, bit for bit, and so are the step and test counts (README, Benchmarks).
 //
 // llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the three loops; so
-// does `left`, except on the leaf loop's pass at the end of the walk or of its budget (at most
-// one a walk), which the budget's spare (src/gpu/kernel.rs budgets) covers.
+// does `left`, except on at most two passes a walk (a leaf loop's pass that finds nothing to
+// test, at the walk's end or its budget's, and the outer loop's last), which the budget's spare
+// (src/gpu/kernel.rs budgets: 1,024 passes for all else) covers.
 // Whether `b` holds in some lane of the subgroup; every lane must be here.
 fn packet_any(b: bool) -> bool {
     // #if PACKET_WORDS

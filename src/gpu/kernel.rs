@@ -1143,12 +1143,15 @@ mod tests {
                         assert_eq!(src.contains("subgroupAny"), packet);
                         assert_eq!(src.contains("subgroupAdd(vote)"), packet && !s.packet_words);
                         packets += usize::from(packet);
-                        // Shadow rays walk as packets in shaded packet kernels with shadows and
-                        // no planes.
+                        // Shadow rays walk as packets in shaded packet kernels with shadows, no
+                        // planes and at most 32 lights.
                         let f = s.flags();
                         assert_eq!(
                             f.contains("PACKET_SHADOWS"),
-                            packet && f.contains("SHADOWS") && !f.contains("PLANE"),
+                            packet
+                                && f.contains("SHADOWS")
+                                && !f.contains("PLANE")
+                                && s.lights.count <= 32,
                             "{}",
                             s.name()
                         );

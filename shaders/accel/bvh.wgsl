@@ -331,6 +331,23 @@ fn bvh_packet_fetch(at: u32) -> BvhFetch {
     // #endif
 }
 
+// The sum of `v` over the subgroup's lanes; every lane must be here. On llvmpipe a subgroupAdd is
+// a loop over the lanes; with PACKET_WORDS (the subgroup's 8 lanes, all here: the packet walk's
+// control flow is uniform) eight broadcasts from constant lanes add the same (bunny at 256x256
+// under callgrind, for the votes: 5.4 % fewer kernel instructions).
+fn packet_sum(v: u32) -> u32 {
+    // #if PACKET_WORDS
+    return subgroupBroadcast(v, 0u) + subgroupBroadcast(v, 1u) + subgroupBroadcast(v, 2u) + subgroupBroadcast(v, 3u) + subgroupBroadcast(v, 4u) + subgroupBroadcast(v, 5u) + subgroupBroadcast(v, 6u) + subgroupBroadcast(v, 7u);
+    // #else
+    return subgroupAdd(v);
+    // #endif
+}
+
+// Whether `b` holds in some lane of the subgroup; every lane must be here.
+fn packet_any(b: bool) -> bool {
+    return packet_sum(select(0u, 1u, b)) != 0u;
+}
+
 // The walk's loops are while-while (Aila & Laine 2009), not the per-ray walk's one flat loop:
 // a loop of node visits, then a loop of the leaf's primitive tests, as long as there is work.
 // On llvmpipe every pass of a loop runs all of its body, under a mask where lanes differ, so
@@ -345,16 +362,6 @@ fn bvh_packet_fetch(at: u32) -> BvhFetch {
 // does `left`, except on at most two passes a walk (a leaf loop's pass that finds nothing to
 // test, at the walk's end or its budget's, and the outer loop's last), which the budget's spare
 // (src/gpu/kernel.rs budgets: 1,024 passes for all else) covers.
-// Whether `b` holds in some lane of the subgroup; every lane must be here.
-fn packet_any(b: bool) -> bool {
-    // #if PACKET_WORDS
-    let v = select(0u, 1u, b);
-    return (subgroupBroadcast(v, 0u) | subgroupBroadcast(v, 1u) | subgroupBroadcast(v, 2u) | subgroupBroadcast(v, 3u) | subgroupBroadcast(v, 4u) | subgroupBroadcast(v, 5u) | subgroupBroadcast(v, 6u) | subgroupBroadcast(v, 7u)) != 0u;
-    // #else
-    return subgroupAny(b);
-    // #endif
-}
-
 // `live_in`: whether this lane's ray takes part (a lane that does not still walks, and never
 // votes). With `any_hit` (shadow rays, shade.wgsl packet_shadows) a lane leaves the vote at its
 // first hit nearer than hit_in.t, and the walk ends when no lane is left. A walk out of budget
@@ -394,15 +401,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                 let near_a = in_a && (!in_b || ta <= tb);
                 let near_b = in_b && !near_a;
                 let vote = select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b);
-                // #if PACKET_WORDS
-                // On llvmpipe a subgroupAdd is a loop over the lanes; with the subgroup's 8
-                // lanes all here (the walk's control flow is uniform), eight broadcasts from
-                // constant lanes add the same (bunny at 256x256 under callgrind: 5.4 % fewer
-                // kernel instructions).
-                let votes = subgroupBroadcast(vote, 0u) + subgroupBroadcast(vote, 1u) + subgroupBroadcast(vote, 2u) + subgroupBroadcast(vote, 3u) + subgroupBroadcast(vote, 4u) + subgroupBroadcast(vote, 5u) + subgroupBroadcast(vote, 6u) + subgroupBroadcast(vote, 7u);
-                // #else
-                let votes = subgroupAdd(vote);
-                // #endif
+                let votes = packet_sum(vote);
                 let go_a = (votes & 0xffu) != 0u;
                 let go_b = (votes & 0xff00u) != 0u;
                 let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);

@@ -1141,7 +1141,7 @@ mod tests {
                             s.name()
                         );
                         assert_eq!(src.contains("subgroupAny"), packet);
-                        assert_eq!(src.contains("subgroupAdd(vote)"), packet && !s.packet_words);
+                        assert_eq!(src.contains("subgroupAdd("), packet && !s.packet_words);
                         packets += usize::from(packet);
                         // Shadow rays walk as packets in shaded packet kernels with shadows, no
                         // planes and at most 32 lights.

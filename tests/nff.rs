@@ -203,10 +203,7 @@ fn tetra_matches_pov_ray_geometry() {
 /// at its distance from the eye; GPU and reference agree.
 #[test]
 fn hither_clips_what_lies_in_front_of_it() {
-    let dir = tempfile::Builder::new()
-        .prefix("pinhole-hither-")
-        .tempdir()
-        .unwrap();
+    let dir = tempdir("pinhole-hither-");
     let path = dir.path().join("hither.nff");
     let text = "v\nfrom 0 0 10\nat 0 0 0\nup 0 1 0\nangle 30\nhither 3\nresolution 64 64\nl 0 5 10\n\
                 f 1 0 0 1 0 1 0 1\ns 0 0 8 0.5\nf 0 1 0 1 0 1 0 1\ns 0 0 0 1\n";

@@ -188,7 +188,7 @@ fn accel_invariants_on_spd_and_primitive_scenes() {
 
 /// Write `files` into a fresh temporary directory and load the first.
 fn load_text(files: &[(&str, &str)]) -> Result<Scene, String> {
-    let tmp = tempdir();
+    let tmp = tempdir("pinhole-scenes-");
     let dir = tmp.path();
     for (name, text) in files {
         let p = dir.join(name);
@@ -198,14 +198,6 @@ fn load_text(files: &[(&str, &str)]) -> Result<Scene, String> {
         std::fs::write(p, text).unwrap();
     }
     Scene::load(&dir.join(files[0].0)).map_err(|e| e.to_string())
-}
-
-/// A fresh temporary directory, removed when dropped.
-fn tempdir() -> tempfile::TempDir {
-    tempfile::Builder::new()
-        .prefix("pinhole-scenes-")
-        .tempdir()
-        .unwrap()
 }
 
 const MATERIAL: &str = "#material 0 0 0  0.1 0.1 0.1  0.5 0.5 0.5  0 0 0 1  0 0 0  1  -1 !!\n";
@@ -560,7 +552,7 @@ fn byte_order_marks_are_skipped() {
 #[cfg(unix)]
 #[test]
 fn only_regular_files_are_read() {
-    let tmp = tempdir();
+    let tmp = tempdir("pinhole-scenes-");
     let dir = tmp.path();
     let zero = dir.join("z.obj");
     std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();

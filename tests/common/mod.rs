@@ -55,7 +55,7 @@ pub fn gpu() -> &'static Gpu {
 
 /// A private XDG_RUNTIME_DIR for lavapipe, which complains on every start where there is none:
 /// one folder a user, made once and reused by every test process and every `pinhole` it starts
-/// (a folder a process left thousands of them in the temporary directory).
+/// (one folder a process left thousands of them in the temporary directory).
 pub fn xdg_runtime_dir() -> PathBuf {
     // SAFETY: getuid has no preconditions and cannot fail.
     #[cfg(unix)]
@@ -70,6 +70,11 @@ pub fn xdg_runtime_dir() -> PathBuf {
         let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
     }
     dir
+}
+
+/// A fresh temporary directory named `prefix…`, removed with everything in it when dropped.
+pub fn tempdir(prefix: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(prefix).tempdir().unwrap()
 }
 
 /// Lavapipe complains about a missing XDG_RUNTIME_DIR on every start; give it a private one.

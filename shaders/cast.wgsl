@@ -63,7 +63,7 @@ fn fill_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     let px = tile.origin + gid.xy;
     let d = camera_dir(px);
     let t0 = near_start(d);
-    finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT));
+    finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT), false);
 }
 
 // #if RESUME
@@ -187,7 +187,10 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     // #else
     let hit = trace(o, d, MISS);
     // #endif
-    finish_pixel(px, o, d, t0, hit);
+    // A camera ray of cast_rays in a PACKET kernel took the packet walk (trace_from), which kept
+    // its hit's triangle (`resume` is a constant in each entry point, so neither pipeline holds
+    // the other's way).
+    finish_pixel(px, o, d, t0, hit, !resume);
 }
 
 // #if RESUME
@@ -231,7 +234,9 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit, phase: u32, color: vec3<f32>) -> 
 // #endif
 
 // Shade and write one pixel whose closest hit is known (or, if ray_unfinished, is not).
-fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit) {
+// `walked`: the hit came from the closest-hit packet walk, which kept its triangle
+// (bvh.wgsl packet_hit_q0; only with PACKET_HIT).
+fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit, walked: bool) {
     var hit = hit_in;
     // A walk still unfinished here could not be spilled (the spill buffer was full).
     if walk_unfinished {
@@ -247,9 +252,21 @@ fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit)
     if hit.slot != NO_HIT {
         let p = o + d * hit.t;
         hit.t += t0;
-        normal = normal_slot(hit.slot, p);
+        var info = vec2<u32>(0u);
+        // #if PACKET_HIT
+        if walked {
+            normal = triangle_normal_tri(packet_hit_triangle(), hit.slot, p);
+            info = vec2<u32>(packet_hit_q0.w, packet_hit_q1.w);
+        } else {
+        // #endif
+            normal = normal_slot(hit.slot, p);
+            // #if HIT_INFO
+            info = hit_info[hit.slot];
+            // #endif
+        // #if PACKET_HIT
+        }
+        // #endif
         // #if HIT_INFO
-        let info = hit_info[hit.slot];
         prim = info.x;
         // #endif
         // #if SHADED

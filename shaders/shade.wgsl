@@ -119,7 +119,11 @@ fn packet_shadows(o: vec3<f32>, d: vec3<f32>, hit: Hit, lit: bool) {
     // As finish_pixel and shade_surface compute them (a lane without a hit computes garbage it
     // never uses).
     let p = o + d * hit.t;
+    // #if PACKET_HIT
+    let n = facing(triangle_normal_tri(packet_hit_triangle(), select(0u, hit.slot, found), p), d);
+    // #else
     let n = facing(normal_slot(select(0u, hit.slot, found), p), d);
+    // #endif
     let o_shadow = offset_ray(p, n);
     for (var i = 0u; i < LIGHT_COUNT; i++) {
         let lr = light_ray(i, p, n);

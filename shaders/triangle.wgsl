@@ -22,7 +22,11 @@ struct TriangleNormals {
 // The shading normal at `p` on triangle i: the vertex normals interpolated with the
 // barycentrics of p where the triangle has them, else the geometric normal (p1−p0)×(p2−p0).
 fn triangle_normal(i: u32, p: vec3<f32>) -> vec3<f32> {
-    let tri = triangles[i];
+    return triangle_normal_tri(triangles[i], i, p);
+}
+
+// The same for triangle i already read (the packet walk keeps its closest hit's, bvh.wgsl).
+fn triangle_normal_tri(tri: Triangle, i: u32, p: vec3<f32>) -> vec3<f32> {
     let e1 = tri.p1 - tri.p0;
     let e2 = tri.p2 - tri.p0;
     let ng = cross(e1, e2);

@@ -251,9 +251,21 @@ fn the_packet_walk_gives_the_per_ray_image() {
         return;
     }
     let spot = spot();
+    let mesh = |name: &str| {
+        Scene::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("scenes/meshes")
+                .join(name),
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+    };
+    // The Cornell box has ten materials and the cube vertex normals: the packet walk keeps its
+    // hit's material and triangle, and shades from them (bvh.wgsl packet_hit_q0).
     let cases = [
         ("urchin", urchin(), Some(urchin_camera()), 48, 40),
         ("spot", spot, None, 127, 93),
+        ("cornell", mesh("CornellBox-Original.obj"), None, 64, 48),
+        ("cube", mesh("cube.obj"), None, 40, 30),
     ];
     for (name, scene, camera, w, h) in cases {
         let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap_or_else(|e| panic!("{e}"));

@@ -310,6 +310,22 @@ var<private> packet_lane_active: bool;
 // The pair of words of a fetch this lane reads (its lane in the subgroup, mod 8).
 var<private> packet_word: u32;
 // #endif
+// #if PACKET_HIT
+// The closest hit's triangle as the closest-hit packet walk fetched it from the node buffer:
+// p0, p1, p2 in xyz, and in the w of the first two its primitive index and material (its
+// hit_info, src/gpu/pack.rs fetch_triangles_with_nodes). The cast kernel shades from these,
+// so that it reads neither the triangle array nor hit_info at the lanes' own slots: on
+// llvmpipe each such read is a loop over the lanes, and a leaf test's three selects cost less.
+// Valid where the lane's hit came from that walk (cast.wgsl finish_pixel's `walked`).
+var<private> packet_hit_q0: vec4<u32>;
+var<private> packet_hit_q1: vec4<u32>;
+var<private> packet_hit_q2: vec4<u32>;
+
+// The kept hit's triangle.
+fn packet_hit_triangle() -> Triangle {
+    return Triangle(bitcast<vec3<f32>>(packet_hit_q0.xyz), 0u, bitcast<vec3<f32>>(packet_hit_q1.xyz), 0u, bitcast<vec3<f32>>(packet_hit_q2.xyz), 0u);
+}
+// #endif
 
 // The 16 words at `at` (bvh_fetch's), as the packet walk reads them.
 fn bvh_packet_fetch(at: u32) -> BvhFetch {
@@ -435,6 +451,13 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
             let nearer = t < hit.t;
             if nearer {
                 hit = Hit(t, slot);
+                // #if PACKET_HIT
+                if !any_hit {
+                    packet_hit_q0 = f.q0;
+                    packet_hit_q1 = f.q1;
+                    packet_hit_q2 = f.q2;
+                }
+                // #endif
             }
             // #else
             let nearer = closer(slot, o, d, &hit);

@@ -119,6 +119,7 @@ pub const FLAGS: &[&str] = &[
     "PACKET",
     "PACKET_WORDS",
     "PACKET_SHADOWS",
+    "PACKET_HIT",
     "WALK_TRIANGLES",
 ];
 
@@ -650,6 +651,11 @@ impl KernelSpec {
                     if self.packet_words {
                         f.insert("PACKET_WORDS");
                     }
+                    // The walk keeps its closest hit's triangle, prim and material from the
+                    // node buffer's copy (shaders/accel/bvh.wgsl packet_hit_q0).
+                    if f.contains("WALK_TRIANGLES") {
+                        f.insert("PACKET_HIT");
+                    }
                 }
                 if self.aov {
                     f.insert("AOV");
@@ -1117,6 +1123,7 @@ mod tests {
     fn packet_kernels_validate() {
         let mut packets = 0;
         let mut packet_shadows = [0; 2];
+        let mut packet_hits = 0;
         for kinds in kind_sets() {
             let bounded = kinds.iter().any(|k| k.bounded());
             for entry in [Entry::Cast, Entry::Probe] {
@@ -1162,12 +1169,25 @@ mod tests {
                         if f.contains("PACKET_SHADOWS") {
                             packet_shadows[usize::from(words)] += 1;
                         }
+                        // The walk keeps its hit's triangle where it fetches triangles.
+                        assert_eq!(
+                            f.contains("PACKET_HIT"),
+                            packet && f.contains("WALK_TRIANGLES"),
+                            "{}",
+                            s.name()
+                        );
+                        assert_eq!(
+                            src.contains("packet_hit_q0 = f.q0"),
+                            f.contains("PACKET_HIT")
+                        );
+                        packet_hits += usize::from(f.contains("PACKET_HIT"));
                     }
                 }
             }
         }
         assert!(packets > 10);
         assert!(packet_shadows.iter().all(|&n| n > 2), "{packet_shadows:?}");
+        assert!(packet_hits > 2, "{packet_hits}");
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

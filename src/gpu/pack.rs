@@ -453,7 +453,24 @@ impl Prepared {
             .remove(&Resource::Accel(AccelBuffer::Nodes))
             .expect("looked up above");
         nodes.reserve_exact(len - nodes.len());
+        let tris_at = nodes.len();
         nodes.extend_from_slice(&self.buffers[&Resource::Kind(Kind::Triangle)]);
+        // Each copy's first two pad words hold its slot's primitive index and material (its
+        // GpuHitInfo), so that the packet walk keeps them with the closest hit's triangle and
+        // the shading reads neither array (shaders/accel/bvh.wgsl `packet_hit_q0`).
+        // (Byte offsets: a Vec<u8> need not be aligned for a cast to GpuTriangle.)
+        if let Some(info) = self.buffers.get(&Resource::HitInfo) {
+            let info: Vec<GpuHitInfo> = bytemuck::pod_collect_to_vec(info);
+            let copy = nodes[tris_at..].chunks_exact_mut(size_of::<GpuTriangle>());
+            let (prim, material) = (
+                std::mem::offset_of!(GpuTriangle, _pad0),
+                std::mem::offset_of!(GpuTriangle, _pad1),
+            );
+            for (t, i) in copy.zip(&info) {
+                t[prim..prim + 4].copy_from_slice(&i.prim.to_le_bytes());
+                t[material..material + 4].copy_from_slice(&i.material.to_le_bytes());
+            }
+        }
         nodes.extend_from_slice(&[0; 16]);
         self.buffers
             .insert(Resource::Accel(AccelBuffer::Nodes), nodes);

@@ -14,6 +14,26 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
     return 1.0 / guarded;
 }
 
+// min and max for operands that are never NaN. WGSL's min and max return the other operand
+// where one is NaN, which llvmpipe (Mesa 22.3) builds as a compare and a blend around every
+// vminps/vmaxps; these are a compare and a select (README, Benchmarks). NIR's optimiser turns
+// select(b, a, a < b) back into fmin, so the comparison is written a >= b.
+fn min_num(a: f32, b: f32) -> f32 {
+    return select(a, b, a >= b);
+}
+
+fn max_num(a: f32, b: f32) -> f32 {
+    return select(a, b, b >= a);
+}
+
+fn min3_num(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
+    return select(a, b, a >= b);
+}
+
+fn max3_num(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
+    return select(a, b, b >= a);
+}
+
 // The parametric interval [enter, exit] of the ray inside the box [lo, hi], clipped to
 // [0, t_max]; the exit is widened by SLAB_ROBUST. The box is missed where enter > exit.
 //
@@ -25,10 +45,10 @@ fn slab_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t
     let t0 = (lo - o) * inv_d;
     let t1 = (hi - o) * inv_d;
     let free = (abs(inv_d) >= vec3<f32>(1e19)) & (o >= lo) & (o <= hi);
-    let near = select(min(t0, t1), vec3<f32>(-MISS), free);
-    let far = select(max(t0, t1), vec3<f32>(MISS), free);
-    let enter = max(max(near.x, near.y), max(near.z, 0.0));
-    let exit = min(min(far.x, far.y), min(far.z, t_max)) * SLAB_ROBUST;
+    let near = select(min3_num(t0, t1), vec3<f32>(-MISS), free);
+    let far = select(max3_num(t0, t1), vec3<f32>(MISS), free);
+    let enter = max_num(max_num(near.x, near.y), max_num(near.z, 0.0));
+    let exit = min_num(min_num(far.x, far.y), min_num(far.z, t_max)) * SLAB_ROBUST;
     return vec2<f32>(enter, exit);
 }
 

@@ -66,10 +66,10 @@ fn triangle_intersect_tri(tri: Triangle, o: vec3<f32>, d: vec3<f32>, t_max: f32)
     // point must lie in the triangle's box, padded by 10⁻⁵ of the coordinates' size, about a
     // hundred times the rounding of the point itself, so that hits on shared edges all stay.
     let p = o + d * t;
-    let lo = min(min(tri.p0, tri.p1), tri.p2);
-    let hi = max(max(tri.p0, tri.p1), tri.p2);
-    let size = max(max(abs(lo), abs(hi)), abs(o));
-    let pad = 1e-5 * (max(size.x, max(size.y, size.z)) + t);
+    let lo = min3_num(min3_num(tri.p0, tri.p1), tri.p2);
+    let hi = max3_num(max3_num(tri.p0, tri.p1), tri.p2);
+    let size = max3_num(max3_num(abs(lo), abs(hi)), abs(o));
+    let pad = 1e-5 * (max_num(size.x, max_num(size.y, size.z)) + t);
     if any(p < lo - vec3<f32>(pad)) || any(p > hi + vec3<f32>(pad)) {
         return MISS;
     }

@@ -63,7 +63,7 @@ fn fill_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     let px = tile.origin + gid.xy;
     let d = camera_dir(px);
     let t0 = near_start(d);
-    finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT), false);
+    finish_pixel(px, frame.eye + d * t0, d, t0, Hit(MISS, NO_HIT), false, false);
 }
 
 // #if RESUME
@@ -190,7 +190,7 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     // A camera ray of cast_rays in a PACKET kernel took the packet walk (trace_from), which kept
     // its hit's triangle (`resume` is a constant in each entry point, so neither pipeline holds
     // the other's way).
-    finish_pixel(px, o, d, t0, hit, !resume);
+    finish_pixel(px, o, d, t0, hit, !resume, true);
 }
 
 // #if RESUME
@@ -235,8 +235,11 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit, phase: u32, color: vec3<f32>) -> 
 
 // Shade and write one pixel whose closest hit is known (or, if ray_unfinished, is not).
 // `walked`: the hit came from the closest-hit packet walk, which kept its triangle
-// (bvh.wgsl packet_hit_q0; only with PACKET_HIT).
-fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit, walked: bool) {
+// (bvh.wgsl packet_hit_q0; only with PACKET_HIT). `traced`: false for fill_rays, which runs no
+// loop and no walk, so that nothing can be unfinished: its pipeline then has neither the loop
+// check nor the count (each a loop over the lanes on llvmpipe; bunny 1920x1080, where fill_rays
+// writes 71 % of the pixels: README, Benchmarks). Both are constants at every call.
+fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit, walked: bool, traced: bool) {
     var hit = hit_in;
     // A walk still unfinished here could not be spilled (the spill buffer was full).
     if walk_unfinished {
@@ -308,7 +311,7 @@ fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit,
     aov[index] = vec4<f32>(normal, t);
     prim_ids[index] = prim;
     // #endif
-    if !loops_intact(2u + (frame.width >> 31u)) || ray_unfinished {
+    if traced && (!loops_intact(2u + (frame.width >> 31u)) || ray_unfinished) {
         atomicAdd(&status[0], 1u);
     }
 }

@@ -40,7 +40,10 @@ fn cast_rays(
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
     frame = frame_buffer;
-    tile = tile_buffer;
+    tile = tile_buffer.tile;
+    // #if PACKET
+    packet_blocks = vec2<u32>(tile_buffer.entry_shift, tile_buffer.entry_columns);
+    // #endif
     // #if ACCEL
     accel_prologue();
     // #endif
@@ -56,7 +59,7 @@ fn cast_rays(
 @compute @workgroup_size(8, 8, 1)
 fn fill_rays(@builtin(global_invocation_id) gid: vec3<u32>) {
     frame = frame_buffer;
-    tile = tile_buffer;
+    tile = tile_buffer.tile;
     if gid.x >= tile.size.x || gid.y >= tile.size.y {
         return;
     }
@@ -78,7 +81,7 @@ fn resume_rays(
     @builtin(workgroup_id) group: vec3<u32>,
 ) {
     frame = frame_buffer;
-    tile = tile_buffer;
+    tile = tile_buffer.tile;
     // #if ACCEL
     accel_prologue();
     // #endif
@@ -148,6 +151,10 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
         let local = vec2<u32>((block & 1u) * 4u + (j & 3u), (block >> 1u) * 2u + (j >> 2u));
         let g = (gid & vec2<u32>(~7u)) | local;
         packet_lane_active = g.x < tile.size.x && g.y < tile.size.y;
+        // The item the camera rays' walk starts at: every lane of the subgroup reads the same,
+        // its 8x8 block lying in one block of the record's (src/gpu/entry.rs).
+        let entry_block = g >> vec2<u32>(packet_blocks.x);
+        packet_entry = tile_buffer.entries[entry_block.y * packet_blocks.y + entry_block.x];
         px = tile.origin + min(g, tile.size - vec2<u32>(1u));
         // #else
         if gid.x >= tile.size.x || gid.y >= tile.size.y {

@@ -129,7 +129,7 @@ fn packet_shadows(o: vec3<f32>, d: vec3<f32>, hit: Hit, lit: bool) {
         let lr = light_ray(i, p, n);
         let need = found && lr.reaches;
         setup_ray(o_shadow, lr.to_light);
-        let h = bvh_packet(o_shadow, lr.to_light, safe_inverse(lr.to_light), Hit(lr.dist, NO_HIT), need, true, SHADOW_BUDGET, false);
+        let h = bvh_packet(o_shadow, lr.to_light, safe_inverse(lr.to_light), Hit(lr.dist, NO_HIT), need, true, SHADOW_BUDGET, false, BVH_NO_ITEM);
         let bit = 1u << i;
         packet_shadow_known |= select(0u, bit, need && !walk_unfinished);
         packet_shadow_blocked |= select(0u, bit, h.slot != NO_HIT);

@@ -33,6 +33,20 @@ struct Tile {
     size: vec2<u32>,
 }
 
+// A dispatch's record in the tile buffer (src/gpu/layout.rs GpuTileRecord, TILE_STRIDE bytes):
+// the tile, and for packet kernels where each block of 1 << entry_shift pixels of it (row by
+// row, entry_columns a row) starts its camera rays' walk (src/gpu/entry.rs; all ones: at the
+// root).
+struct TileRecord {
+    tile: Tile,
+    entry_shift: u32,
+    entry_columns: u32,
+    _pad0: u32,
+    _pad1: u32,
+    // Kept in sync with src/gpu/layout.rs TILE_ENTRIES.
+    entries: array<u32, 4096>,
+}
+
 // Shading inputs of a material (src/gpu/layout.rs GpuMaterial).
 struct Material {
     diffuse: vec3<f32>,

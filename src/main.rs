@@ -642,9 +642,17 @@ fn render(a: &RenderArgs) -> Result<()> {
         );
     }
     let rays = rb.width as u64 * rb.height as u64;
-    let mrays = rays as f64 / (out.timing.gpu_ms * 1e-3) / 1e6;
+    // The packet walk's block entries are worked out on the CPU before the dispatches: the
+    // frame's time is both.
+    let frame_ms = out.timing.gpu_ms + out.timing.entry_ms;
+    let mrays = rays as f64 / (frame_ms * 1e-3) / 1e6;
+    let entries = if out.timing.entry_ms > 0.0 {
+        format!(" + {:.2} ms CPU (block entries)", out.timing.entry_ms)
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{}: {}×{} in {:.2} ms GPU ({:.2} Mrays/s, {:?}), kernel {}",
+        "{}: {}×{} in {:.2} ms GPU{entries} ({:.2} Mrays/s, {:?}), kernel {}",
         a.output.display(),
         rb.width,
         rb.height,
@@ -672,6 +680,7 @@ fn render(a: &RenderArgs) -> Result<()> {
             counters,
             load_ms,
             gpu_ms: out.timing.gpu_ms,
+            entry_ms: out.timing.entry_ms,
             gpu_time_source: out.timing.source,
             wall_ms: out.timing.wall_ms,
             mrays_per_s: mrays,

@@ -158,6 +158,9 @@ pub struct RenderStats {
     pub load_ms: f64,
     /// GPU time of the frame, ms.
     pub gpu_ms: f64,
+    /// CPU time before the dispatches for the packet walk's block entries, ms
+    /// ([`crate::gpu::entry`]); `mrays_per_s` counts it.
+    pub entry_ms: f64,
     /// How it was measured.
     pub gpu_time_source: TimeSource,
     /// Wall time from the first submit to completion, ms.

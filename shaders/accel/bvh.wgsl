@@ -272,7 +272,7 @@ fn accel_trace_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit, reco
     // A camera ray's fresh walk goes with its subgroup's (the cast entry point's `record` is the
     // constant all ones, so its pipeline holds only this walk; the resume pipeline's is per ray).
     if record == BVH_NO_RECORD {
-        return bvh_packet(o, d, inv_d, hit, packet_lane_active, false, WALK_BUDGET, walk_may_spill);
+        return bvh_packet(o, d, inv_d, hit, packet_lane_active, false, WALK_BUDGET, walk_may_spill, packet_entry);
     }
     // #endif
     var root = BVH_NO_ITEM;
@@ -306,6 +306,10 @@ fn accel_occluded_from(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, t_max: f32,
 // naga 30 takes the subgroup builtins without `enable subgroups;` (it rejects the directive as not
 // yet implemented); wgpu needs the device's SUBGROUP feature (src/gpu/mod.rs).
 var<private> packet_lane_active: bool;
+// Where the camera rays' walk starts (cast.wgsl): an item, or BVH_NO_ITEM for the root; and the
+// tile record's block shift and columns, copied before any control flow.
+var<private> packet_entry: u32;
+var<private> packet_blocks: vec2<u32>;
 // #if PACKET_WORDS
 // The pair of words of a fetch this lane reads (its lane in the subgroup, mod 8).
 var<private> packet_word: u32;
@@ -382,7 +386,9 @@ fn packet_any(b: bool) -> bool {
 // votes). With `any_hit` (shadow rays, shade.wgsl packet_shadows) a lane leaves the vote at its
 // first hit nearer than hit_in.t, and the walk ends when no lane is left. A walk out of budget
 // spills where `may_spill`; else it leaves walk_unfinished set in its live lanes.
-fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in: bool, any_hit: bool, budget: u32, may_spill: bool) -> Hit {
+// `entry`: the item to start at, where the walk enters the root's box; BVH_NO_ITEM for the root
+// itself (src/gpu/entry.rs says why the walk is the same).
+fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in: bool, any_hit: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
     var hit = hit_in;
     var live = live_in;
     var left = budget;
@@ -393,7 +399,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
     var leaf_end = 0u;
     let enters = live && bvh_enter_root(o, inv_d, hit.t) < MISS;
     if subgroupAny(enters) {
-        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &leaf, &leaf_end, &index);
+        bvh_take(select(entry, bvh_item(bvh_root.index, bvh_root.count), entry == BVH_NO_ITEM), &leaf, &leaf_end, &index);
     }
     walk_unfinished = false;
     walk_spill_record = BVH_NO_RECORD;

@@ -107,7 +107,8 @@ pub fn time_frames(
             .cast(device, queue, &caster.scene, &target, &params)?;
         source = t.source;
         culled = t.culled;
-        frames.push(t.gpu_ms);
+        // The block entries are worked out on the same CPU before the frame's dispatches.
+        frames.push(t.gpu_ms + t.entry_ms);
     }
     let kernel = caster
         .renderer

@@ -405,7 +405,7 @@ pub const BINDINGS: &[Binding] = &[
         1,
         Resource::Tile,
         "tile_buffer",
-        "Tile",
+        "TileRecord",
         BindingType::Params { dynamic: true },
     ),
     b(
@@ -1272,6 +1272,12 @@ mod tests {
             ]
         );
         twin!(cast, "Tile", GpuTile, [origin, size]);
+        twin!(
+            cast,
+            "TileRecord",
+            GpuTileRecord,
+            [tile, entry_shift, entry_columns, entries]
+        );
         twin!(
             cast,
             "Material",

@@ -51,6 +51,43 @@ pub struct GpuTile {
 }
 const _: () = assert!(size_of::<GpuTile>() == 16);
 
+/// Blocks per tile record that packet kernels start their walk at an entry of their own
+/// ([`crate::gpu::entry`]). Kept in sync with `TileRecord.entries` in `shaders/types.wgsl`.
+pub const TILE_ENTRIES: usize = 4096;
+
+/// A dispatch's record in the tile buffer: the tile, and where each block of
+/// `1 << entry_shift` pixels of it starts its camera rays' packet walk (row by row,
+/// `entry_columns` a row; all ones: at the root). Kept in sync with `TileRecord` in
+/// `shaders/types.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuTileRecord {
+    /// The pixels of the dispatch.
+    pub tile: GpuTile,
+    /// Log2 of the blocks' edge in pixels (at least 3: a workgroup's 8).
+    pub entry_shift: u32,
+    /// Blocks a row.
+    pub entry_columns: u32,
+    /// Unused.
+    pub _pad: [u32; 2],
+    /// Each block's walk entry item (shaders/accel/bvh.wgsl `bvh_item`), or all ones.
+    pub entries: [u32; TILE_ENTRIES],
+}
+const _: () = assert!(size_of::<GpuTileRecord>() == 32 + 4 * TILE_ENTRIES);
+
+impl GpuTileRecord {
+    /// The record of `tile` whose blocks all start at the root.
+    pub fn new(tile: GpuTile) -> Self {
+        GpuTileRecord {
+            tile,
+            entry_shift: 16,
+            entry_columns: 1,
+            _pad: [0; 2],
+            entries: [u32::MAX; TILE_ENTRIES],
+        }
+    }
+}
+
 /// Shading inputs of a material. Kept in sync with `Material` in `shaders/types.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]

@@ -4,6 +4,7 @@
 //! takes `&wgpu::Device` and `&wgpu::Queue`, so the command line, the viewer and the tests run
 //! the very same render path.
 
+pub mod entry;
 pub mod kernel;
 pub mod layout;
 pub mod pack;

@@ -6,7 +6,7 @@
 //! dispatch runs long enough to trip a driver watchdog.
 
 use super::kernel::{Binding, BindingType, Entry, KernelSpec, Resource, ShadeMode};
-use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile};
+use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile, GpuTileRecord, TILE_ENTRIES};
 use super::{GpuError, classify};
 use crate::Methods;
 use crate::geom::Aabb;
@@ -27,7 +27,8 @@ const RESUME_ENTRY: &str = "resume_rays";
 const FILL_ENTRY: &str = "fill_rays";
 
 /// Stride between tile records in the tile buffer (the dynamic-offset alignment).
-const TILE_STRIDE: u64 = 256;
+const TILE_STRIDE: u64 = 16640;
+const _: () = assert!(size_of::<GpuTileRecord>() as u64 <= TILE_STRIDE);
 
 /// A scene's buffers on one device.
 pub struct GpuScene {
@@ -36,6 +37,9 @@ pub struct GpuScene {
     buffers: HashMap<Resource, wgpu::Buffer>,
     /// Bytes of all buffers.
     pub bytes: u64,
+    /// The top of the BVH, where the packet walk's block entries are worked out
+    /// ([`super::entry`]); `None` for other structures.
+    pub entry_tree: Option<super::entry::EntryTree>,
 }
 
 fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<(), GpuError> {
@@ -143,6 +147,15 @@ impl GpuScene {
                 }
             }
         }
+        // The top of a BVH stays for the packet walk's block entries (super::entry).
+        let entry_tree = (prepared.accel.kind() == crate::accel::AccelKind::Bvh)
+            .then(|| {
+                prepared
+                    .buffers
+                    .get(&Resource::Accel(crate::accel::AccelBuffer::Nodes))
+                    .and_then(|n| super::entry::EntryTree::new(n))
+            })
+            .flatten();
         let mut buffers = HashMap::new();
         let mut bytes = 0;
         for (&r, data) in prepared.buffers.iter_mut() {
@@ -157,6 +170,7 @@ impl GpuScene {
             prepared,
             buffers,
             bytes,
+            entry_tree,
         })
     }
 }
@@ -347,6 +361,9 @@ pub struct FrameTiming {
     pub resume_passes: u32,
     /// Pixels filled without a cast: they lie outside [`cull_rect`].
     pub culled: u64,
+    /// CPU time spent before the dispatches working out where each block's packets start
+    /// ([`super::entry`]); not in `gpu_ms`, and `bench` adds it to each frame's time.
+    pub entry_ms: f64,
 }
 
 /// The most resume dispatches one frame may take (each continues every spilled walk by
@@ -691,7 +708,7 @@ impl Renderer {
                 Resource::Tile => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                     buffer: &self.tiles,
                     offset: 0,
-                    size: wgpu::BufferSize::new(size_of::<GpuTile>() as u64),
+                    size: wgpu::BufferSize::new(size_of::<GpuTileRecord>() as u64),
                 }),
                 Resource::Color => {
                     wgpu::BindingResource::TextureView(&target.ok_or_else(missing)?.color_view)
@@ -890,10 +907,39 @@ impl Renderer {
         {
             self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
         }
+        // Packet kernels start each block's camera rays at its entry (super::entry), which the
+        // cast records carry (a fill record's are never read).
+        let tree = scene
+            .entry_tree
+            .as_ref()
+            .filter(|_| flags.contains("PACKET"));
+        let cast_records: std::collections::BTreeSet<u32> = jobs
+            .iter()
+            .flatten()
+            .filter(|d| !d.fill)
+            .map(|d| d.record)
+            .collect();
         let mut bytes = vec![0u8; (TILE_STRIDE * resume_record as u64) as usize];
+        let mut entry_ms = 0.0;
         for (i, t) in records.iter().enumerate() {
+            let mut record = GpuTileRecord::new(*t);
+            if let (Some(tree), true) = (tree, cast_records.contains(&(i as u32))) {
+                let shift = super::entry::block_shift(t.size[0], t.size[1], TILE_ENTRIES as u32);
+                let rect = [
+                    t.origin[0],
+                    t.origin[1],
+                    t.origin[0] + t.size[0],
+                    t.origin[1] + t.size[1],
+                ];
+                let start = Instant::now();
+                let entries = tree.rect_entries(cam, eye, rect, shift);
+                entry_ms += start.elapsed().as_secs_f64() * 1e3;
+                record.entry_shift = shift;
+                record.entry_columns = t.size[0].div_ceil(1 << shift);
+                record.entries[..entries.len()].copy_from_slice(&entries);
+            }
             let at = i * TILE_STRIDE as usize;
-            bytes[at..at + 16].copy_from_slice(bytemuck::bytes_of(t));
+            bytes[at..at + size_of::<GpuTileRecord>()].copy_from_slice(bytemuck::bytes_of(&record));
         }
         queue.write_buffer(&self.tiles, 0, &bytes);
         let tiles = Tiles {
@@ -905,6 +951,7 @@ impl Renderer {
         let resumable = kernel.spec.flags().contains("RESUME");
         let stride = 4 * kernel.spec.spill_stride() as u64;
         let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
+        timing.entry_ms = entry_ms;
         if resumable {
             let capacity = self.spill[0].size() / stride;
             // More walks ran out of budget than the spill buffers hold: those finished as
@@ -919,6 +966,7 @@ impl Renderer {
                     Self::spill_buffer(device, bytes),
                 ];
                 timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
+                timing.entry_ms = entry_ms;
             }
         }
         Ok(timing)
@@ -1066,6 +1114,7 @@ impl Renderer {
             resumed,
             resume_passes: passes,
             culled: tiles.culled,
+            entry_ms: 0.0,
         })
     }
 

@@ -1,0 +1,266 @@
+//! Where a block of camera rays starts its packet walk (issue 11).
+//!
+//! The packet walk (shaders/accel/bvh.wgsl `bvh_packet`) begins at the root, and its first
+//! visits, near the top of the tree, often take one child alone: no ray of the packet enters
+//! the other. For a block of pixels that holds for every packet in it where the pyramid of the
+//! block's rays (apex at the eye, sides through the block's pixel edges) misses the other child's
+//! box altogether, and it can be decided once, on the CPU, for all of the block's packets: each
+//! entry here is the item (bvh.wgsl `bvh_item`) of the deepest node the descent reaches while only
+//! one child's box meets the pyramid, and the block's packets start there.
+//!
+//! The walk is the same: a skipped visit is one in which no ray enters the other child (its box
+//! lies wholly outside the pyramid, widened by [`MARGIN`]), which the packet walk would have
+//! taken alone too, and it visits the rest in the same order, so the hits are the same bit for
+//! bit (tests/traversal.rs `the_packet_walk_gives_the_per_ray_image`; `tests` below check each
+//! entry against f64 rays through the block's pixels). On llvmpipe every visit costs a pass of
+//! the node loop whatever its lanes decide, so each level skipped saves one.
+
+use glam::DVec3;
+
+use crate::scene::CameraFrame;
+
+/// Relative widening of each box and of each side's distance, far above the f32 rounding of the
+/// GPU's eye, directions and slab tests (a few units in 10⁻⁷), so that a box the test puts
+/// outside the pyramid is missed by every ray the kernel casts through the block.
+pub const MARGIN: f64 = 1e-4;
+
+/// Levels of the tree kept for the descent (the root is level 0): enough for blocks of a few
+/// dozen pixels, whose descent ends long before, in a few hundred kilobytes.
+pub const TOP_LEVELS: usize = 12;
+
+/// One node of the top of the flat BVH (src/accel/bvh.rs `FlatNode`, as the kernel reads it).
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    lo: DVec3,
+    hi: DVec3,
+    /// The item the walk takes up for it (bvh.wgsl `bvh_item`): a leaf's slots as
+    /// `count << 24 | first`, an interior node's children as the index of the first.
+    item: u32,
+    /// Where its two children lie in [`EntryTree::nodes`] (side by side), or `u32::MAX` for a
+    /// leaf or a node on the last kept level.
+    children: u32,
+}
+
+/// The top [`TOP_LEVELS`] levels of a BVH, kept on the CPU after its upload for the descent.
+#[derive(Clone, Debug)]
+pub struct EntryTree {
+    nodes: Vec<Node>,
+}
+
+fn flat(nodes: &[u8], i: u32) -> Option<([u32; 8], DVec3, DVec3)> {
+    let at = i as usize * 32;
+    let w: [u32; 8] = bytemuck::pod_read_unaligned(nodes.get(at..at + 32)?);
+    let f = |k: usize| f32::from_bits(w[k]) as f64;
+    Some((
+        w,
+        DVec3::new(f(0), f(1), f(2)),
+        DVec3::new(f(4), f(5), f(6)),
+    ))
+}
+
+impl EntryTree {
+    /// The top of the flat BVH in `nodes` (its node buffer as uploaded: 32-byte nodes, the root
+    /// first, each interior node's children side by side at its `index`); `None` if it has no
+    /// root.
+    pub fn new(nodes: &[u8]) -> Option<EntryTree> {
+        let node = |i: u32| {
+            flat(nodes, i).map(|(w, lo, hi)| Node {
+                lo,
+                hi,
+                item: (w[7] << 24) | w[3],
+                children: u32::MAX,
+            })
+        };
+        let mut out = vec![node(0)?];
+        // (kept index, flat index), level by level.
+        let mut level = vec![(0usize, 0u32)];
+        for _ in 1..TOP_LEVELS {
+            let mut next = Vec::new();
+            for &(k, i) in &level {
+                let (w, _, _) = flat(nodes, i)?;
+                if w[7] != 0 {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (node(w[3]), node(w[3] + 1)) else {
+                    continue;
+                };
+                out[k].children = out.len() as u32;
+                next.push((out.len(), w[3]));
+                next.push((out.len() + 1, w[3] + 1));
+                out.push(a);
+                out.push(b);
+            }
+            level = next;
+        }
+        Some(EntryTree { nodes: out })
+    }
+
+    /// The item where the packets of pixels `block` start: descend from the root while exactly
+    /// one child's box meets the block's pyramid. `eye` is in the structure's frame.
+    pub fn block_entry(&self, cam: &CameraFrame, eye: DVec3, block: [u32; 4]) -> u32 {
+        let sides = sides(cam, block);
+        let mut at = 0usize;
+        while let Some(c) = self.nodes.get(at).map(|n| n.children as usize) {
+            let (Some(a), Some(b)) = (self.nodes.get(c), self.nodes.get(c + 1)) else {
+                break;
+            };
+            match (meets(&sides, eye, a), meets(&sides, eye, b)) {
+                (true, false) => at = c,
+                (false, true) => at = c + 1,
+                _ => break,
+            }
+        }
+        self.nodes.get(at).map_or(u32::MAX, |n| n.item)
+    }
+
+    /// The entries of the blocks of `1 << shift` pixels of the dispatch `rect` (image pixels
+    /// `[x0, x1) × [y0, y1)`), row by row, as the kernel reads them (cast.wgsl `cast_main`).
+    pub fn rect_entries(
+        &self,
+        cam: &CameraFrame,
+        eye: DVec3,
+        rect: [u32; 4],
+        shift: u32,
+    ) -> Vec<u32> {
+        let edge = 1u32 << shift;
+        let (w, h) = (rect[2] - rect[0], rect[3] - rect[1]);
+        let mut out = Vec::with_capacity((w.div_ceil(edge) * h.div_ceil(edge)) as usize);
+        for by in 0..h.div_ceil(edge) {
+            for bx in 0..w.div_ceil(edge) {
+                let x0 = rect[0] + bx * edge;
+                let y0 = rect[1] + by * edge;
+                let block = [x0, y0, (x0 + edge).min(rect[2]), (y0 + edge).min(rect[3])];
+                out.push(self.block_entry(cam, eye, block));
+            }
+        }
+        out
+    }
+}
+
+/// The four inward side normals of the pyramid of the pixels `[x0, x1) × [y0, y1)` (pixel edges,
+/// as cast.wgsl `camera_dir` maps pixel centres), with the eye at its apex.
+fn sides(cam: &CameraFrame, [x0, y0, x1, y1]: [u32; 4]) -> [DVec3; 4] {
+    let dir = |x: u32, y: u32| {
+        let u = 2.0 * x as f64 / cam.width as f64 - 1.0;
+        let v = 1.0 - 2.0 * y as f64 / cam.height as f64;
+        cam.towards + cam.right * u + cam.up * v
+    };
+    let c = [dir(x0, y0), dir(x1, y0), dir(x1, y1), dir(x0, y1)];
+    let mid = c.iter().copied().sum::<DVec3>();
+    std::array::from_fn(|i| {
+        let n = c[i].cross(c[(i + 1) % 4]);
+        if n.dot(mid) < 0.0 { -n } else { n }
+    })
+}
+
+/// Whether some point of the box, widened by [`MARGIN`], lies inside every side.
+fn meets(sides: &[DVec3; 4], eye: DVec3, n: &Node) -> bool {
+    if !(n.lo.cmple(n.hi).all()) {
+        return false;
+    }
+    let size = (n.hi - n.lo).length() + (n.lo - eye).abs().max((n.hi - eye).abs()).length();
+    let pad = MARGIN * size;
+    let lo = n.lo - DVec3::splat(pad);
+    let hi = n.hi + DVec3::splat(pad);
+    sides.iter().all(|s| {
+        // The corner furthest along the side's normal.
+        let p = DVec3::select(s.cmpge(DVec3::ZERO), hi, lo);
+        s.dot(p - eye) >= -MARGIN * s.length() * size
+    })
+}
+
+/// The smallest block edge (a power of two, at least a workgroup's 8 pixels) whose blocks of
+/// a `w × h` dispatch number at most `capacity`.
+pub fn block_shift(w: u32, h: u32, capacity: u32) -> u32 {
+    (3..16)
+        .find(|&s| w.div_ceil(1 << s) * h.div_ceil(1 << s) <= capacity)
+        .unwrap_or(16)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::accel::AccelBuffer;
+    use crate::geom::{Aabb, Ray};
+    use crate::gpu::kernel::Resource;
+    use crate::gpu::pack::Prepared;
+    use crate::scene::Scene;
+    use std::path::Path;
+
+    /// Every box the descent to a block's entry passes by (the sibling of each node it took)
+    /// is missed by every ray through the block's pixel centres, even widened by 10⁻⁶ of its
+    /// size and distance, so that the walk would never have entered it; and the entries go below
+    /// the root for some blocks (spot, several cameras and block sizes).
+    #[test]
+    fn entries_pass_only_boxes_no_ray_enters() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/meshes/spot.obj");
+        let scene = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let prepared = Prepared::new(&scene);
+        let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
+            .expect("a root");
+        let accel = &prepared.accel;
+        let (mut blocks, mut deeper, mut passed) = (0, 0, 0);
+        for (w, h, shift, turn) in [(200, 150, 3, 0.0), (321, 203, 5, 0.7), (96, 96, 4, -1.3)] {
+            let mut cam = scene.camera;
+            // Turn the eye about a point ahead, so that the views differ.
+            let at = cam.eye + cam.towards * 3.0;
+            let (s, c) = f64::sin_cos(turn);
+            let off = cam.eye - at;
+            cam.eye = at + DVec3::new(c * off.x + s * off.z, off.y, -s * off.x + c * off.z);
+            cam.towards = (at - cam.eye).normalize();
+            let frame = cam.frame(w, h);
+            let eye = accel.to_frame(frame.eye);
+            let entries = tree.rect_entries(&frame, eye, [0, 0, w, h], shift);
+            let edge = 1 << shift;
+            let cols = w.div_ceil(edge);
+            for (k, &entry) in entries.iter().enumerate() {
+                blocks += 1;
+                deeper += usize::from(entry != tree.nodes[0].item);
+                let (x0, y0) = ((k as u32 % cols) * edge, (k as u32 / cols) * edge);
+                let block = [x0, y0, (x0 + edge).min(w), (y0 + edge).min(h)];
+                // The descent again, collecting the siblings it passed by.
+                let sides = sides(&frame, block);
+                let mut at = 0;
+                let mut skipped = Vec::new();
+                while tree.nodes[at].item != entry {
+                    let c = tree.nodes[at].children as usize;
+                    let (a, b) = (tree.nodes[c], tree.nodes[c + 1]);
+                    let (ma, mb) = (meets(&sides, eye, &a), meets(&sides, eye, &b));
+                    assert!(ma != mb, "the descent stopped before the entry");
+                    skipped.push(if ma { b } else { a });
+                    at = if ma { c } else { c + 1 };
+                }
+                for x in block[0]..block[2] {
+                    for y in block[1]..block[3] {
+                        let u = 2.0 * (x as f64 + 0.5) / w as f64 - 1.0;
+                        let v = 1.0 - 2.0 * (y as f64 + 0.5) / h as f64;
+                        let d = frame.towards + frame.right * u + frame.up * v;
+                        let ray = Ray::new(eye, d.normalize());
+                        for n in &skipped {
+                            let pad = 1e-6 * ((n.hi - n.lo).length() + (n.lo - eye).length());
+                            let b = Aabb::new(n.lo - DVec3::splat(pad), n.hi + DVec3::splat(pad));
+                            assert!(
+                                b.hit(&ray, f64::INFINITY).is_none(),
+                                "pixel ({x}, {y}) enters a box its block's entry passed by"
+                            );
+                            passed += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(passed > 1000, "{passed}");
+        assert!(
+            deeper * 10 > blocks,
+            "{deeper} of {blocks} blocks start below the root"
+        );
+    }
+
+    #[test]
+    fn block_shift_fits_the_record() {
+        assert_eq!(block_shift(1024, 1024, 256), 6);
+        assert_eq!(block_shift(100, 60, 256), 3);
+        assert_eq!(block_shift(640, 360, 256), 5);
+        assert_eq!(block_shift(1, 1, 256), 3);
+    }
+}

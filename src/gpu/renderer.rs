@@ -6,7 +6,7 @@
 //! dispatch runs long enough to trip a driver watchdog.
 
 use super::kernel::{Binding, BindingType, Entry, KernelSpec, Resource, ShadeMode};
-use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile, GpuTileRecord, TILE_ENTRIES};
+use super::layout::{GpuAov, GpuFrame, GpuRay, GpuTile, GpuTileRecord};
 use super::{GpuError, classify};
 use crate::Methods;
 use crate::geom::Aabb;
@@ -26,9 +26,9 @@ const RESUME_ENTRY: &str = "resume_rays";
 /// The cast kernels' entry point for pixels outside [`cull_rect`].
 const FILL_ENTRY: &str = "fill_rays";
 
-/// Stride between tile records in the tile buffer (the dynamic-offset alignment).
-const TILE_STRIDE: u64 = 16640;
-const _: () = assert!(size_of::<GpuTileRecord>() as u64 <= TILE_STRIDE);
+/// Stride between tile records in the tile buffer: a [`GpuTileRecord`], rounded up to the
+/// dynamic-offset alignment (256 bytes).
+const TILE_STRIDE: u64 = (size_of::<GpuTileRecord>() as u64).next_multiple_of(256);
 
 /// A scene's buffers on one device.
 pub struct GpuScene {
@@ -842,7 +842,14 @@ impl Renderer {
         .flatten();
         // Record 0 is an empty tile: the first dispatch of a new kernel runs on it, untimed, so
         // that a driver's compile-on-first-use does not count as casting time.
-        let mut records = vec![GpuTile::default()];
+        let mut records = vec![GpuTileRecord::new(GpuTile::default())];
+        // Packet kernels start each block of a cast dispatch's camera rays at its entry
+        // (super::entry), which the dispatch's record carries.
+        let tree = scene
+            .entry_tree
+            .as_ref()
+            .filter(|_| flags.contains("PACKET"));
+        let mut entry_ms = 0.0;
         let mut jobs = Vec::new();
         let mut culled = 0;
         for y in (0..target.height).step_by(edge as usize) {
@@ -870,10 +877,16 @@ impl Renderer {
                             fill,
                             size: [r[2] - r[0], r[3] - r[1]],
                         });
-                        records.push(GpuTile {
+                        let mut record = GpuTileRecord::new(GpuTile {
                             origin: [r[0], r[1]],
                             size: [r[2] - r[0], r[3] - r[1]],
                         });
+                        if let (Some(tree), false) = (tree, fill) {
+                            let start = Instant::now();
+                            record.set_entries(r, |shift| tree.rect_entries(cam, eye, r, shift));
+                            entry_ms += start.elapsed().as_secs_f64() * 1e3;
+                        }
+                        records.push(record);
                     }
                 };
                 if cast[0] < cast[2] && cast[1] < cast[3] {
@@ -907,39 +920,10 @@ impl Renderer {
         {
             self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
         }
-        // Packet kernels start each block's camera rays at its entry (super::entry), which the
-        // cast records carry (a fill record's are never read).
-        let tree = scene
-            .entry_tree
-            .as_ref()
-            .filter(|_| flags.contains("PACKET"));
-        let cast_records: std::collections::BTreeSet<u32> = jobs
-            .iter()
-            .flatten()
-            .filter(|d| !d.fill)
-            .map(|d| d.record)
-            .collect();
         let mut bytes = vec![0u8; (TILE_STRIDE * resume_record as u64) as usize];
-        let mut entry_ms = 0.0;
-        for (i, t) in records.iter().enumerate() {
-            let mut record = GpuTileRecord::new(*t);
-            if let (Some(tree), true) = (tree, cast_records.contains(&(i as u32))) {
-                let shift = super::entry::block_shift(t.size[0], t.size[1], TILE_ENTRIES as u32);
-                let rect = [
-                    t.origin[0],
-                    t.origin[1],
-                    t.origin[0] + t.size[0],
-                    t.origin[1] + t.size[1],
-                ];
-                let start = Instant::now();
-                let entries = tree.rect_entries(cam, eye, rect, shift);
-                entry_ms += start.elapsed().as_secs_f64() * 1e3;
-                record.entry_shift = shift;
-                record.entry_columns = t.size[0].div_ceil(1 << shift);
-                record.entries[..entries.len()].copy_from_slice(&entries);
-            }
+        for (i, record) in records.iter().enumerate() {
             let at = i * TILE_STRIDE as usize;
-            bytes[at..at + size_of::<GpuTileRecord>()].copy_from_slice(bytemuck::bytes_of(&record));
+            bytes[at..at + size_of::<GpuTileRecord>()].copy_from_slice(bytemuck::bytes_of(record));
         }
         queue.write_buffer(&self.tiles, 0, &bytes);
         let tiles = Tiles {

@@ -500,6 +500,12 @@ fn bench(a: &BenchArgs) -> Result<()> {
             for w in &r.accel_warnings {
                 eprintln!("warning: {} ({}): {w}", s.label, r.label);
             }
+            if let Some(c) = r.accel_stats.sah_cost {
+                println!(
+                    "{}: BVH built in {:.1} ms, SAH cost {c:.2}",
+                    r.label, r.build_ms
+                );
+            }
         }
         if let Some(e) = &s.embree {
             for r in &e.runs {
@@ -812,8 +818,11 @@ fn info(a: &InfoArgs) -> Result<()> {
         ))
     );
     println!(
-        "estimate   {:.1} steps and {:.1} primitive tests per ray through the bounds",
-        s.expected_steps, s.expected_tests
+        "estimate   {:.1} steps and {:.1} primitive tests per ray through the bounds{}",
+        s.expected_steps,
+        s.expected_tests,
+        s.sah_cost
+            .map_or(String::new(), |c| format!("; SAH cost {c:.2}"))
     );
     if let Some(auto) = &accel.auto {
         println!("auto       {}", auto.reason());

@@ -214,6 +214,10 @@ fn info_describes_the_scene() {
     assert_eq!(v["kinds"]["sphere"], 5);
     assert!(v["accel_stats"]["nodes"].as_u64().unwrap() >= 1);
     assert_eq!(v["accel"], "bvh");
+    // A ray through the root's box costs at least one visit or test, and the SAH never picks a
+    // tree dearer than the one leaf of all 8 primitives it weighs at the root.
+    let sah = v["accel_stats"]["sah_cost"].as_f64().unwrap();
+    assert!((1.0..=8.0).contains(&sah), "SAH cost {sah}");
     assert!(
         v["kernel"]
             .as_str()
@@ -226,7 +230,9 @@ fn info_describes_the_scene() {
         .unwrap();
     let text = String::from_utf8_lossy(&text.stdout);
     assert!(
-        text.contains("references per primitive") && text.contains("gpu bytes"),
+        text.contains("references per primitive")
+            && text.contains("gpu bytes")
+            && text.contains("SAH cost"),
         "{text}"
     );
 }

@@ -533,6 +533,7 @@ impl Accel for Bvh {
             gpu_bytes: self.gpu_bytes(),
             expected_steps: s.expected_steps,
             expected_tests: s.expected_tests,
+            sah_cost: Some(s.sah_cost),
             capped: s.depth >= SAH_DEPTH,
         }
     }

@@ -628,6 +628,7 @@ impl Accel for Grid {
             gpu_bytes: self.gpu_bytes(),
             expected_steps: cells as f64 * ratio,
             expected_tests: self.refs.len() as f64 * ratio,
+            sah_cost: None,
             capped: self.refs_capped || self.cells_capped,
         }
     }

@@ -216,6 +216,10 @@ pub struct AccelStats {
     pub expected_steps: f64,
     /// Expected primitive tests of the same ray.
     pub expected_tests: f64,
+    /// The BVH's surface area heuristic cost: for a ray through the root's box, the expected
+    /// node visits (each weighted by [`bvh::TRAVERSAL_COST`]) plus primitive tests, the
+    /// figure the builder minimises; `None` for the other structures.
+    pub sah_cost: Option<f64>,
     /// Whether the build stopped refining at a cap on depth or references.
     pub capped: bool,
 }

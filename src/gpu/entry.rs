@@ -21,8 +21,15 @@ use crate::scene::CameraFrame;
 
 /// Relative widening of each box and of each side's distance, far above the f32 rounding of the
 /// GPU's eye, directions and slab tests (a few units in 10⁻⁷), so that a box the test puts
-/// outside the pyramid is missed by every ray the kernel casts through the block.
+/// outside the pyramid is missed by every ray the kernel casts through the block. It is relative
+/// to the box's size and distance from the eye.
 pub const MARGIN: f64 = 1e-4;
+
+/// Widening relative to the size of the coordinates themselves (the largest of the eye's and the
+/// box's): the f32 rounding of the GPU's eye grows with its distance from the structure's origin,
+/// not with its distance from the box, so [`MARGIN`] alone would not cover it for a box near an
+/// eye far out. 10⁻⁵ is more than a hundred times that rounding.
+pub const COORD_MARGIN: f64 = 1e-5;
 
 /// Levels of the tree kept for the descent (the root is level 0): enough for blocks of a few
 /// dozen pixels, whose descent ends long before, in a few hundred kilobytes.
@@ -159,13 +166,14 @@ fn meets(sides: &[DVec3; 4], eye: DVec3, n: &Node) -> bool {
         return false;
     }
     let size = (n.hi - n.lo).length() + (n.lo - eye).abs().max((n.hi - eye).abs()).length();
-    let pad = MARGIN * size;
+    let coords = eye.abs().max(n.lo.abs()).max(n.hi.abs()).max_element();
+    let pad = MARGIN * size + COORD_MARGIN * coords;
     let lo = n.lo - DVec3::splat(pad);
     let hi = n.hi + DVec3::splat(pad);
     sides.iter().all(|s| {
         // The corner furthest along the side's normal.
         let p = DVec3::select(s.cmpge(DVec3::ZERO), hi, lo);
-        s.dot(p - eye) >= -MARGIN * s.length() * size
+        s.dot(p - eye) >= -pad * s.length()
     })
 }
 
@@ -254,6 +262,50 @@ mod tests {
             deeper * 10 > blocks,
             "{deeper} of {blocks} blocks start below the root"
         );
+    }
+
+    /// Far from the structure's origin the eye's f32 rounding outgrows a margin relative to the
+    /// box's distance alone (at x = 10⁴, f32 coordinates are 10⁻³ apart): a box 0.05 outside the
+    /// pyramid there is not passed by (MARGIN alone would pad it by 2·10⁻⁴), while one 1.0
+    /// outside still is.
+    #[test]
+    fn the_margin_covers_the_eyes_rounding_far_from_the_origin() {
+        let flat = |lo: [f32; 3], index: u32, hi: [f32; 3], count: u32| {
+            let mut w = [0u32; 8];
+            for k in 0..3 {
+                w[k] = lo[k].to_bits();
+                w[4 + k] = hi[k].to_bits();
+            }
+            w[3] = index;
+            w[7] = count;
+            w
+        };
+        // Looking down -z from (10⁴, 0, 1): child a straight ahead, child b beside the view.
+        let x = 1e4f32;
+        let tree = |b_lo_x: f32| {
+            let nodes = [
+                flat([x - 1.0, -1.0, -1.0], 1, [x + 100.0, 1.0, 0.0], 0),
+                flat([x - 0.1, -0.1, -1.0], 0, [x + 0.1, 0.1, -0.5], 1),
+                flat([b_lo_x, -0.1, -1.0], 1, [b_lo_x + 0.1, 0.1, -0.5], 1),
+            ];
+            EntryTree::new(bytemuck::cast_slice(&nodes)).unwrap()
+        };
+        let cam = CameraFrame {
+            eye: DVec3::new(x as f64, 0.0, 1.0),
+            towards: DVec3::new(0.0, 0.0, -1.0),
+            up: DVec3::new(0.0, 0.5, 0.0),
+            right: DVec3::new(0.5, 0.0, 0.0),
+            width: 16,
+            height: 16,
+            near: 0.0,
+        };
+        // Over b's depths the block's pyramid reaches furthest at z = -1, to x = eye + 0.5 · 2.
+        let edge = x as f64 + 1.0;
+        let block = [0, 0, 16, 16];
+        let near = tree((edge + 0.05) as f32);
+        assert_eq!(near.block_entry(&cam, cam.eye, block), near.nodes[0].item);
+        let far = tree((edge + 1.0) as f32);
+        assert_eq!(far.block_entry(&cam, cam.eye, block), far.nodes[1].item);
     }
 
     #[test]

@@ -15,8 +15,10 @@
 //! entry against f64 rays through the block's pixels). On llvmpipe every visit costs a pass of
 //! the node loop whatever its lanes decide, so each level skipped saves one.
 
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 
+use crate::accel::bvh::FlatNode;
+use crate::gpu::layout::{GpuTile, GpuTileRecord, TILE_ENTRIES};
 use crate::scene::CameraFrame;
 
 /// Relative widening of each box and of each side's distance, far above the f32 rounding of the
@@ -54,14 +56,11 @@ pub struct EntryTree {
     nodes: Vec<Node>,
 }
 
-fn flat(nodes: &[u8], i: u32) -> Option<([u32; 8], DVec3, DVec3)> {
-    let at = i as usize * 32;
-    let w: [u32; 8] = bytemuck::pod_read_unaligned(nodes.get(at..at + 32)?);
-    let f = |k: usize| f32::from_bits(w[k]) as f64;
-    Some((
-        w,
-        DVec3::new(f(0), f(1), f(2)),
-        DVec3::new(f(4), f(5), f(6)),
+/// Node `i` of the flat BVH in `nodes` (its node buffer as uploaded), if there is one.
+fn flat(nodes: &[u8], i: u32) -> Option<FlatNode> {
+    let at = i as usize * size_of::<FlatNode>();
+    Some(bytemuck::pod_read_unaligned(
+        nodes.get(at..at + size_of::<FlatNode>())?,
     ))
 }
 
@@ -71,10 +70,10 @@ impl EntryTree {
     /// root.
     pub fn new(nodes: &[u8]) -> Option<EntryTree> {
         let node = |i: u32| {
-            flat(nodes, i).map(|(w, lo, hi)| Node {
-                lo,
-                hi,
-                item: (w[7] << 24) | w[3],
+            flat(nodes, i).map(|n| Node {
+                lo: Vec3::from(n.min).as_dvec3(),
+                hi: Vec3::from(n.max).as_dvec3(),
+                item: (n.count << 24) | n.index,
                 children: u32::MAX,
             })
         };
@@ -84,16 +83,16 @@ impl EntryTree {
         for _ in 1..TOP_LEVELS {
             let mut next = Vec::new();
             for &(k, i) in &level {
-                let (w, _, _) = flat(nodes, i)?;
-                if w[7] != 0 {
+                let n = flat(nodes, i)?;
+                if n.count != 0 {
                     continue;
                 }
-                let (Some(a), Some(b)) = (node(w[3]), node(w[3] + 1)) else {
+                let (Some(a), Some(b)) = (node(n.index), node(n.index + 1)) else {
                     continue;
                 };
                 out[k].children = out.len() as u32;
-                next.push((out.len(), w[3]));
-                next.push((out.len() + 1, w[3] + 1));
+                next.push((out.len(), n.index));
+                next.push((out.len() + 1, n.index + 1));
                 out.push(a);
                 out.push(b);
             }
@@ -120,8 +119,27 @@ impl EntryTree {
         self.nodes.get(at).map_or(u32::MAX, |n| n.item)
     }
 
+    /// Give the cast dispatch of `record` its blocks' entries: the smallest block edge whose
+    /// blocks fit the record, and each block's entry, row by row, as the kernel reads them
+    /// (cast.wgsl `cast_main`).
+    pub fn fill_record(&self, record: &mut GpuTileRecord, cam: &CameraFrame, eye: DVec3) {
+        let GpuTile { origin, size } = record.tile;
+        let shift = block_shift(size[0], size[1], TILE_ENTRIES as u32);
+        let rect = [
+            origin[0],
+            origin[1],
+            origin[0] + size[0],
+            origin[1] + size[1],
+        ];
+        let entries = self.rect_entries(cam, eye, rect, shift);
+        let n = entries.len().min(TILE_ENTRIES);
+        record.entries[..n].copy_from_slice(&entries[..n]);
+        record.entry_shift = shift;
+        record.entry_columns = size[0].div_ceil(1 << shift);
+    }
+
     /// The entries of the blocks of `1 << shift` pixels of the dispatch `rect` (image pixels
-    /// `[x0, x1) × [y0, y1)`), row by row, as the kernel reads them (cast.wgsl `cast_main`).
+    /// `[x0, x1) × [y0, y1)`), row by row.
     pub fn rect_entries(
         &self,
         cam: &CameraFrame,

@@ -86,19 +86,6 @@ impl GpuTileRecord {
             entries: [u32::MAX; TILE_ENTRIES],
         }
     }
-
-    /// Give the blocks of the dispatch `rect` (image pixels `[x0, y0, x1, y1)`) their entries:
-    /// the smallest block edge whose blocks fit the record, and `entries(shift)` for them, row by
-    /// row ([`crate::gpu::entry::EntryTree::rect_entries`]).
-    pub fn set_entries(&mut self, rect: [u32; 4], entries: impl FnOnce(u32) -> Vec<u32>) {
-        let (w, h) = (rect[2] - rect[0], rect[3] - rect[1]);
-        let shift = crate::gpu::entry::block_shift(w, h, TILE_ENTRIES as u32);
-        let e = entries(shift);
-        let n = e.len().min(TILE_ENTRIES);
-        self.entries[..n].copy_from_slice(&e[..n]);
-        self.entry_shift = shift;
-        self.entry_columns = w.div_ceil(1 << shift);
-    }
 }
 
 /// Shading inputs of a material. Kept in sync with `Material` in `shaders/types.wgsl`.

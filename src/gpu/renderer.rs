@@ -883,7 +883,7 @@ impl Renderer {
                         });
                         if let (Some(tree), false) = (tree, fill) {
                             let start = Instant::now();
-                            record.set_entries(r, |shift| tree.rect_entries(cam, eye, r, shift));
+                            tree.fill_record(&mut record, cam, eye);
                             entry_ms += start.elapsed().as_secs_f64() * 1e3;
                         }
                         records.push(record);

@@ -47,7 +47,11 @@ fn cast_rays(
     // #if ACCEL
     accel_prologue();
     // #endif
+    // #if PACKET_PAIR
+    cast_pair(gid.xy, lane);
+    // #else
     cast_main(gid.xy, lane, group.x, false);
+    // #endif
 }
 
 // Pixels whose rays cannot reach the structure's bounds: the renderer works out the rectangle
@@ -199,6 +203,75 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
     // the other's way).
     finish_pixel(px, o, d, t0, hit, !resume, true);
 }
+
+// #if PACKET_PAIR
+// The camera rays of cast_rays two a lane (bvh.wgsl bvh_packet_pair): the workgroup's 8x8
+// invocations take 8x16 pixels (the renderer dispatches a workgroup for each such block,
+// src/gpu/kernel.rs KernelSpec::cast_block), each subgroup of 8 a 4x4 block, each lane a pixel of
+// its top half (ray A) and the one two rows below it (ray B). Then each ray is finished as
+// cast_main finishes a packet walk's ray, A and then B, each with its shadow packets in uniform
+// control flow. The subgroup reads the same entry as in cast_main: its 4x4 block lies in one
+// 8x8 block of the record's.
+fn cast_pair(gid: vec2<u32>, lane: u32) {
+    let j = lane & 7u;
+    // #if PACKET_WORDS
+    packet_word = j;
+    // #endif
+    let block = lane >> 3u;
+    let local = vec2<u32>((block & 1u) * 4u + (j & 3u), (block >> 1u) * 4u + (j >> 2u));
+    let ga = vec2<u32>(gid.x & ~7u, (gid.y & ~7u) * 2u) | local;
+    let gb = ga + vec2<u32>(0u, 2u);
+    let live_a = ga.x < tile.size.x && ga.y < tile.size.y;
+    let live_b = gb.x < tile.size.x && gb.y < tile.size.y;
+    let entry_block = ga >> vec2<u32>(packet_blocks.x);
+    let entry = tile_buffer.entries[entry_block.y * packet_blocks.y + entry_block.x];
+    let last = tile.size - vec2<u32>(1u);
+    let px_a = tile.origin + min(ga, last);
+    let px_b = tile.origin + min(gb, last);
+    let da = camera_dir(px_a);
+    let db = camera_dir(px_b);
+    let t0a = near_start(da);
+    let t0b = near_start(db);
+    let oa = frame.eye + da * t0a;
+    let ob = frame.eye + db * t0b;
+    walk_may_spill = true;
+    let hit_a = bvh_packet_pair(oa, da, ob, db, live_a, live_b, WALK_BUDGET, true, entry);
+    let hit_b = pair_hit_b;
+    let unfinished_b = pair_unfinished_b;
+    let record_b = pair_spill_record_b;
+    let q0_b = pair_q0_b;
+    let q1_b = pair_q1_b;
+    let q2_b = pair_q2_b;
+    // Ray A, with what the walk left in its own globals, then ray B. Written out twice: as a
+    // loop of two passes the compiler cannot unroll, it compiles to one copy, but the bunny's
+    // 1920x1080 frame took 6 % more kernel instructions without shadows and 18 % more with them
+    // (callgrind), for a compile (LLVM's) of 3.2 G instructions instead of 4.7 G.
+    finish_pair_ray(px_a, oa, da, t0a, hit_a, live_a);
+    walk_unfinished = unfinished_b;
+    walk_spill_record = record_b;
+    packet_hit_q0 = q0_b;
+    packet_hit_q1 = q1_b;
+    packet_hit_q2 = q2_b;
+    ray_unfinished = false;
+    // #if RESUME
+    // #if SHADOWS
+    shade_suspended = false;
+    // #endif
+    // #endif
+    finish_pair_ray(px_b, ob, db, t0b, hit_b, live_b);
+}
+
+// One ray of a pair after the walk: walk_unfinished, walk_spill_record and packet_hit_q0..q2
+// hold its own. Called in uniform control flow; `live`: whether its pixel is in the tile.
+fn finish_pair_ray(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit: Hit, live: bool) {
+    // #if PACKET_SHADOWS
+    packet_shadows(o, d, hit, live && !walk_unfinished);
+    // #endif
+    if live && !(walk_unfinished && spill_ray(px, t0, hit, 0u, vec3<f32>(0.0))) {
+        finish_pixel(px, o, d, t0, hit, true, true);
+    }
+}
+// #endif
 
 // #if RESUME
 // Write the head of the spill record the walk took (its own state is written already): the

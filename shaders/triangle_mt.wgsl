@@ -3,6 +3,17 @@
 
 fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {}
 
+// No per-ray state (triangle_watertight.wgsl has some).
+struct TriRay {
+    unused: u32,
+}
+
+fn triangle_ray() -> TriRay {
+    return TriRay(0u);
+}
+
+fn triangle_use_ray(r: TriRay) {}
+
 fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
     return triangle_intersect_tri(triangles[i], o, d, t_max);
 }

@@ -5,8 +5,21 @@
 // inclusive test keeps the mesh closed). f64 twin: src/geom/triangle.rs `watertight`.
 
 // Per-ray shear: the axes (kx, ky, kz) and (Sx, Sy, Sz).
-var<private> wt_k: vec3<u32>;
-var<private> wt_s: vec3<f32>;
+struct TriRay {
+    k: vec3<u32>,
+    s: vec3<f32>,
+}
+var<private> wt_ray: TriRay;
+
+// The current ray's state, and setting it back: a walk that keeps two rays (bvh.wgsl
+// bvh_packet_pair) sets each ray's in turn before testing it.
+fn triangle_ray() -> TriRay {
+    return wt_ray;
+}
+
+fn triangle_use_ray(r: TriRay) {
+    wt_ray = r;
+}
 
 fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {
     let ad = abs(d);
@@ -24,8 +37,7 @@ fn triangle_setup(o: vec3<f32>, d: vec3<f32>) {
         kx = ky;
         ky = tmp;
     }
-    wt_k = vec3<u32>(kx, ky, kz);
-    wt_s = vec3<f32>(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]);
+    wt_ray = TriRay(vec3<u32>(kx, ky, kz), vec3<f32>(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]));
 }
 
 fn triangle_intersect(i: u32, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> f32 {
@@ -37,15 +49,15 @@ fn triangle_intersect_tri(tri: Triangle, o: vec3<f32>, d: vec3<f32>, t_max: f32)
     let a = tri.p0 - o;
     let b = tri.p1 - o;
     let c = tri.p2 - o;
-    let kx = wt_k.x;
-    let ky = wt_k.y;
-    let kz = wt_k.z;
-    let ax = a[kx] - wt_s.x * a[kz];
-    let ay = a[ky] - wt_s.y * a[kz];
-    let bx = b[kx] - wt_s.x * b[kz];
-    let by = b[ky] - wt_s.y * b[kz];
-    let cx = c[kx] - wt_s.x * c[kz];
-    let cy = c[ky] - wt_s.y * c[kz];
+    let kx = wt_ray.k.x;
+    let ky = wt_ray.k.y;
+    let kz = wt_ray.k.z;
+    let ax = a[kx] - wt_ray.s.x * a[kz];
+    let ay = a[ky] - wt_ray.s.y * a[kz];
+    let bx = b[kx] - wt_ray.s.x * b[kz];
+    let by = b[ky] - wt_ray.s.y * b[kz];
+    let cx = c[kx] - wt_ray.s.x * c[kz];
+    let cy = c[ky] - wt_ray.s.y * c[kz];
     let u = cx * by - cy * bx;
     let v = ax * cy - ay * cx;
     let w = bx * ay - by * ax;
@@ -56,7 +68,7 @@ fn triangle_intersect_tri(tri: Triangle, o: vec3<f32>, d: vec3<f32>, t_max: f32)
     if det == 0.0 {
         return MISS;
     }
-    let t = (u * a[kz] + v * b[kz] + w * c[kz]) * wt_s.z / det;
+    let t = (u * a[kz] + v * b[kz] + w * c[kz]) * wt_ray.s.z / det;
     if !(t > 0.0 && t < t_max) {
         return MISS;
     }

@@ -142,9 +142,10 @@ struct CastArgs {
     /// Tile edge in pixels: each tile is one dispatch and one submission.
     #[arg(long, default_value_t = DEFAULT_TILE)]
     tile: u32,
-    /// How camera rays walk the BVH: `auto` (a subgroup's 8 rays together where the image has
-    /// at least one pixel for every 64 primitives and the device has subgroups),
-    /// `per-ray` or `packet`. The image is the same.
+    /// How camera rays walk the BVH: `auto` (a subgroup's rays together where the image has
+    /// at least one pixel for every 64 primitives and the device has subgroups, two rays a lane
+    /// where its subgroups have 8 lanes and the image a pixel a primitive), `per-ray`, `packet`
+    /// (one ray a lane) or `pair` (two). The image is the same.
     #[arg(long, value_enum, default_value_t = Walk::Auto)]
     walk: Walk,
     /// Cast every pixel, also those whose rays cannot reach the scene's bounds (by default those

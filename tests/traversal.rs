@@ -283,18 +283,22 @@ fn the_packet_walk_gives_the_per_ray_image() {
                     .unwrap_or_else(|e| panic!("{name}: {e}"))
             };
             let per_ray = render(&mut caster, Walk::PerRay);
-            let packet = render(&mut caster, Walk::Packet);
-            g.errors
-                .check("test render")
-                .unwrap_or_else(|e| panic!("{e}"));
-            let (a, b) = (&per_ray.readback, &packet.readback);
-            assert_eq!(packet.timing.unfinished, 0, "{name}");
-            assert_same_pixels(a, b, &format!("{name}, shadows {shadows}"));
-            if name == "urchin" && !shadows {
-                assert!(
-                    packet.timing.resumed > 0,
-                    "the urchin's packet walks were resumed"
-                );
+            // One ray a lane, and two (bvh.wgsl bvh_packet_pair; every case is triangles only,
+            // which the pair needs). The urchin's walks run out of budget and are resumed.
+            for walk in [Walk::Packet, Walk::Pair] {
+                let packet = render(&mut caster, walk);
+                g.errors
+                    .check("test render")
+                    .unwrap_or_else(|e| panic!("{e}"));
+                let (a, b) = (&per_ray.readback, &packet.readback);
+                assert_eq!(packet.timing.unfinished, 0, "{name}");
+                assert_same_pixels(a, b, &format!("{name}, {walk:?}, shadows {shadows}"));
+                if name == "urchin" && !shadows {
+                    assert!(
+                        packet.timing.resumed > 0,
+                        "the urchin's packet walks were resumed"
+                    );
+                }
             }
         }
     }
@@ -341,8 +345,8 @@ fn triangles_fetched_with_the_nodes_give_the_separate_reads_image() {
     assert_eq!(separate.scene.prepared.triangles_at, None);
     let (w, h) = (97, 61);
     let mut casters = [(carried, &g.device, &g.queue), (separate, &device, &queue)];
-    for walk in [Walk::PerRay, Walk::Packet] {
-        if walk == Walk::Packet && !g.device.features().contains(wgpu::Features::SUBGROUP) {
+    for walk in [Walk::PerRay, Walk::Packet, Walk::Pair] {
+        if walk != Walk::PerRay && !g.device.features().contains(wgpu::Features::SUBGROUP) {
             eprintln!("SKIPPED (packet walk): the device has no subgroups");
             continue;
         }

@@ -500,4 +500,156 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
     }
     return hit;
 }
+// #if PACKET_PAIR
+// Two rays a lane (issue 11): the subgroup's 8 lanes walk 16 camera rays, a 4x4 block of
+// pixels, together. It is bvh_packet's closest-hit walk with every lane's test made for both of
+// its rays: each fetch, vote, push and pop (on llvmpipe, loops over the lanes and per-lane
+// scatters and gathers, which cost more than the box tests they serve) is paid once for 16 rays
+// instead of 8, while the walk visits the union of the two halves' nodes. A child is visited
+// when some ray enters it, the nearer first as most rays see it; each ray keeps its own closest
+// hit, so every ray's answer is its own walk's, as in bvh_packet. Ray A's hit is returned and
+// its triangle kept in packet_hit_q0..q2; ray B's hit, triangle and walk outcome are kept below.
+// `live_a`, `live_b`: whether each ray takes part. A walk out of budget spills each live ray's
+// state where `may_spill` (the shared stack holds every node each ray still needs), A's record
+// in walk_spill_record and B's in pair_spill_record_b, and leaves walk_unfinished and
+// pair_unfinished_b set for the live rays. Needs WALK_TRIANGLES and PACKET_HIT.
+var<private> pair_hit_b: Hit;
+var<private> pair_q0_b: vec4<u32>;
+var<private> pair_q1_b: vec4<u32>;
+var<private> pair_q2_b: vec4<u32>;
+var<private> pair_unfinished_b: bool;
+var<private> pair_spill_record_b: u32;
+
+fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, live_a: bool, live_b: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
+    let inv_a = safe_inverse(da);
+    let inv_b = safe_inverse(db);
+    triangle_setup(ob, db);
+    let ray_b = triangle_ray();
+    triangle_setup(oa, da);
+    let ray_a = triangle_ray();
+    var hit_a = Hit(MISS, NO_HIT);
+    var hit_b = Hit(MISS, NO_HIT);
+    var left = budget;
+    var stack_node: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    var index = BVH_NO_NODE;
+    var leaf = 0u;
+    var leaf_end = 0u;
+    let enters = (live_a && bvh_enter_root(oa, inv_a, MISS) < MISS) || (live_b && bvh_enter_root(ob, inv_b, MISS) < MISS);
+    if subgroupAny(enters) {
+        bvh_take(select(entry, bvh_item(bvh_root.index, bvh_root.count), entry == BVH_NO_ITEM), &leaf, &leaf_end, &index);
+    }
+    walk_unfinished = false;
+    walk_spill_record = BVH_NO_RECORD;
+    pair_unfinished_b = false;
+    pair_spill_record_b = BVH_NO_RECORD;
+    loop {
+        // Visit nodes until the walk holds a leaf, or nothing at all (bvh_packet's loops).
+        loop {
+            if index != BVH_NO_NODE {
+                let f = bvh_packet_fetch(index * 2u);
+                let a_lo = bitcast<vec3<f32>>(f.q0.xyz);
+                let a_hi = bitcast<vec3<f32>>(f.q1.xyz);
+                let b_lo = bitcast<vec3<f32>>(f.q2.xyz);
+                let b_hi = bitcast<vec3<f32>>(f.q3.xyz);
+                let item_a = bvh_item(f.q0.w, f.q1.w);
+                let item_b = bvh_item(f.q2.w, f.q3.w);
+                // Child a and child b, against ray A (ta) and ray B (ua).
+                let ta = slab_enter(a_lo, a_hi, oa, inv_a, hit_a.t);
+                let tb = slab_enter(b_lo, b_hi, oa, inv_a, hit_a.t);
+                let ua = slab_enter(a_lo, a_hi, ob, inv_b, hit_b.t);
+                let ub = slab_enter(b_lo, b_hi, ob, inv_b, hit_b.t);
+                let in_a = live_a && ta < MISS;
+                let in_b = live_a && tb < MISS;
+                let in_a2 = live_b && ua < MISS;
+                let in_b2 = live_b && ub < MISS;
+                let near_a = in_a && (!in_b || ta <= tb);
+                let near_b = in_b && !near_a;
+                let near_a2 = in_a2 && (!in_b2 || ua <= ub);
+                let near_b2 = in_b2 && !near_a2;
+                // One vote counts, in four bytes (at most 16 rays each), the rays entering a,
+                // entering b, taking a first and taking b first.
+                let vote = select(0u, 1u, in_a) + select(0u, 1u, in_a2) + select(0u, 0x100u, in_b) + select(0u, 0x100u, in_b2) + select(0u, 0x10000u, near_a) + select(0u, 0x10000u, near_a2) + select(0u, 0x1000000u, near_b) + select(0u, 0x1000000u, near_b2);
+                let votes = packet_sum(vote);
+                let go_a = (votes & 0xffu) != 0u;
+                let go_b = (votes & 0xff00u) != 0u;
+                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
+                index = BVH_NO_NODE;
+                if go_a && go_b {
+                    bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
+                    bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
+                } else if go_a || go_b {
+                    bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
+                }
+            }
+            if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
+                sp -= 1u;
+                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            }
+            left -= 1u;
+            if index == BVH_NO_NODE || left == 0u {
+                break;
+            }
+        }
+        // Test the leaf's triangles against both rays, and those of every leaf popped after it.
+        loop {
+            if leaf >= leaf_end || left == 0u {
+                break;
+            }
+            let slot = leaf;
+            leaf += 1u;
+            let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
+            let tri = bvh_fetched_triangle(f);
+            triangle_use_ray(ray_a);
+            let t = triangle_intersect_tri(tri, oa, da, hit_a.t);
+            if t < hit_a.t {
+                hit_a = Hit(t, slot);
+                packet_hit_q0 = f.q0;
+                packet_hit_q1 = f.q1;
+                packet_hit_q2 = f.q2;
+            }
+            triangle_use_ray(ray_b);
+            let u = triangle_intersect_tri(tri, ob, db, hit_b.t);
+            if u < hit_b.t {
+                hit_b = Hit(u, slot);
+                pair_q0_b = f.q0;
+                pair_q1_b = f.q1;
+                pair_q2_b = f.q2;
+            }
+            if leaf >= leaf_end && sp > 0u {
+                sp -= 1u;
+                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            }
+            left -= 1u;
+            if leaf >= leaf_end {
+                break;
+            }
+        }
+        if leaf >= leaf_end && index == BVH_NO_NODE && sp == 0u {
+            break;
+        }
+        // Work is left: a node the last leaf's pop took, or what the budget cut off.
+        if left <= 1u {
+            walk_unfinished = live_a;
+            pair_unfinished_b = live_b;
+            break;
+        }
+        left -= 1u;
+    }
+    if may_spill {
+        // Each unfinished ray takes a record of its own; bvh_spill reports it in
+        // walk_spill_record.
+        if pair_unfinished_b {
+            bvh_spill(sp, index, leaf, leaf_end, &stack_node);
+            pair_spill_record_b = walk_spill_record;
+            walk_spill_record = BVH_NO_RECORD;
+        }
+        if walk_unfinished {
+            bvh_spill(sp, index, leaf, leaf_end, &stack_node);
+        }
+    }
+    pair_hit_b = hit_b;
+    return hit_a;
+}
+// #endif
 // #endif

@@ -1042,6 +1042,7 @@ mod tests {
             stack_size: 1,
             packet: false,
             packet_words: false,
+            packet_pair: false,
             triangles_at: None,
         }
     }

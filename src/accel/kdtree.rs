@@ -1447,6 +1447,7 @@ mod tests {
             stack_size: 30,
             packet: false,
             packet_words: false,
+            packet_pair: false,
             triangles_at: None,
         };
         let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)

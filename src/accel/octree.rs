@@ -1160,6 +1160,7 @@ mod tests {
                 stack_size: 3 * MAX_DEPTH as u32,
                 packet: false,
                 packet_words: false,
+                packet_pair: false,
                 triangles_at: None,
             }
         }

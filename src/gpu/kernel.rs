@@ -120,6 +120,7 @@ pub const FLAGS: &[&str] = &[
     "PACKET_WORDS",
     "PACKET_SHADOWS",
     "PACKET_HIT",
+    "PACKET_PAIR",
     "WALK_TRIANGLES",
 ];
 
@@ -268,6 +269,10 @@ pub struct KernelSpec {
     /// broadcasts from the 8 lanes (the `PACKET_WORDS` flag; needs subgroups of exactly 8
     /// lanes, see [`super::packet_words`]).
     pub packet_words: bool,
+    /// With `packet`, in a triangle-only scene (`triangles_at`): each lane walks two camera
+    /// rays, so that a subgroup of 8 walks 16 (the `PACKET_PAIR` flag, shaders/accel/bvh.wgsl
+    /// `bvh_packet_pair`); a workgroup then covers [`KernelSpec::cast_block`] pixels.
+    pub packet_pair: bool,
     /// Where the BVH node buffer holds the triangles too, after the nodes (triangle-only scenes
     /// whose two fit one binding, src/gpu/pack.rs): the index, in 16-byte words, of slot 0's
     /// triangle. The walk then fetches a triangle as it fetches a pair of nodes, one fetch an
@@ -655,6 +660,9 @@ impl KernelSpec {
                     // node buffer's copy (shaders/accel/bvh.wgsl packet_hit_q0).
                     if f.contains("WALK_TRIANGLES") {
                         f.insert("PACKET_HIT");
+                        if self.packet_pair {
+                            f.insert("PACKET_PAIR");
+                        }
                     }
                 }
                 if self.aov {
@@ -764,7 +772,10 @@ impl KernelSpec {
                 if self.counters {
                     s.push_str(", counters");
                 }
-                if self.flags().contains("PACKET") {
+                let f = self.flags();
+                if f.contains("PACKET_PAIR") {
+                    s.push_str(", packets of two rays a lane");
+                } else if f.contains("PACKET") {
                     s.push_str(", packets");
                 }
             }
@@ -832,16 +843,17 @@ impl KernelSpec {
     ///
     /// Where shadow rays walk as packets first (`PACKET_SHADOWS`), each shadow ray may take two
     /// walks, the packet's and its own, so each gets half of its share.
+    ///
+    /// With two rays a lane (`PACKET_PAIR`), the lane's camera walk is shared, but it spills
+    /// twice and casts both rays' shadow rays.
     pub fn budgets(&self) -> (u32, u32) {
-        let spare = LOOP_LIMIT - 1024 - 2 * MAX_STACK;
+        let f = self.flags();
+        let rays = if f.contains("PACKET_PAIR") { 2 } else { 1 };
+        let spare = LOOP_LIMIT - 1024 - (1 + rays) * MAX_STACK;
         let walk = spare / 2;
         let shadow = if self.shadows && self.lights.count > 0 {
-            let walks = if self.flags().contains("PACKET_SHADOWS") {
-                2
-            } else {
-                1
-            };
-            (spare - walk) / (self.lights.count * walks)
+            let walks = if f.contains("PACKET_SHADOWS") { 2 } else { 1 };
+            (spare - walk) / (self.lights.count * walks * rays)
         } else {
             spare - walk
         };
@@ -853,6 +865,18 @@ impl KernelSpec {
     /// whose test `occluded` makes before the walk, and at most 32 lights, a bit each.
     fn packet_shadows(&self, f: &BTreeSet<&'static str>) -> bool {
         f.contains("PACKET") && !f.contains("PLANE") && self.lights.count <= 32
+    }
+
+    /// The pixels one workgroup of the cast entry point covers: its [`Entry::workgroup`], or
+    /// twice as many rows where each lane casts two rays (`PACKET_PAIR`). The fill and resume
+    /// entry points cast one ray an invocation.
+    pub fn cast_block(&self) -> (u32, u32) {
+        let (wx, wy) = Entry::Cast.workgroup();
+        if self.flags().contains("PACKET_PAIR") {
+            (wx, 2 * wy)
+        } else {
+            (wx, wy)
+        }
     }
 
     /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
@@ -1098,6 +1122,7 @@ mod tests {
             stack_size: 20,
             packet: false,
             packet_words: false,
+            packet_pair: false,
             triangles_at: None,
         }
     }
@@ -1124,13 +1149,22 @@ mod tests {
         let mut packets = 0;
         let mut packet_shadows = [0; 2];
         let mut packet_hits = 0;
+        let mut pairs = 0;
         for kinds in kind_sets() {
             let bounded = kinds.iter().any(|k| k.bounded());
             for entry in [Entry::Cast, Entry::Probe] {
                 for shade in ShadeMode::ALL {
-                    for (shadows, words) in [(false, false), (true, false), (true, true)] {
+                    for (shadows, words, pair) in [
+                        (false, false, false),
+                        (true, false, false),
+                        (true, true, false),
+                        (false, true, true),
+                        (true, true, true),
+                        (true, false, true),
+                    ] {
                         let mut s = spec(&kinds);
                         s.packet = true;
+                        s.packet_pair = pair;
                         s.entry = entry;
                         s.shade = shade;
                         s.shadows = shadows;
@@ -1181,6 +1215,24 @@ mod tests {
                             f.contains("PACKET_HIT")
                         );
                         packet_hits += usize::from(f.contains("PACKET_HIT"));
+                        // Two rays a lane where asked, in kernels that keep their hit's
+                        // triangle; the cast then covers twice the rows.
+                        assert_eq!(
+                            f.contains("PACKET_PAIR"),
+                            pair && f.contains("PACKET_HIT"),
+                            "{}",
+                            s.name()
+                        );
+                        assert_eq!(src.contains("cast_pair(gid.xy"), f.contains("PACKET_PAIR"));
+                        assert_eq!(
+                            s.cast_block(),
+                            if f.contains("PACKET_PAIR") {
+                                (8, 16)
+                            } else {
+                                (8, 8)
+                            }
+                        );
+                        pairs += usize::from(f.contains("PACKET_PAIR"));
                     }
                 }
             }
@@ -1188,6 +1240,7 @@ mod tests {
         assert!(packets > 10);
         assert!(packet_shadows.iter().all(|&n| n > 2), "{packet_shadows:?}");
         assert!(packet_hits > 2, "{packet_hits}");
+        assert!(pairs > 2, "{pairs}");
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

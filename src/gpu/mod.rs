@@ -264,19 +264,27 @@ pub fn packet_pays(pixels: u64, primitives: u64) -> bool {
     64 * pixels >= primitives
 }
 
-/// How a cast walks the BVH: a ray per invocation, or the 8 rays of a subgroup together
-/// ([`kernel::KernelSpec::packet`]). The two give the same image, bit for bit.
+/// How a cast walks the BVH: a ray per invocation, or the rays of a subgroup together
+/// ([`kernel::KernelSpec::packet`]), one or two a lane ([`kernel::KernelSpec::packet_pair`]).
+/// All give the same image, bit for bit, with the watertight triangle test; with the lecture's
+/// (not watertight), a ray through an edge two triangles share may take either, in the order
+/// the walk meets them (one pixel of the bunny's 400×300, per-ray against packets).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Walk {
     /// The packet walk where the image has at least one pixel for every 64 primitives
-    /// ([`packet_pays`]) and the device has subgroups; the environment's `PINHOLE_PACKET=0` or
-    /// `=1` forces one or the other (for A/B runs of commands that do not take `--walk`).
+    /// ([`packet_pays`]) and the device has subgroups, two rays a lane where [`packet_pair`]
+    /// says so; the environment's `PINHOLE_PACKET=0` or `=1` forces the packet walk off or on,
+    /// and `=single` one ray a lane (for A/B runs of commands that do not take `--walk`).
     #[default]
     Auto,
     /// One ray per invocation.
     PerRay,
-    /// A subgroup's rays together, at any image size (where the device has subgroups).
+    /// A subgroup's rays together, one a lane, at any image size (where the device has
+    /// subgroups).
     Packet,
+    /// A subgroup's rays together, two a lane, at any image size (where the device has
+    /// subgroups; triangle-only scenes, else as `Packet`).
+    Pair,
 }
 
 /// Whether a cast of `pixels` rays into a structure of `primitives` walks the BVH a subgroup at
@@ -287,13 +295,43 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Wa
     }
     match walk {
         Walk::PerRay => false,
-        Walk::Packet => true,
+        Walk::Packet | Walk::Pair => true,
         Walk::Auto => match std::env::var("PINHOLE_PACKET").as_deref() {
             Ok("0") => false,
             Ok("1" | "lanes") => true,
             _ => packet_pays(pixels, primitives),
         },
     }
+}
+
+/// Whether a packet walk casts two rays a lane ([`kernel::KernelSpec::packet_pair`]), so that
+/// a subgroup of 8 walks 16: [`Walk::Pair`], or with [`Walk::Auto`] where the subgroups have
+/// exactly 8 lanes (llvmpipe's, [`packet_words`]), the image has at least a pixel a primitive
+/// ([`pair_pays`]), and the environment does not say `PINHOLE_PACKET=single` (one ray a lane,
+/// for A/B runs).
+pub fn packet_pair(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Walk) -> bool {
+    match walk {
+        Walk::Pair => true,
+        Walk::Auto => {
+            packet_words(device)
+                && pair_pays(pixels, primitives)
+                && std::env::var("PINHOLE_PACKET").map_or(true, |v| v != "single")
+        }
+        Walk::PerRay | Walk::Packet => false,
+    }
+}
+
+/// Whether two rays a lane pay on llvmpipe: on its 8-lane SIMD the packet walk's fetches,
+/// votes and stack cost more than its box tests, and a pair pays them once for 16 rays, but it
+/// visits the union of both halves' nodes, which grows as rays meet fewer of the same nodes.
+/// callgrind, kernel instructions two rays a lane against one (`--shadows off`; README, *Two
+/// rays a lane*): bunny (69,451 triangles) +5.5 % at 128×128 (0.24 pixels a primitive), +0.3 %
+/// at 192×192 (0.53), −5.4 % at 256×256 (0.94), −23 % at 1920×1080; dragon (871,414) +6 % at
+/// 256×256, +0.8 % at 640×360 (0.26), −11 % at 1280×720 (1.06), −17 % at 1920×1080. The pair's
+/// kernel also takes about 0.6 G more of LLVM's instructions to compile (2.3 G with shadows),
+/// so it starts at one pixel a primitive, past the break-even.
+pub fn pair_pays(pixels: u64, primitives: u64) -> bool {
+    pixels >= primitives
 }
 
 /// Whether the packet walk shares its work between the lanes as llvmpipe wants it

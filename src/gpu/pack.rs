@@ -418,6 +418,7 @@ impl Prepared {
             stack_size: self.stack_size,
             packet: false,
             packet_words: false,
+            packet_pair: false,
             triangles_at: self.triangles_at,
         }
     }

@@ -778,6 +778,13 @@ impl Renderer {
             params.walk,
         );
         spec.packet_words = crate::gpu::packet_words(device);
+        spec.packet_pair = spec.packet
+            && crate::gpu::packet_pair(
+                device,
+                target.width as u64 * target.height as u64,
+                scene.prepared.bounded as u64,
+                params.walk,
+            );
         self.kernel(device, &spec)
     }
 
@@ -974,6 +981,7 @@ impl Renderer {
         let bind_group = self.bind_group(device, kernel, scene, Some(target), None, false)?;
 
         let (wx, wy) = Entry::Cast.workgroup();
+        let (bx, by) = kernel.spec.cast_block();
         // Each pipeline's first dispatch (llvmpipe's compile) runs untimed on the empty record;
         // the fill pipeline's only once a frame fills pixels, so that frames that fill none (no
         // culling, planes, counted kernels) never compile it.
@@ -1023,7 +1031,8 @@ impl Renderer {
                         &kernel.pipeline
                     });
                     pass.set_bind_group(0, &bind_group, &[(d.record as u64 * TILE_STRIDE) as u32]);
-                    pass.dispatch_workgroups(d.size[0].div_ceil(wx), d.size[1].div_ceil(wy), 1);
+                    let (x, y) = if d.fill { (wx, wy) } else { (bx, by) };
+                    pass.dispatch_workgroups(d.size[0].div_ceil(x), d.size[1].div_ceil(y), 1);
                 }
             }
             if i as u32 + 1 == n

@@ -145,7 +145,8 @@ struct CastArgs {
     /// How camera rays walk the BVH: `auto` (a subgroup's rays together where the image has
     /// at least one pixel for every 64 primitives and the device has subgroups, two rays a lane
     /// where its subgroups have 8 lanes and the image a pixel a primitive), `per-ray`, `packet`
-    /// (one ray a lane) or `pair` (two). The image is the same.
+    /// (one ray a lane) or `pair` (two; triangle-only scenes, else one). The image is the
+    /// same.
     #[arg(long, value_enum, default_value_t = Walk::Auto)]
     walk: Walk,
     /// Cast every pixel, also those whose rays cannot reach the scene's bounds (by default those

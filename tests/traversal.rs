@@ -7,7 +7,9 @@
 mod common;
 
 use glam::DVec3;
+use pinhole::Methods;
 use pinhole::accel::{AccelKind, BuildParams};
+use pinhole::geom::TriangleMethod;
 use pinhole::reference;
 use pinhole::render::{Caster, RenderOptions};
 use pinhole::scene::{Camera, Scene};
@@ -260,19 +262,44 @@ fn the_packet_walk_gives_the_per_ray_image() {
         .unwrap_or_else(|e| panic!("{e}"))
     };
     // The Cornell box has ten materials and the cube vertex normals: the packet walk keeps its
-    // hit's material and triangle, and shades from them (bvh.wgsl packet_hit_q0).
+    // hit's material and triangle, and shades from them (bvh.wgsl packet_hit_q0). Spot also
+    // with Möller–Trumbore, whose set-up per ray the pair swaps in as it does the watertight
+    // test's (triangle_mt.wgsl TriRay).
+    let mt = Methods {
+        triangle: TriangleMethod::Mt,
+        ..Methods::default()
+    };
     let cases = [
-        ("urchin", urchin(), Some(urchin_camera()), 48, 40),
-        ("spot", spot, None, 127, 93),
-        ("cornell", mesh("CornellBox-Original.obj"), None, 64, 48),
-        ("cube", mesh("cube.obj"), None, 40, 30),
+        (
+            "urchin",
+            urchin(),
+            Some(urchin_camera()),
+            48,
+            40,
+            Methods::default(),
+        ),
+        ("spot", spot.clone(), None, 127, 93, Methods::default()),
+        ("spot, MT", spot, None, 127, 93, mt),
+        (
+            "cornell",
+            mesh("CornellBox-Original.obj"),
+            None,
+            64,
+            48,
+            Methods::default(),
+        ),
+        ("cube", mesh("cube.obj"), None, 40, 30, Methods::default()),
     ];
-    for (name, scene, camera, w, h) in cases {
+    // Where the automatic choice would take it (8-lane subgroups), `Walk::Pair` must give the
+    // pair's kernel, not fall back to one ray a lane unseen.
+    let pairs = pinhole::gpu::packet_words(&g.device);
+    for (name, scene, camera, w, h, methods) in cases {
         let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap_or_else(|e| panic!("{e}"));
         for shadows in [false, true] {
             let render = |caster: &mut Caster, walk| {
                 let opts = RenderOptions {
                     camera,
+                    methods,
                     aov: true,
                     shadows,
                     walk,
@@ -293,6 +320,13 @@ fn the_packet_walk_gives_the_per_ray_image() {
                 let (a, b) = (&per_ray.readback, &packet.readback);
                 assert_eq!(packet.timing.unfinished, 0, "{name}");
                 assert_same_pixels(a, b, &format!("{name}, {walk:?}, shadows {shadows}"));
+                if walk == Walk::Pair && pairs {
+                    assert!(
+                        packet.kernel.contains("two rays a lane"),
+                        "{name}: the pair's kernel cast it, not {}",
+                        packet.kernel
+                    );
+                }
                 if name == "urchin" && !shadows {
                     assert!(
                         packet.timing.resumed > 0,
@@ -322,8 +356,9 @@ fn assert_same_pixels(
 /// A triangle-only scene's walk fetches its triangles from the BVH's node buffer, where they are
 /// copied after the nodes (`Prepared::fetch_triangles_with_nodes`), and on a device whose
 /// binding limit leaves no room for the copy, reads them from the triangle array: both give the
-/// same image, AOVs and primitive ids bit for bit, per-ray and packet walks, with shadows and
-/// without.
+/// same image, AOVs and primitive ids bit for bit, with each walk asked for (per ray, a ray a
+/// lane, two rays a lane: the pair needs the copy, so the separate reads walk one ray a lane
+/// there), with shadows and without.
 #[test]
 fn triangles_fetched_with_the_nodes_give_the_separate_reads_image() {
     use pinhole::gpu::{Gpu, Walk};

@@ -283,7 +283,7 @@ pub enum Walk {
     /// subgroups).
     Packet,
     /// A subgroup's rays together, two a lane, at any image size (where the device has
-    /// subgroups; triangle-only scenes, else as `Packet`).
+    /// subgroups of at most 32 lanes; triangle-only scenes; else as `Packet`).
     Pair,
 }
 
@@ -305,13 +305,18 @@ pub fn packet_walk(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Wa
 }
 
 /// Whether a packet walk casts two rays a lane ([`kernel::KernelSpec::packet_pair`]), so that
-/// a subgroup of 8 walks 16: [`Walk::Pair`], or with [`Walk::Auto`] where the subgroups have
-/// exactly 8 lanes (llvmpipe's, [`packet_words`]), the image has at least a pixel a primitive
+/// a subgroup of 8 walks 16: [`Walk::Pair`] where the subgroups have at most 32 lanes, or with
+/// [`Walk::Auto`] where they have exactly 8 (llvmpipe's, [`packet_words`], which
+/// `PINHOLE_PACKET=lanes` turns off), the image has at least a pixel a primitive
 /// ([`pair_pays`]), and the environment does not say `PINHOLE_PACKET=single` (one ray a lane,
 /// for A/B runs).
+///
+/// The pair's workgroup covers 8×16 pixels, and every subgroup must lie in one 8×8 block of
+/// the block entries (`shaders/cast.wgsl` `cast_pair`), which a subgroup of 64 lanes (the
+/// whole workgroup) would not; there a forced pair walks one ray a lane.
 pub fn packet_pair(device: &wgpu::Device, pixels: u64, primitives: u64, walk: Walk) -> bool {
     match walk {
-        Walk::Pair => true,
+        Walk::Pair => device.adapter_info().subgroup_max_size <= 32,
         Walk::Auto => {
             packet_words(device)
                 && pair_pays(pixels, primitives)

@@ -368,6 +368,22 @@ fn packet_any(b: bool) -> bool {
     return packet_sum(select(0u, 1u, b)) != 0u;
 }
 
+// What a packet does with a node's two children, from the subgroup's `votes` (four byte
+// counts: rays entering a, entering b, taking a first, taking b first): each child some ray
+// enters is visited, the one more rays take first (a on a tie) now and the other pushed.
+// The same for one ray a lane and for two (bvh_packet, bvh_packet_pair).
+fn packet_visit(votes: u32, item_a: u32, item_b: u32, stack: ptr<function, array<u32, STACK_SIZE>>, sp: ptr<function, u32>, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, index: ptr<function, u32>) {
+    let go_a = (votes & 0xffu) != 0u;
+    let go_b = (votes & 0xff00u) != 0u;
+    let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
+    if go_a && go_b {
+        bvh_push(select(item_a, item_b, a_first), stack, sp);
+        bvh_take(select(item_b, item_a, a_first), leaf, leaf_end, index);
+    } else if go_a || go_b {
+        bvh_take(select(item_b, item_a, go_a), leaf, leaf_end, index);
+    }
+}
+
 // The walk's loops are while-while (Aila & Laine 2009), not the per-ray walk's one flat loop:
 // a loop of node visits, then a loop of the leaf's primitive tests, as long as there is work.
 // On llvmpipe every pass of a loop runs all of its body, under a mask where lanes differ, so
@@ -423,17 +439,8 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                 let near_a = in_a && (!in_b || ta <= tb);
                 let near_b = in_b && !near_a;
                 let vote = select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b);
-                let votes = packet_sum(vote);
-                let go_a = (votes & 0xffu) != 0u;
-                let go_b = (votes & 0xff00u) != 0u;
-                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
                 index = BVH_NO_NODE;
-                if go_a && go_b {
-                    bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
-                    bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
-                } else if go_a || go_b {
-                    bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
-                }
+                packet_visit(packet_sum(vote), item_a, item_b, &stack_node, &sp, &leaf, &leaf_end, &index);
             }
             if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
                 sp -= 1u;
@@ -570,17 +577,8 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 // One vote counts, in four bytes (at most 16 rays each), the rays entering a,
                 // entering b, taking a first and taking b first.
                 let vote = select(0u, 1u, in_a) + select(0u, 1u, in_a2) + select(0u, 0x100u, in_b) + select(0u, 0x100u, in_b2) + select(0u, 0x10000u, near_a) + select(0u, 0x10000u, near_a2) + select(0u, 0x1000000u, near_b) + select(0u, 0x1000000u, near_b2);
-                let votes = packet_sum(vote);
-                let go_a = (votes & 0xffu) != 0u;
-                let go_b = (votes & 0xff00u) != 0u;
-                let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
                 index = BVH_NO_NODE;
-                if go_a && go_b {
-                    bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
-                    bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
-                } else if go_a || go_b {
-                    bvh_take(select(item_b, item_a, go_a), &leaf, &leaf_end, &index);
-                }
+                packet_visit(packet_sum(vote), item_a, item_b, &stack_node, &sp, &leaf, &leaf_end, &index);
             }
             if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
                 sp -= 1u;

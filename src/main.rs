@@ -510,39 +510,8 @@ fn bench(a: &BenchArgs) -> Result<()> {
             }
         }
         if let Some(e) = &s.embree {
-            for r in &e.runs {
-                println!(
-                    "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
-                    r.mode,
-                    r.median_mrays_per_s,
-                    r.mrays_per_s.len(),
-                    r.threads,
-                    r.build_ms,
-                    e.pinhole_again.mrays_per_s / r.median_mrays_per_s
-                );
-            }
-            println!(
-                "embree as oracle: hit/miss differ on {} pixels, rel t p50 {:.2e} max {:.2e}",
-                e.hit_miss_differ, e.rel_t_p50, e.rel_t_max
-            );
-            if let Some(o) = &e.occluded {
-                let ours = s.rows.first().and_then(|r| r.shadows.as_ref());
-                println!(
-                    "embree occluded: {} shadow rays, {} blocked, {:.2} Mrays/s ({} threads){}",
-                    o.rays,
-                    o.blocked,
-                    o.mrays_per_s,
-                    o.threads,
-                    ours.map_or(String::new(), |sh| format!(
-                        "; pinhole's kernel: {} rays, {} blocked, {:.2} Mrays/s: pinhole/embree ×{:.3}",
-                        sh.rays,
-                        sh.blocked,
-                        sh.shadow_mrays_per_s,
-                        sh.shadow_mrays_per_s / o.mrays_per_s
-                    ))
-                );
-            }
-            println!();
+            let shadows = s.rows.first().and_then(|r| r.shadows.as_ref());
+            println!("{}", bench::report::embree_text(e, shadows));
         }
     }
     if let Some(dir) = &a.out {

@@ -1,8 +1,9 @@
-//! Writing a [`BenchReport`]: `report.md` (a table per scene), `results.csv` (a row per scene
-//! and configuration), `results.json` (everything), and `speed_vs_error.svg` / `.png`
-//! (throughput against error on log axes, one series per scene, the Pareto front joined).
+//! Writing a [`BenchReport`]: `report.md` (a table per scene, and Embree's figures where
+//! `--embree` ran), `results.csv` (a row per scene and configuration), `results.json`
+//! (everything), and `speed_vs_error.svg` / `.png` (throughput against error on log axes, one
+//! series per scene, the Pareto front joined).
 
-use super::{BenchReport, Row, SceneReport};
+use super::{BenchReport, EmbreeComparison, Row, SceneReport, ShadowTiming};
 use crate::error::Error;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -106,6 +107,50 @@ pub fn scene_table(s: &SceneReport) -> String {
     t
 }
 
+/// Embree's figures for a scene (`bench --embree`), as `bench` prints them and `report.md`
+/// holds them: each mode's rate with pinhole's against it (pinhole's base configuration timed
+/// again right after Embree, so that the ratio comes from one stretch of the run), Embree as an
+/// oracle for the hits, and, with `--embree-occluded`, its any-hit query on the kernel's shadow
+/// rays against `shadows`, the kernel's own.
+pub fn embree_text(e: &EmbreeComparison, shadows: Option<&ShadowTiming>) -> String {
+    let mut t = String::new();
+    for r in &e.runs {
+        let _ = writeln!(
+            t,
+            "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
+            r.mode,
+            r.median_mrays_per_s,
+            r.mrays_per_s.len(),
+            r.threads,
+            r.build_ms,
+            e.pinhole_again.mrays_per_s / r.median_mrays_per_s
+        );
+    }
+    let _ = writeln!(
+        t,
+        "embree as oracle: hit/miss differ on {} pixels, rel t p50 {:.2e} max {:.2e}",
+        e.hit_miss_differ, e.rel_t_p50, e.rel_t_max
+    );
+    if let Some(o) = &e.occluded {
+        let _ = writeln!(
+            t,
+            "embree occluded: {} shadow rays, {} blocked, {:.2} Mrays/s ({} threads){}",
+            o.rays,
+            o.blocked,
+            o.mrays_per_s,
+            o.threads,
+            shadows.map_or(String::new(), |sh| format!(
+                "; pinhole's kernel: {} rays, {} blocked, {:.2} Mrays/s: pinhole/embree ×{:.3}",
+                sh.rays,
+                sh.blocked,
+                sh.shadow_mrays_per_s,
+                sh.shadow_mrays_per_s / o.mrays_per_s
+            ))
+        );
+    }
+    t
+}
+
 fn row_cells(r: &Row) -> String {
     let (tm, c, e) = (&r.timing, &r.counters, &r.error);
     format!(
@@ -153,6 +198,14 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     for s in &r.scenes {
         t.push_str(&scene_table(s));
+        if let Some(e) = &s.embree {
+            let shadows = s.rows.first().and_then(|r| r.shadows.as_ref());
+            let _ = write!(
+                t,
+                "\nEmbree 3 on the same rays (`--embree`), pinhole's rate timed again right after it:\n\n```text\n{}```\n",
+                embree_text(e, shadows)
+            );
+        }
         t.push('\n');
     }
     t
@@ -336,4 +389,57 @@ pub fn png_pixels(r: &BenchReport) -> Result<Vec<u8>, String> {
         draw(root, r)?;
     }
     Ok(buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{EmbreeRun, KernelTiming};
+    use crate::gpu::renderer::TimeSource;
+
+    /// The ratio is pinhole's rate timed again after Embree over each mode's median, a line a
+    /// mode, as `report.md` and `bench`'s output both carry it.
+    #[test]
+    fn embree_text_gives_each_mode_its_ratio() {
+        let run = |mode: &str, rates: &[f64], median| EmbreeRun {
+            mode: mode.into(),
+            mrays_per_s: rates.to_vec(),
+            median_mrays_per_s: median,
+            build_ms: 80.0,
+            threads: 2,
+        };
+        let e = EmbreeComparison {
+            runs: vec![
+                run("single", &[40.0, 50.0, 60.0], 50.0),
+                run("packet8", &[80.0], 80.0),
+            ],
+            pinhole_again: KernelTiming {
+                kernel: "k".into(),
+                compile_ms: 0.0,
+                source: TimeSource::Timestamps,
+                frames_ms: vec![50.0],
+                median_ms: 50.0,
+                min_ms: 50.0,
+                max_ms: 50.0,
+                mrays_per_s: 40.0,
+                mrays_min: 40.0,
+                mrays_max: 40.0,
+                culled_pixels: 0,
+            },
+            hit_miss_differ: 3,
+            rel_t_p50: 8.3e-8,
+            rel_t_max: 0.2,
+            occluded: None,
+        };
+        let t = embree_text(&e, None);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 3, "{t}");
+        assert!(
+            lines[0].starts_with("embree single      50.00 Mrays/s (median of 3, 2 threads")
+                && lines[0].ends_with("pinhole/embree ×0.800"),
+            "{t}"
+        );
+        assert!(lines[1].ends_with("pinhole/embree ×0.500"), "{t}");
+        assert!(lines[2].contains("hit/miss differ on 3 pixels"), "{t}");
+    }
 }

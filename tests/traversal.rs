@@ -327,7 +327,7 @@ fn the_packet_walk_gives_the_per_ray_image() {
                         packet.kernel
                     );
                 }
-                if name == "urchin" && !shadows {
+                if name == "urchin" {
                     assert!(
                         packet.timing.resumed > 0,
                         "the urchin's packet walks were resumed"

@@ -1241,6 +1241,21 @@ mod tests {
         assert!(packet_shadows.iter().all(|&n| n > 2), "{packet_shadows:?}");
         assert!(packet_hits > 2, "{packet_hits}");
         assert!(pairs > 2, "{pairs}");
+        // The pair swaps each ray's triangle set-up in before its test (TriRay): every
+        // triangle routine's pair kernel, with shadows and without, both ways of reading.
+        for triangle in TriangleMethod::ALL {
+            for (shadows, words) in [(false, true), (true, true), (true, false)] {
+                let mut s = spec(&[Kind::Triangle]);
+                s.triangle = triangle;
+                s.packet = true;
+                s.packet_pair = true;
+                s.packet_words = words;
+                s.shadows = shadows;
+                s.triangles_at = Some(64);
+                assert!(s.flags().contains("PACKET_PAIR"), "{}", s.name());
+                validate(&s.source().unwrap()).unwrap_or_else(|e| panic!("{}\n{e}", s.name()));
+            }
+        }
     }
 
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,

@@ -845,11 +845,12 @@ impl KernelSpec {
     /// walks, the packet's and its own, so each gets half of its share.
     ///
     /// With two rays a lane (`PACKET_PAIR`), the lane's camera walk is shared, but it spills
-    /// twice and casts both rays' shadow rays.
+    /// twice, runs both rays' light loops (the 1,024 passes for all else are a ray's) and
+    /// casts both rays' shadow rays.
     pub fn budgets(&self) -> (u32, u32) {
         let f = self.flags();
         let rays = if f.contains("PACKET_PAIR") { 2 } else { 1 };
-        let spare = LOOP_LIMIT - 1024 - (1 + rays) * MAX_STACK;
+        let spare = LOOP_LIMIT - rays * 1024 - (1 + rays) * MAX_STACK;
         let walk = spare / 2;
         let shadow = if self.shadows && self.lights.count > 0 {
             let walks = if f.contains("PACKET_SHADOWS") { 2 } else { 1 };

@@ -288,15 +288,11 @@ mod tests {
     /// outside still is.
     #[test]
     fn the_margin_covers_the_eyes_rounding_far_from_the_origin() {
-        let flat = |lo: [f32; 3], index: u32, hi: [f32; 3], count: u32| {
-            let mut w = [0u32; 8];
-            for k in 0..3 {
-                w[k] = lo[k].to_bits();
-                w[4 + k] = hi[k].to_bits();
-            }
-            w[3] = index;
-            w[7] = count;
-            w
+        let flat = |min, index, max, count| FlatNode {
+            min,
+            index,
+            max,
+            count,
         };
         // Looking down -z from (10⁴, 0, 1): child a straight ahead, child b beside the view.
         let x = 1e4f32;

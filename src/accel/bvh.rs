@@ -97,6 +97,90 @@ pub struct FlatNode {
 }
 const _: () = assert!(size_of::<FlatNode>() == 32);
 
+/// One child of a [`WideRecord`]: a box and the walk's item for what lies in it. Kept in sync
+/// with `bvh_packet_wide_visit` in `shaders/accel/bvh.wgsl`.
+///
+/// | field | a used entry | an unused one |
+/// |---|---|---|
+/// | `min`, `max` | the node's box, as in its [`FlatNode`] | 0 |
+/// | `item` | a leaf's slots as `count << 24 \| first`, an interior node's children as the index of the first (the walk's item, `bvh_item`) | `0xffff_ffff` |
+/// | `_pad` | 0 | 0 |
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct WideEntry {
+    /// Smallest corner.
+    pub min: [f32; 3],
+    /// What the walk takes up if a ray enters the box.
+    pub item: u32,
+    /// Largest corner.
+    pub max: [f32; 3],
+    /// Unused.
+    pub _pad: u32,
+}
+const _: () = assert!(size_of::<WideEntry>() == 32);
+
+/// The item of no entry (`BVH_NO_ITEM` in `shaders/accel/bvh.wgsl`).
+pub const NO_ITEM: u32 = u32::MAX;
+
+/// The binary tree seen four children at a time (issue 11): for the pair of children at
+/// `index` (odd: the pairs follow the root), record `index / 2` holds that pair's children's
+/// children, or the child itself where it is a leaf, so that the packet walk visits two levels
+/// in one step with one 128-byte fetch. Its items are the binary tree's own, so a walk can
+/// spill what it holds to the per-ray walk (which reads [`FlatNode`]s) and resume there.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct WideRecord {
+    /// Up to four children: a leaf child itself, an interior child's two children; the unused
+    /// ones last.
+    pub entries: [WideEntry; 4],
+}
+const _: () = assert!(size_of::<WideRecord>() == 128);
+
+/// [`WideRecord`]s of a flattened tree, one for each pair of children (at least one, so that
+/// the buffer is never empty).
+pub fn wide_records(nodes: &[FlatNode]) -> Vec<WideRecord> {
+    let item = |n: &FlatNode| (n.count << 24) | n.index;
+    let entry = |n: &FlatNode| WideEntry {
+        min: n.min,
+        item: item(n),
+        max: n.max,
+        _pad: 0,
+    };
+    let unused = WideEntry {
+        min: [0.0; 3],
+        item: NO_ITEM,
+        max: [0.0; 3],
+        _pad: 0,
+    };
+    let pairs = nodes.len().saturating_sub(1) / 2;
+    let mut out = Vec::with_capacity(pairs.max(1));
+    for p in 0..pairs {
+        let mut r = WideRecord {
+            entries: [unused; 4],
+        };
+        let mut k = 0;
+        for c in &nodes[1 + 2 * p..3 + 2 * p] {
+            if c.count > 0 {
+                r.entries[k] = entry(c);
+                k += 1;
+            } else {
+                let g = c.index as usize;
+                for n in &nodes[g..g + 2] {
+                    r.entries[k] = entry(n);
+                    k += 1;
+                }
+            }
+        }
+        out.push(r);
+    }
+    if out.is_empty() {
+        out.push(WideRecord {
+            entries: [unused; 4],
+        });
+    }
+    out
+}
+
 /// Figures that describe a built tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct BvhStats {

@@ -527,109 +527,6 @@ var<private> pair_q2_b: vec4<u32>;
 var<private> pair_unfinished_b: bool;
 var<private> pair_spill_record_b: u32;
 
-// #if PACKET_WIDE
-// The pair's walk four children a step (issue 11): `index`, a pair of children, is visited as
-// its record in wide_quads (src/accel/bvh.rs WideRecord: the pair's children's children, or a
-// child itself where it is a leaf), so a step descends two levels with one fetch, one vote and
-// one pop where the binary walk takes two of each. The items are the binary tree's, so that a
-// spill resumes in the per-ray walk.
-struct WideFetch {
-    q0: vec4<u32>,
-    q1: vec4<u32>,
-    q2: vec4<u32>,
-    q3: vec4<u32>,
-    q4: vec4<u32>,
-    q5: vec4<u32>,
-    q6: vec4<u32>,
-    q7: vec4<u32>,
-}
-
-// The 32 words of the record of the pair at `index` (odd: the pairs follow the root).
-fn bvh_wide_fetch(index: u32) -> WideFetch {
-    let at = (index >> 1u) * 8u;
-    // #if PACKET_WORDS
-    // A vec4 a lane, handed round (bvh_packet_fetch says why).
-    let w = wide_quads[at + packet_word];
-    return WideFetch(subgroupBroadcast(w, 0u), subgroupBroadcast(w, 1u), subgroupBroadcast(w, 2u), subgroupBroadcast(w, 3u), subgroupBroadcast(w, 4u), subgroupBroadcast(w, 5u), subgroupBroadcast(w, 6u), subgroupBroadcast(w, 7u));
-    // #else
-    return WideFetch(wide_quads[at], wide_quads[at + 1u], wide_quads[at + 2u], wide_quads[at + 3u], wide_quads[at + 4u], wide_quads[at + 5u], wide_quads[at + 6u], wide_quads[at + 7u]);
-    // #endif
-}
-
-// Whether either ray enters the entry (lo, item) (hi, _) of a record.
-fn wide_enters(lo: vec4<u32>, hi: vec4<u32>, oa: vec3<f32>, inv_a: vec3<f32>, ta: f32, live_a: bool, ob: vec3<f32>, inv_b: vec3<f32>, tb: f32, live_b: bool) -> bool {
-    let l = bitcast<vec3<f32>>(lo.xyz);
-    let h = bitcast<vec3<f32>>(hi.xyz);
-    return lo.w != BVH_NO_ITEM && ((live_a && slab_enter(l, h, oa, inv_a, ta) < MISS) || (live_b && slab_enter(l, h, ob, inv_b, tb) < MISS));
-}
-
-// The order key of a record's entry: its centre's distance along `dir`, doubled and less the
-// eye's (the same for every entry); MISS where no ray enters it.
-fn wide_key(lo: vec4<u32>, hi: vec4<u32>, go: bool, dir: vec3<f32>) -> f32 {
-    return select(MISS, dot(bitcast<vec3<f32>>(lo.xyz) + bitcast<vec3<f32>>(hi.xyz), dir), go);
-}
-
-// Puts the pair (k0, i0), (k1, i1) in order of key.
-fn wide_sort2(k0: ptr<function, f32>, i0: ptr<function, u32>, k1: ptr<function, f32>, i1: ptr<function, u32>) {
-    let swap = *k1 < *k0;
-    let k = *k0;
-    let i = *i0;
-    *k0 = select(k, *k1, swap);
-    *i0 = select(i, *i1, swap);
-    *k1 = select(*k1, k, swap);
-    *i1 = select(*i1, i, swap);
-}
-
-// One step of the pair's walk at the record `f`: every entry some ray enters is visited, in
-// the order of their centres along the packet's direction `dir` (ray A's in lane 0): the
-// nearest now, the others pushed, the next nearest on top. Returns the pair to visit next, or
-// BVH_NO_NODE (a leaf taken goes to leaf..leaf_end). The three stack words are written
-// whatever is pushed (STACK_SIZE has room for them, src/gpu/kernel.rs stack_entries): on
-// llvmpipe each store at the lanes' stack index is a loop over the lanes, under a branch or not.
-fn bvh_packet_wide_visit(f: WideFetch, oa: vec3<f32>, inv_a: vec3<f32>, ta: f32, live_a: bool, ob: vec3<f32>, inv_b: vec3<f32>, tb: f32, live_b: bool, dir: vec3<f32>, stack: ptr<function, array<u32, STACK_SIZE>>, sp: ptr<function, u32>, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>) -> u32 {
-    let e0 = wide_enters(f.q0, f.q1, oa, inv_a, ta, live_a, ob, inv_b, tb, live_b);
-    let e1 = wide_enters(f.q2, f.q3, oa, inv_a, ta, live_a, ob, inv_b, tb, live_b);
-    let e2 = wide_enters(f.q4, f.q5, oa, inv_a, ta, live_a, ob, inv_b, tb, live_b);
-    let e3 = wide_enters(f.q6, f.q7, oa, inv_a, ta, live_a, ob, inv_b, tb, live_b);
-    let votes = packet_sum(select(0u, 1u, e0) | select(0u, 0x100u, e1) | select(0u, 0x10000u, e2) | select(0u, 0x1000000u, e3));
-    let g0 = (votes & 0xffu) != 0u;
-    let g1 = (votes & 0xff00u) != 0u;
-    let g2 = (votes & 0xff0000u) != 0u;
-    let g3 = (votes & 0xff000000u) != 0u;
-    var k0 = wide_key(f.q0, f.q1, g0, dir);
-    var k1 = wide_key(f.q2, f.q3, g1, dir);
-    var k2 = wide_key(f.q4, f.q5, g2, dir);
-    var k3 = wide_key(f.q6, f.q7, g3, dir);
-    var i0 = f.q0.w;
-    var i1 = f.q2.w;
-    var i2 = f.q4.w;
-    var i3 = f.q6.w;
-    wide_sort2(&k0, &i0, &k1, &i1);
-    wide_sort2(&k2, &i2, &k3, &i3);
-    wide_sort2(&k0, &i0, &k2, &i2);
-    wide_sort2(&k1, &i1, &k3, &i3);
-    wide_sort2(&k1, &i1, &k2, &i2);
-    let n = select(0u, 1u, g0) + select(0u, 1u, g1) + select(0u, 1u, g2) + select(0u, 1u, g3);
-    var index = BVH_NO_NODE;
-    if n > 0u {
-        if n > 1u {
-            let s = *sp;
-            if s + 3u <= STACK_SIZE {
-                (*stack)[s] = select(select(i1, i2, n == 3u), i3, n == 4u);
-                (*stack)[s + 1u] = select(i1, i2, n == 4u);
-                (*stack)[s + 2u] = i1;
-                *sp = s + n - 1u;
-                stack_pushed(*sp);
-            } else {
-                stack_overflowed();
-            }
-        }
-        bvh_take(i0, leaf, leaf_end, &index);
-    }
-    return index;
-}
-// #endif
-
 fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, live_a: bool, live_b: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
     let inv_a = safe_inverse(da);
     let inv_b = safe_inverse(db);
@@ -645,9 +542,6 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
     var index = BVH_NO_NODE;
     var leaf = 0u;
     var leaf_end = 0u;
-    // #if PACKET_WIDE
-    let order_dir = subgroupBroadcast(da, 0u);
-    // #endif
     let enters = (live_a && bvh_enter_root(oa, inv_a, MISS) < MISS) || (live_b && bvh_enter_root(ob, inv_b, MISS) < MISS);
     if subgroupAny(enters) {
         bvh_take(select(entry, bvh_item(bvh_root.index, bvh_root.count), entry == BVH_NO_ITEM), &leaf, &leaf_end, &index);
@@ -660,10 +554,6 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
         // Visit nodes until the walk holds a leaf, or nothing at all (bvh_packet's loops).
         loop {
             if index != BVH_NO_NODE {
-
-                // #if PACKET_WIDE
-                index = bvh_packet_wide_visit(bvh_wide_fetch(index), oa, inv_a, hit_a.t, live_a, ob, inv_b, hit_b.t, live_b, order_dir, &stack_node, &sp, &leaf, &leaf_end);
-                // #else
                 let f = bvh_packet_fetch(index * 2u);
                 let a_lo = bitcast<vec3<f32>>(f.q0.xyz);
                 let a_hi = bitcast<vec3<f32>>(f.q1.xyz);
@@ -689,7 +579,6 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 let vote = select(0u, 1u, in_a) + select(0u, 1u, in_a2) + select(0u, 0x100u, in_b) + select(0u, 0x100u, in_b2) + select(0u, 0x10000u, near_a) + select(0u, 0x10000u, near_a2) + select(0u, 0x1000000u, near_b) + select(0u, 0x1000000u, near_b2);
                 index = BVH_NO_NODE;
                 packet_visit(packet_sum(vote), item_a, item_b, &stack_node, &sp, &leaf, &leaf_end, &index);
-                // #endif
             }
             if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
                 sp -= 1u;

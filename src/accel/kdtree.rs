@@ -1448,7 +1448,6 @@ mod tests {
             packet: false,
             packet_words: false,
             packet_pair: false,
-            packet_wide: false,
             triangles_at: None,
         };
         let src = spec(&[Kind::Triangle], Entry::Probe, ShadeMode::Shaded)

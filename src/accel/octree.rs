@@ -1161,7 +1161,6 @@ mod tests {
                 packet: false,
                 packet_words: false,
                 packet_pair: false,
-                packet_wide: false,
                 triangles_at: None,
             }
         }

@@ -121,7 +121,6 @@ pub const FLAGS: &[&str] = &[
     "PACKET_SHADOWS",
     "PACKET_HIT",
     "PACKET_PAIR",
-    "PACKET_WIDE",
     "WALK_TRIANGLES",
 ];
 
@@ -274,10 +273,6 @@ pub struct KernelSpec {
     /// rays, so that a subgroup of 8 walks 16 (the `PACKET_PAIR` flag, shaders/accel/bvh.wgsl
     /// `bvh_packet_pair`); a workgroup then covers [`KernelSpec::cast_block`] pixels.
     pub packet_pair: bool,
-    /// With `packet_pair`: the pair's walk visits the tree two levels at a time, four children
-    /// a step, from the scene's [`crate::accel::bvh::WideRecord`]s (the `PACKET_WIDE` flag,
-    /// shaders/accel/bvh.wgsl `bvh_packet_wide_visit`).
-    pub packet_wide: bool,
     /// Where the BVH node buffer holds the triangles too, after the nodes (triangle-only scenes
     /// whose two fit one binding, src/gpu/pack.rs): the index, in 16-byte words, of slot 0's
     /// triangle. The walk then fetches a triangle as it fetches a pair of nodes, one fetch an
@@ -330,9 +325,6 @@ pub enum Resource {
     /// The BVH's nodes again, as `array<vec4<u32>>` (the walk's fetch of a pair of children, or
     /// of a triangle where the node buffer holds them too).
     NodeQuads,
-    /// The BVH's pairs of children two levels at a time, `array<vec4<u32>>`
-    /// ([`crate::accel::bvh::WideRecord`]; the `PACKET_WIDE` walk's fetch).
-    WideQuads,
 }
 
 impl Resource {
@@ -551,13 +543,6 @@ pub const BINDINGS: &[Binding] = &[
         "array<vec4<u32>>",
         READ,
     ),
-    b(
-        30,
-        Resource::WideQuads,
-        "wide_quads",
-        "array<vec4<u32>>",
-        READ,
-    ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -677,9 +662,6 @@ impl KernelSpec {
                         f.insert("PACKET_HIT");
                         if self.packet_pair {
                             f.insert("PACKET_PAIR");
-                            if self.packet_wide {
-                                f.insert("PACKET_WIDE");
-                            }
                         }
                     }
                 }
@@ -739,7 +721,6 @@ impl KernelSpec {
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
                 Resource::NodeWords => has("PACKET_WORDS"),
                 Resource::NodeQuads => has("ACCEL") && self.accel == AccelKind::Bvh,
-                Resource::WideQuads => has("PACKET_WIDE"),
             })
             .collect()
     }
@@ -902,27 +883,16 @@ impl KernelSpec {
     /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
     /// (bvh.wgsl accel_spill).
     pub fn spill_stride(&self) -> u32 {
-        SPILL_HEAD + 4 + self.stack_entries()
-    }
-
-    /// Entries of the walks' stack (the prelude's STACK_SIZE): the structure's
-    /// [`KernelSpec::stack_size`], or with `PACKET_WIDE` twice that and three more. The wide
-    /// walk pushes up to three items a step: at most two for each level it descends, and its
-    /// three stores a step are made whatever it pushes (shaders/accel/bvh.wgsl
-    /// `bvh_packet_wide_visit`); a per-ray walk resuming its spill pushes at most one a level
-    /// below the item it pops.
-    pub fn stack_entries(&self) -> u32 {
-        let s = self.stack_size.clamp(1, MAX_STACK);
-        if self.flags().contains("PACKET_WIDE") {
-            (2 * s + 3).min(MAX_STACK)
-        } else {
-            s
-        }
+        SPILL_HEAD + 4 + self.stack_size.clamp(1, MAX_STACK)
     }
 
     fn prelude(&self) -> String {
         let mut s = String::from("\n// ---- generated prelude (src/gpu/kernel.rs) ----\n");
-        let _ = writeln!(s, "const STACK_SIZE: u32 = {}u;", self.stack_entries());
+        let _ = writeln!(
+            s,
+            "const STACK_SIZE: u32 = {}u;",
+            self.stack_size.clamp(1, MAX_STACK)
+        );
         let _ = writeln!(
             s,
             "// No hit: larger than any distance; WGSL has no infinity literal."
@@ -1154,7 +1124,6 @@ mod tests {
             packet: false,
             packet_words: false,
             packet_pair: false,
-            packet_wide: false,
             triangles_at: None,
         }
     }

@@ -419,7 +419,6 @@ impl Prepared {
             packet: false,
             packet_words: false,
             packet_pair: false,
-            packet_wide: false,
             triangles_at: self.triangles_at,
         }
     }
@@ -477,33 +476,6 @@ impl Prepared {
         self.buffers
             .insert(Resource::Accel(AccelBuffer::Nodes), nodes);
         self.triangles_at = Some(at);
-    }
-
-    /// Where the node buffer holds the triangles ([`Prepared::fetch_triangles_with_nodes`]), add
-    /// the BVH's [`crate::accel::bvh::WideRecord`]s, the two-rays-a-lane walk's four children a
-    /// step (`PACKET_WIDE`), if they fit in `binding_limit` bytes; returns whether they are
-    /// there.
-    pub fn add_wide_records(&mut self, binding_limit: u64) -> bool {
-        if self.buffers.contains_key(&Resource::WideQuads) {
-            return true;
-        }
-        let Some(nodes) = self.buffers.get(&Resource::Accel(AccelBuffer::Nodes)) else {
-            return false;
-        };
-        let Some(at) = self.triangles_at else {
-            return false;
-        };
-        let count = at as usize * 16 / size_of::<crate::accel::bvh::FlatNode>();
-        let nodes: Vec<crate::accel::bvh::FlatNode> = bytemuck::pod_collect_to_vec(
-            &nodes[..count * size_of::<crate::accel::bvh::FlatNode>()],
-        );
-        let records = crate::accel::bvh::wide_records(&nodes);
-        let bytes: Vec<u8> = bytemuck::cast_slice(&records).to_vec();
-        if bytes.len() as u64 > binding_limit {
-            return false;
-        }
-        self.buffers.insert(Resource::WideQuads, bytes);
-        true
     }
 
     /// Bytes of scene data on the GPU (the structure and primitive arrays; not the image).

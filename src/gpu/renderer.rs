@@ -122,14 +122,11 @@ impl GpuScene {
             other => format!("{other:?} buffer"),
         };
         let limits = device.limits();
-        let binding_limit = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
-        prepared.fetch_triangles_with_nodes(binding_limit);
-        // The four-wide records serve only the packet walk, which needs subgroups.
-        if device.features().contains(wgpu::Features::SUBGROUP) {
-            prepared.add_wide_records(binding_limit);
-        }
+        prepared.fetch_triangles_with_nodes(
+            limits
+                .max_storage_buffer_binding_size
+                .min(limits.max_buffer_size),
+        );
         for (&r, data) in &prepared.buffers {
             check_size(device, &what(r), data.len() as u64)?;
         }
@@ -788,9 +785,6 @@ impl Renderer {
                 scene.prepared.bounded as u64,
                 params.walk,
             );
-        spec.packet_wide = spec.packet_pair
-            && scene.buffers.contains_key(&Resource::WideQuads)
-            && std::env::var("PINHOLE_WIDE").map_or(true, |v| v != "0");
         self.kernel(device, &spec)
     }
 

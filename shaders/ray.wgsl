@@ -57,3 +57,23 @@ fn slab_enter(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_ma
     let span = slab_interval(lo, hi, o, inv_d, t_max);
     return select(MISS, span.x, span.x <= span.y);
 }
+
+// slab_enter for a ray none of whose components safe_inverse replaced (every |inv_d| < 1e19):
+// slab_interval's `free` is then false in every component, so this is the same test, bit for
+// bit, without the 9 comparisons and 6 selects that decide it. The pair's walk takes it for its
+// node visits and sends a ray that has such a component to the per-ray walk (bvh.wgsl
+// bvh_packet_pair).
+fn slab_enter_fast(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
+    let t0 = (lo - o) * inv_d;
+    let t1 = (hi - o) * inv_d;
+    let near = min3_num(t0, t1);
+    let far = max3_num(t0, t1);
+    let enter = max_num(max_num(near.x, near.y), max_num(near.z, 0.0));
+    let exit = min_num(min_num(far.x, far.y), min_num(far.z, t_max)) * SLAB_ROBUST;
+    return select(MISS, enter, enter <= exit);
+}
+
+// Whether safe_inverse replaced a component of this inverse (slab_interval's `free` may hold).
+fn has_parallel(inv_d: vec3<f32>) -> bool {
+    return any(abs(inv_d) >= vec3<f32>(1e19));
+}

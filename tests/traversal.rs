@@ -338,6 +338,99 @@ fn the_packet_walk_gives_the_per_ray_image() {
     }
 }
 
+/// Two strips in z = 0, x in [-1, 0] and in [1, 2], each of 64 triangles, for rays lying in the
+/// plane x = 0: the left strip's leaves have their boxes' faces there, and its triangles edges.
+/// (Enough triangles that the BVH's root is not its one leaf.)
+fn face_plane() -> Scene {
+    let mut obj = String::new();
+    let n = 32;
+    for x0 in [-1.0, 1.0] {
+        for i in 0..=n {
+            let y = -1.0 + 2.0 * i as f64 / n as f64;
+            let _ = writeln!(obj, "v {x0} {y} 0\nv {} {y} 0", x0 + 1.0);
+        }
+    }
+    for side in 0..2 {
+        let base = side * 2 * (n + 1);
+        for i in 0..n {
+            let (a, b) = (base + 2 * i + 1, base + 2 * i + 2);
+            let _ = writeln!(obj, "f {a} {b} {}\nf {a} {} {}", b + 2, b + 2, a + 2);
+        }
+    }
+    Scene::from_bytes(Path::new("face-plane.obj"), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The packet walks leave out slab_interval's case for ray components parallel to the slabs
+/// (shaders/ray.wgsl `slab_enter_fast`) and send such rays to the per-ray walk. An axis-aligned
+/// view of odd width has a column of camera rays with direction x exactly 0; here they lie in the
+/// face x = 0 of the left strip's leaves' boxes, which the test without that case misses (an exit
+/// of exactly 0). Those rays hit the strip's edge, and the image is the per-ray walk's. Without the
+/// fallback the middle column comes out empty at this size (tried); at 33×32 its subgroups' other
+/// rays led the walk into the leaves there anyway, and hid the loss.
+#[test]
+fn rays_parallel_to_a_box_face_walk_on_their_own() {
+    use pinhole::gpu::Walk;
+    let g = common::gpu();
+    if !g.device.features().contains(wgpu::Features::SUBGROUP) {
+        eprintln!("SKIPPED: the device has no subgroups, so there is no packet walk to compare");
+        return;
+    }
+    let scene = face_plane();
+    let camera = Camera::look_at(
+        DVec3::new(0.0, 0.0, 5.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        40f64.to_radians(),
+    )
+    .expect("camera");
+    let (w, h) = (65, 64);
+    let mut caster = Caster::new(&g.device, &g.queue, &scene).unwrap_or_else(|e| panic!("{e}"));
+    for shadows in [false, true] {
+        let mut render = |walk| {
+            let opts = RenderOptions {
+                camera: Some(camera),
+                aov: true,
+                shadows,
+                walk,
+                ..common::opts(w, h)
+            };
+            caster
+                .render(&g.device, &g.queue, &scene, &opts)
+                .unwrap_or_else(|e| panic!("{e}"))
+        };
+        let per_ray = render(Walk::PerRay);
+        let ids = per_ray.readback.prim_ids.as_deref().expect("AOVs");
+        let column = (0..h)
+            .filter(|&y| ids[(y * w + w / 2) as usize] != u32::MAX)
+            .count();
+        assert!(
+            column > h as usize / 2,
+            "the middle column hits the left strip's edge: {column} of {h}"
+        );
+        // One ray a lane (bvh.wgsl bvh_packet) and two (bvh_packet_pair).
+        for walk in [Walk::Packet, Walk::Pair] {
+            let packet = render(walk);
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{e}"));
+            let what = format!("{walk:?}, shadows {shadows}");
+            assert_same_pixels(&per_ray.readback, &packet.readback, &what);
+            assert_eq!(packet.timing.unfinished, 0, "{what}");
+            assert!(
+                packet.timing.resumed > 0,
+                "{what}: the middle column's rays were resumed"
+            );
+            if walk == Walk::Pair && pinhole::gpu::packet_words(&g.device) {
+                assert!(
+                    packet.kernel.contains("two rays a lane"),
+                    "{}",
+                    packet.kernel
+                );
+            }
+        }
+    }
+}
+
 /// Two frames of the same scene and camera agree bit for bit: colours, primitive ids, and the
 /// t and normal of every pixel.
 fn assert_same_pixels(

@@ -401,12 +401,18 @@ fn packet_visit(votes: u32, item_a: u32, item_b: u32, stack: ptr<function, array
 // `live_in`: whether this lane's ray takes part (a lane that does not still walks, and never
 // votes). With `any_hit` (shadow rays, shade.wgsl packet_shadows) a lane leaves the vote at its
 // first hit nearer than hit_in.t, and the walk ends when no lane is left. A walk out of budget
-// spills where `may_spill`; else it leaves walk_unfinished set in its live lanes.
+// spills where `may_spill`; else it leaves walk_unfinished set in its live lanes. A live ray
+// with a component parallel to the slabs (ray.wgsl has_parallel) walks as a lane that takes no
+// part and is left unfinished, with a fresh spill record where `may_spill` (the camera rays'
+// resume pass, or the shadow ray's own walk in shade_surface, casts it), so that the node
+// visits take slab_enter_fast.
 // `entry`: the item to start at, where the walk enters the root's box; BVH_NO_ITEM for the root
 // itself (src/gpu/entry.rs says why the walk is the same).
 fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in: bool, any_hit: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
     var hit = hit_in;
-    var live = live_in;
+    // A ray with a component parallel to the slabs takes no part (bvh_packet_pair says why).
+    let parallel = live_in && has_parallel(inv_d);
+    var live = live_in && !parallel;
     var left = budget;
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
@@ -430,8 +436,8 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                 let b_hi = bitcast<vec3<f32>>(f.q3.xyz);
                 let item_a = bvh_item(f.q0.w, f.q1.w);
                 let item_b = bvh_item(f.q2.w, f.q3.w);
-                let ta = slab_enter(a_lo, a_hi, o, inv_d, hit.t);
-                let tb = slab_enter(b_lo, b_hi, o, inv_d, hit.t);
+                let ta = slab_enter_fast(a_lo, a_hi, o, inv_d, hit.t);
+                let tb = slab_enter_fast(b_lo, b_hi, o, inv_d, hit.t);
                 let in_a = live && ta < MISS;
                 let in_b = live && tb < MISS;
                 // One vote counts, in four bytes, the lanes entering a, entering b, taking a
@@ -502,8 +508,14 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
         }
         left -= 1u;
     }
+    walk_unfinished = walk_unfinished || parallel;
     if walk_unfinished && may_spill {
-        bvh_spill(sp, index, leaf, leaf_end, &stack_node);
+        // A ray that took no part spills the root's item as its walk.
+        var root_index = BVH_NO_NODE;
+        var root_leaf = 0u;
+        var root_end = 0u;
+        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
+        bvh_spill(select(sp, 0u, parallel), select(index, root_index, parallel), select(leaf, root_leaf, parallel), select(leaf_end, root_end, parallel), &stack_node);
     }
     return hit;
 }
@@ -519,7 +531,13 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
 // `live_a`, `live_b`: whether each ray takes part. A walk out of budget spills each live ray's
 // state where `may_spill` (the shared stack holds every node each ray still needs), A's record
 // in walk_spill_record and B's in pair_spill_record_b, and leaves walk_unfinished and
-// pair_unfinished_b set for the live rays. Needs WALK_TRIANGLES and PACKET_HIT.
+// pair_unfinished_b set for the live rays. A live ray with a component parallel to the slabs
+// (ray.wgsl has_parallel; camera rays of an axis-aligned view have them) is left out of the
+// walk and left unfinished with a fresh spill record, so that the resume dispatch's per-ray
+// walk, with slab_interval's case for it, casts it; the pair's node visits then take
+// slab_enter_fast, the same test without that case (callgrind, the bunny at 1920x1080 without
+// shadows: 5.4 % fewer kernel instructions). Its one caller, cast_pair, lets it spill.
+// Needs WALK_TRIANGLES and PACKET_HIT.
 var<private> pair_hit_b: Hit;
 var<private> pair_q0_b: vec4<u32>;
 var<private> pair_q1_b: vec4<u32>;
@@ -530,6 +548,13 @@ var<private> pair_spill_record_b: u32;
 fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, live_a: bool, live_b: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
     let inv_a = safe_inverse(da);
     let inv_b = safe_inverse(db);
+    // A ray with a component parallel to the slabs takes no part: the walk's box tests leave
+    // out slab_interval's case for it (ray.wgsl slab_enter_fast), and it is spilled as a fresh
+    // walk from the root, for the per-ray walk of the resume dispatch.
+    let par_a = live_a && has_parallel(inv_a);
+    let par_b = live_b && has_parallel(inv_b);
+    let walk_a = live_a && !par_a;
+    let walk_b = live_b && !par_b;
     triangle_setup(ob, db);
     let ray_b = triangle_ray();
     triangle_setup(oa, da);
@@ -542,7 +567,7 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
     var index = BVH_NO_NODE;
     var leaf = 0u;
     var leaf_end = 0u;
-    let enters = (live_a && bvh_enter_root(oa, inv_a, MISS) < MISS) || (live_b && bvh_enter_root(ob, inv_b, MISS) < MISS);
+    let enters = (walk_a && bvh_enter_root(oa, inv_a, MISS) < MISS) || (walk_b && bvh_enter_root(ob, inv_b, MISS) < MISS);
     if subgroupAny(enters) {
         bvh_take(select(entry, bvh_item(bvh_root.index, bvh_root.count), entry == BVH_NO_ITEM), &leaf, &leaf_end, &index);
     }
@@ -562,14 +587,14 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 let item_a = bvh_item(f.q0.w, f.q1.w);
                 let item_b = bvh_item(f.q2.w, f.q3.w);
                 // Child a and child b, against ray A (ta) and ray B (ua).
-                let ta = slab_enter(a_lo, a_hi, oa, inv_a, hit_a.t);
-                let tb = slab_enter(b_lo, b_hi, oa, inv_a, hit_a.t);
-                let ua = slab_enter(a_lo, a_hi, ob, inv_b, hit_b.t);
-                let ub = slab_enter(b_lo, b_hi, ob, inv_b, hit_b.t);
-                let in_a = live_a && ta < MISS;
-                let in_b = live_a && tb < MISS;
-                let in_a2 = live_b && ua < MISS;
-                let in_b2 = live_b && ub < MISS;
+                let ta = slab_enter_fast(a_lo, a_hi, oa, inv_a, hit_a.t);
+                let tb = slab_enter_fast(b_lo, b_hi, oa, inv_a, hit_a.t);
+                let ua = slab_enter_fast(a_lo, a_hi, ob, inv_b, hit_b.t);
+                let ub = slab_enter_fast(b_lo, b_hi, ob, inv_b, hit_b.t);
+                let in_a = walk_a && ta < MISS;
+                let in_b = walk_a && tb < MISS;
+                let in_a2 = walk_b && ua < MISS;
+                let in_b2 = walk_b && ub < MISS;
                 let near_a = in_a && (!in_b || ta <= tb);
                 let near_b = in_b && !near_a;
                 let near_a2 = in_a2 && (!in_b2 || ua <= ub);
@@ -628,22 +653,28 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
         }
         // Work is left: a node the last leaf's pop took, or what the budget cut off.
         if left <= 1u {
-            walk_unfinished = live_a;
-            pair_unfinished_b = live_b;
+            walk_unfinished = walk_a;
+            pair_unfinished_b = walk_b;
             break;
         }
         left -= 1u;
     }
+    walk_unfinished = walk_unfinished || par_a;
+    pair_unfinished_b = pair_unfinished_b || par_b;
     if may_spill {
         // Each unfinished ray takes a record of its own; bvh_spill reports it in
-        // walk_spill_record.
+        // walk_spill_record. A ray that took no part spills the root's item as its walk.
+        var root_index = BVH_NO_NODE;
+        var root_leaf = 0u;
+        var root_end = 0u;
+        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
         if pair_unfinished_b {
-            bvh_spill(sp, index, leaf, leaf_end, &stack_node);
+            bvh_spill(select(sp, 0u, par_b), select(index, root_index, par_b), select(leaf, root_leaf, par_b), select(leaf_end, root_end, par_b), &stack_node);
             pair_spill_record_b = walk_spill_record;
             walk_spill_record = BVH_NO_RECORD;
         }
         if walk_unfinished {
-            bvh_spill(sp, index, leaf, leaf_end, &stack_node);
+            bvh_spill(select(sp, 0u, par_a), select(index, root_index, par_a), select(leaf, root_leaf, par_a), select(leaf_end, root_end, par_a), &stack_node);
         }
     }
     pair_hit_b = hit_b;

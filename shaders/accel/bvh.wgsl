@@ -254,6 +254,16 @@ fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<func
         }
     }
 }
+
+// bvh_spill for a packet walk's ray: the walk's state, or where `fresh` (the ray took no part,
+// bvh_packet) a walk from the root's item with an empty stack.
+fn bvh_spill_packet(fresh: bool, sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<function, array<u32, STACK_SIZE>>) {
+    var root_index = BVH_NO_NODE;
+    var root_leaf = 0u;
+    var root_end = 0u;
+    bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
+    bvh_spill(select(sp, 0u, fresh), select(index, root_index, fresh), select(leaf, root_leaf, fresh), select(leaf_end, root_end, fresh), stack_node);
+}
 // #endif
 
 fn accel_trace(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit: Hit) -> Hit {
@@ -510,12 +520,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
     }
     walk_unfinished = walk_unfinished || parallel;
     if walk_unfinished && may_spill {
-        // A ray that took no part spills the root's item as its walk.
-        var root_index = BVH_NO_NODE;
-        var root_leaf = 0u;
-        var root_end = 0u;
-        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
-        bvh_spill(select(sp, 0u, parallel), select(index, root_index, parallel), select(leaf, root_leaf, parallel), select(leaf_end, root_end, parallel), &stack_node);
+        bvh_spill_packet(parallel, sp, index, leaf, leaf_end, &stack_node);
     }
     return hit;
 }
@@ -663,18 +668,14 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
     pair_unfinished_b = pair_unfinished_b || par_b;
     if may_spill {
         // Each unfinished ray takes a record of its own; bvh_spill reports it in
-        // walk_spill_record. A ray that took no part spills the root's item as its walk.
-        var root_index = BVH_NO_NODE;
-        var root_leaf = 0u;
-        var root_end = 0u;
-        bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
+        // walk_spill_record. A ray that took no part spills a fresh walk.
         if pair_unfinished_b {
-            bvh_spill(select(sp, 0u, par_b), select(index, root_index, par_b), select(leaf, root_leaf, par_b), select(leaf_end, root_end, par_b), &stack_node);
+            bvh_spill_packet(par_b, sp, index, leaf, leaf_end, &stack_node);
             pair_spill_record_b = walk_spill_record;
             walk_spill_record = BVH_NO_RECORD;
         }
         if walk_unfinished {
-            bvh_spill(select(sp, 0u, par_a), select(index, root_index, par_a), select(leaf, root_leaf, par_a), select(leaf_end, root_end, par_a), &stack_node);
+            bvh_spill_packet(par_a, sp, index, leaf, leaf_end, &stack_node);
         }
     }
     pair_hit_b = hit_b;

@@ -44,9 +44,20 @@ fn max3_num(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
 fn slab_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> vec2<f32> {
     let t0 = (lo - o) * inv_d;
     let t1 = (hi - o) * inv_d;
-    let free = (abs(inv_d) >= vec3<f32>(1e19)) & (o >= lo) & (o <= hi);
+    let free = parallel_components(inv_d) & (o >= lo) & (o <= hi);
     let near = select(min3_num(t0, t1), vec3<f32>(-MISS), free);
     let far = select(max3_num(t0, t1), vec3<f32>(MISS), free);
+    return slab_clip(near, far, t_max);
+}
+
+// The components safe_inverse replaced (|inv_d| ≥ 1e19): the ray is parallel to those slabs.
+fn parallel_components(inv_d: vec3<f32>) -> vec3<bool> {
+    return abs(inv_d) >= vec3<f32>(1e19);
+}
+
+// [enter, exit] from each axis's near and far distances, clipped to [0, t_max], the exit
+// widened by SLAB_ROBUST (slab_interval and slab_enter_fast share it).
+fn slab_clip(near: vec3<f32>, far: vec3<f32>, t_max: f32) -> vec2<f32> {
     let enter = max_num(max_num(near.x, near.y), max_num(near.z, 0.0));
     let exit = min_num(min_num(far.x, far.y), min_num(far.z, t_max)) * SLAB_ROBUST;
     return vec2<f32>(enter, exit);
@@ -58,22 +69,19 @@ fn slab_enter(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_ma
     return select(MISS, span.x, span.x <= span.y);
 }
 
-// slab_enter for a ray none of whose components safe_inverse replaced (every |inv_d| < 1e19):
+// slab_enter for a ray none of whose components safe_inverse replaced (has_parallel false):
 // slab_interval's `free` is then false in every component, so this is the same test, bit for
-// bit, without the 9 comparisons and 6 selects that decide it. The pair's walk takes it for its
-// node visits and sends a ray that has such a component to the per-ray walk (bvh.wgsl
-// bvh_packet_pair).
+// bit, without the 9 comparisons and 6 selects that decide it. The packet walks take it for
+// their node visits and send a ray that has such a component to the per-ray walk (bvh.wgsl
+// bvh_packet, bvh_packet_pair).
 fn slab_enter_fast(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> f32 {
     let t0 = (lo - o) * inv_d;
     let t1 = (hi - o) * inv_d;
-    let near = min3_num(t0, t1);
-    let far = max3_num(t0, t1);
-    let enter = max_num(max_num(near.x, near.y), max_num(near.z, 0.0));
-    let exit = min_num(min_num(far.x, far.y), min_num(far.z, t_max)) * SLAB_ROBUST;
-    return select(MISS, enter, enter <= exit);
+    let span = slab_clip(min3_num(t0, t1), max3_num(t0, t1), t_max);
+    return select(MISS, span.x, span.x <= span.y);
 }
 
 // Whether safe_inverse replaced a component of this inverse (slab_interval's `free` may hold).
 fn has_parallel(inv_d: vec3<f32>) -> bool {
-    return any(abs(inv_d) >= vec3<f32>(1e19));
+    return any(parallel_components(inv_d));
 }

@@ -541,7 +541,7 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
 // walk and left unfinished with a fresh spill record, so that the resume dispatch's per-ray
 // walk, with slab_interval's case for it, casts it; the pair's node visits then take
 // slab_enter_fast, the same test without that case (callgrind, the bunny at 1920x1080 without
-// shadows: 5.4 % fewer kernel instructions). Its one caller, cast_pair, lets it spill.
+// shadows: 6.7 % fewer kernel instructions). Its one caller, cast_pair, lets it spill.
 // Needs WALK_TRIANGLES and PACKET_HIT.
 var<private> pair_hit_b: Hit;
 var<private> pair_q0_b: vec4<u32>;

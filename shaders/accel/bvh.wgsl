@@ -143,6 +143,8 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
     // earlier, are dropped by their slab tests against that hit (a popped leaf's primitives are
     // tested, and cannot be closer). On llvmpipe this costs no kernel time (the extra visits
     // balance the saved stores and loads) and saves a fifth of the compile (README, Benchmarks).
+    // The packet walks keep them (packet_pop), where a dropped pop saves the whole subgroup's
+    // fetch and tests.
     var stack_node: array<u32, STACK_SIZE>;
     var sp = 0u;
     // The pair of children to visit next, or BVH_NO_NODE.
@@ -380,17 +382,59 @@ fn packet_any(b: bool) -> bool {
 
 // What a packet does with a node's two children, from the subgroup's `votes` (four byte
 // counts: rays entering a, entering b, taking a first, taking b first): each child some ray
-// enters is visited, the one more rays take first (a on a tie) now and the other pushed.
+// enters is visited, the one more rays take first (a on a tie) now and the other pushed, with
+// this lane's entry distance into it (`enter_a`, `enter_b`: the nearest of its rays that take
+// part, MISS where none enters) in `stack_t`, for packet_pop.
 // The same for one ray a lane and for two (bvh_packet, bvh_packet_pair).
-fn packet_visit(votes: u32, item_a: u32, item_b: u32, stack: ptr<function, array<u32, STACK_SIZE>>, sp: ptr<function, u32>, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, index: ptr<function, u32>) {
+fn packet_visit(votes: u32, item_a: u32, item_b: u32, enter_a: f32, enter_b: f32, stack: ptr<function, array<u32, STACK_SIZE>>, stack_t: ptr<function, array<f32, STACK_SIZE>>, sp: ptr<function, u32>, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, index: ptr<function, u32>) {
     let go_a = (votes & 0xffu) != 0u;
     let go_b = (votes & 0xff00u) != 0u;
     let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
     if go_a && go_b {
+        if *sp < STACK_SIZE {
+            (*stack_t)[*sp] = select(enter_a, enter_b, a_first);
+        }
         bvh_push(select(item_a, item_b, a_first), stack, sp);
         bvh_take(select(item_b, item_a, a_first), leaf, leaf_end, index);
     } else if go_a || go_b {
         bvh_take(select(item_b, item_a, go_a), leaf, leaf_end, index);
+    }
+}
+
+// How far beyond a lane's closest hit (`reach`, below) a pending item's entry may lie and the
+// item still be taken: more than SLAB_ROBUST, so that a popped interior node is dropped exactly
+// where its children's slab tests would all fail (their boxes lie in its box, and so are entered
+// no nearer, in f32 as in reals), and wide enough that a popped leaf is dropped only where none
+// of its triangles can come nearer than the hit (a triangle's computed t lies within a few ulps
+// of its exact t, and the box's entry at or before it).
+const PACKET_POP_MARGIN: f32 = 1.00002;
+
+// A lane's reach for packet_pop: its rays' closest hits that still take part, the farthest of
+// them, widened by PACKET_POP_MARGIN; -1 where none takes part (it then needs no item).
+fn packet_reach(t: f32, live: bool) -> f32 {
+    return select(-1.0, t * PACKET_POP_MARGIN, live);
+}
+
+// Pop the next pending item that some lane still needs (its entry distance there within the
+// lane's `reach`), and take it up; items no lane needs are dropped, since closest hits only come
+// nearer. Every item dropped is a pass of this loop, and costs one of the walk's `left` (as
+// every pass of a loop costs llvmpipe's loop counter, bvh_walk); the loop stops with the stack
+// as it is where `left` would fall below 1.
+fn packet_pop(reach: f32, stack: ptr<function, array<u32, STACK_SIZE>>, stack_t: ptr<function, array<f32, STACK_SIZE>>, sp: ptr<function, u32>, leaf: ptr<function, u32>, leaf_end: ptr<function, u32>, index: ptr<function, u32>, left: ptr<function, u32>) {
+    loop {
+        if *sp == 0u {
+            break;
+        }
+        *sp -= 1u;
+        let enter = (*stack_t)[*sp];
+        if packet_any(enter < MISS && enter <= reach) {
+            bvh_take((*stack)[*sp], leaf, leaf_end, index);
+            break;
+        }
+        if *left <= 1u {
+            break;
+        }
+        *left -= 1u;
     }
 }
 
@@ -401,10 +445,12 @@ fn packet_visit(votes: u32, item_a: u32, item_b: u32, stack: ptr<function, array
 // here the walk's control flow is uniform, and each loop's body holds only its own work. Each
 // loop pops where its work runs out, and carries on if the item it took is its kind (a node
 // for the first, a leaf for the second), so that only a leaf's end that pops a node costs a
-// pass of the outer loop. Visits, tests and pops come in the flat loop's order, so the hits are
-// the same, bit for bit, and so are the step and test counts (README, Benchmarks).
+// pass of the outer loop. Visits, tests and pops come in the flat loop's order, less the pending
+// items that no lane needs any more (packet_pop drops them: a pop is uniform here, so one that
+// no ray needs saves the whole fetch, visit or leaf's tests), so the hits are the same, bit for
+// bit. (Kernels that count steps and tests take the per-ray walk: src/gpu/kernel.rs.)
 //
-// llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the three loops; so
+// llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the loops; so
 // does `left`, except on at most two passes a walk (a leaf loop's pass that finds nothing to
 // test, at the walk's end or its budget's, and the outer loop's last), which the budget's spare
 // (src/gpu/kernel.rs budgets: 1,024 passes for all else) covers.
@@ -425,6 +471,8 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
     var live = live_in && !parallel;
     var left = budget;
     var stack_node: array<u32, STACK_SIZE>;
+    // Each pending item's entry distance in this lane (packet_visit).
+    var stack_t: array<f32, STACK_SIZE>;
     var sp = 0u;
     var index = BVH_NO_NODE;
     var leaf = 0u;
@@ -456,11 +504,10 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                 let near_b = in_b && !near_a;
                 let vote = select(0u, 1u, in_a) | select(0u, 0x100u, in_b) | select(0u, 0x10000u, near_a) | select(0u, 0x1000000u, near_b);
                 index = BVH_NO_NODE;
-                packet_visit(packet_sum(vote), item_a, item_b, &stack_node, &sp, &leaf, &leaf_end, &index);
+                packet_visit(packet_sum(vote), item_a, item_b, select(MISS, ta, in_a), select(MISS, tb, in_b), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index);
             }
-            if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
-                sp -= 1u;
-                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            if leaf >= leaf_end && index == BVH_NO_NODE {
+                packet_pop(packet_reach(hit.t, live), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
             }
             left -= 1u;
             if index == BVH_NO_NODE || left == 0u {
@@ -499,9 +546,8 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                     sp = 0u;
                 }
             }
-            if leaf >= leaf_end && sp > 0u {
-                sp -= 1u;
-                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            if leaf >= leaf_end {
+                packet_pop(packet_reach(hit.t, live), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
             }
             left -= 1u;
             if leaf >= leaf_end {
@@ -568,6 +614,8 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
     var hit_b = Hit(MISS, NO_HIT);
     var left = budget;
     var stack_node: array<u32, STACK_SIZE>;
+    // Each pending item's entry distance in this lane (packet_visit).
+    var stack_t: array<f32, STACK_SIZE>;
     var sp = 0u;
     var index = BVH_NO_NODE;
     var leaf = 0u;
@@ -608,11 +656,10 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 // entering b, taking a first and taking b first.
                 let vote = select(0u, 1u, in_a) + select(0u, 1u, in_a2) + select(0u, 0x100u, in_b) + select(0u, 0x100u, in_b2) + select(0u, 0x10000u, near_a) + select(0u, 0x10000u, near_a2) + select(0u, 0x1000000u, near_b) + select(0u, 0x1000000u, near_b2);
                 index = BVH_NO_NODE;
-                packet_visit(packet_sum(vote), item_a, item_b, &stack_node, &sp, &leaf, &leaf_end, &index);
+                packet_visit(packet_sum(vote), item_a, item_b, min(select(MISS, ta, in_a), select(MISS, ua, in_a2)), min(select(MISS, tb, in_b), select(MISS, ub, in_b2)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index);
             }
-            if leaf >= leaf_end && index == BVH_NO_NODE && sp > 0u {
-                sp -= 1u;
-                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            if leaf >= leaf_end && index == BVH_NO_NODE {
+                packet_pop(max(packet_reach(hit_a.t, walk_a), packet_reach(hit_b.t, walk_b)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
             }
             left -= 1u;
             if index == BVH_NO_NODE || left == 0u {
@@ -644,9 +691,8 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 pair_q1_b = f.q1;
                 pair_q2_b = f.q2;
             }
-            if leaf >= leaf_end && sp > 0u {
-                sp -= 1u;
-                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            if leaf >= leaf_end {
+                packet_pop(max(packet_reach(hit_a.t, walk_a), packet_reach(hit_b.t, walk_b)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
             }
             left -= 1u;
             if leaf >= leaf_end {

@@ -620,7 +620,7 @@ pub struct EmbreeOccluded {
 pub struct EmbreeComparison {
     /// Embree's runs, per mode.
     pub runs: Vec<EmbreeRun>,
-    /// pinhole's base configuration timed again right after Embree.
+    /// pinhole's base configuration timed again between Embree's runs, all rounds' frames.
     pub pinhole_again: KernelTiming,
     /// Pixels where Embree and pinhole disagree on hit or miss.
     pub hit_miss_differ: usize,
@@ -1015,17 +1015,55 @@ fn compare_embree(
         path: plan.binary.clone(),
         message: m,
     };
-    let runs_e = embree(
-        &plan.binary,
-        &scene.path,
-        scene,
-        opts,
-        runs.repeat,
-        plan.threads,
-        Some(&depth),
-    )
-    .map_err(output)?;
-    let pinhole_again = time_frames(device, queue, caster, scene, opts, runs)?;
+    // Rounds of Embree single, pinhole, Embree packets, each ratio from a pinhole timing and the
+    // Embree run just before or after it: on a machine whose speed drifts by tens of percent
+    // within a minute, one Embree stretch against one pinhole stretch gave ratios that differed
+    // by ×1.8 between two runs of the same binaries.
+    let rounds = runs.repeat.max(1);
+    let mut single = Vec::with_capacity(rounds);
+    let mut packet = Vec::with_capacity(rounds);
+    let mut timings: Vec<KernelTiming> = Vec::with_capacity(rounds);
+    for i in 0..rounds {
+        let d = (i == 0).then_some(depth.as_path());
+        single.push(
+            embree_once(
+                &plan.binary,
+                &scene.path,
+                scene,
+                opts,
+                false,
+                plan.threads,
+                d,
+            )
+            .map_err(output)?,
+        );
+        timings.push(time_frames(device, queue, caster, scene, opts, runs)?);
+        packet.push(
+            embree_once(
+                &plan.binary,
+                &scene.path,
+                scene,
+                opts,
+                true,
+                plan.threads,
+                None,
+            )
+            .map_err(output)?,
+        );
+    }
+    let pin: Vec<f64> = timings.iter().map(|t| t.mrays_per_s).collect();
+    let runs_e = vec![
+        EmbreeRun::from_rounds("single", &single, &pin, plan.threads),
+        EmbreeRun::from_rounds("packet8", &packet, &pin, plan.threads),
+    ];
+    let last = timings.last().expect("at least one round");
+    let pinhole_again = KernelTiming::from_frames(
+        last.kernel.clone(),
+        last.compile_ms,
+        last.source,
+        timings.iter().flat_map(|t| t.frames_ms.clone()).collect(),
+        opts.width as f64 * opts.height as f64,
+    );
     let bytes =
         std::fs::read(&depth).map_err(|e| output(format!("reading {}: {e}", depth.display())))?;
     let _ = std::fs::remove_file(&depth);
@@ -1196,7 +1234,7 @@ fn ms_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
-/// One Embree run's figures, from `embree_cast`'s output line.
+/// One Embree mode's figures, from `embree_cast`'s output lines, one process a round.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct EmbreeRun {
     /// `single` or `packet8`.
@@ -1205,89 +1243,99 @@ pub struct EmbreeRun {
     pub mrays_per_s: Vec<f64>,
     /// Their median.
     pub median_mrays_per_s: f64,
+    /// pinhole's rate over Embree's, a round each: the pinhole timing of that round (its
+    /// median frame) against this mode's run next to it.
+    pub ratios: Vec<f64>,
+    /// Their median: the figure to quote.
+    pub median_ratio: f64,
     /// Embree's build time (median).
     pub build_ms: f64,
     /// Threads it ran on.
     pub threads: usize,
 }
 
-/// Run `embree_cast` on `mesh` with the camera of `opts`, `repeat` times per mode.
+impl EmbreeRun {
+    /// A mode's figures from its rounds' `(Mrays/s, build ms)` and pinhole's Mrays/s in the
+    /// same rounds.
+    pub fn from_rounds(
+        mode: &str,
+        runs: &[(f64, f64)],
+        pinhole: &[f64],
+        threads: usize,
+    ) -> EmbreeRun {
+        let mrays: Vec<f64> = runs.iter().map(|r| r.0).collect();
+        let builds: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        let ratios: Vec<f64> = pinhole.iter().zip(&mrays).map(|(p, e)| p / e).collect();
+        EmbreeRun {
+            mode: mode.into(),
+            median_mrays_per_s: median(&mrays),
+            mrays_per_s: mrays,
+            median_ratio: median(&ratios),
+            ratios,
+            build_ms: median(&builds),
+            threads,
+        }
+    }
+}
+
+/// Run `embree_cast` once on `mesh` with the camera of `opts`, single rays or (`packet`) 8-wide
+/// packets: its (Mrays/s, build ms). `depth_out`: where it writes its depth image.
 ///
 /// The camera is passed as eye, look-at (eye + towards), up, and the vertical half angle θ with
 /// tan θ the film's half height at distance 1: the same pixel-centre rays as the kernel's.
-pub fn embree(
+pub fn embree_once(
     binary: &Path,
     mesh: &Path,
     scene: &Scene,
     opts: &RenderOptions,
-    repeat: usize,
+    packet: bool,
     threads: usize,
     depth_out: Option<&Path>,
-) -> Result<Vec<EmbreeRun>, String> {
+) -> Result<(f64, f64), String> {
     let cam = opts.camera.unwrap_or(scene.camera);
     let half_fov = cam.tan_half_fov(opts.height).atan().to_degrees();
     let at = cam.eye + cam.towards;
     let v = |x: DVec3| [x.x, x.y, x.z].map(|c| format!("{c:.17e}"));
-    let mut runs = Vec::new();
-    for packet in [false, true] {
-        let mut mrays = Vec::new();
-        let mut builds = Vec::new();
-        for i in 0..repeat.max(1) {
-            let mut cmd = Command::new(binary);
-            cmd.arg(mesh)
-                .arg("--eye")
-                .args(v(cam.eye))
-                .arg("--at")
-                .args(v(at))
-                .arg("--up")
-                .args(v(cam.up));
-            cmd.arg("--half-fov").arg(format!("{half_fov:.17e}"));
-            cmd.arg("--size")
-                .arg(opts.width.to_string())
-                .arg(opts.height.to_string());
-            cmd.arg("--threads")
-                .arg(threads.to_string())
-                .arg("--repeat")
-                .arg("1");
-            if packet {
-                cmd.arg("--packet");
-            }
-            if let (Some(d), false, 0) = (depth_out, packet, i) {
-                cmd.arg("--depth").arg(d);
-            }
-            let out = cmd
-                .output()
-                .map_err(|e| format!("running {}: {e}", binary.display()))?;
-            if !out.status.success() {
-                return Err(format!(
-                    "{} failed: {}",
-                    binary.display(),
-                    String::from_utf8_lossy(&out.stderr)
-                ));
-            }
-            let line = String::from_utf8_lossy(&out.stdout).to_string();
-            let field = |name: &str| -> Result<f64, String> {
-                line.split_whitespace()
-                    .find_map(|w| w.strip_prefix(name).and_then(|v| v.strip_prefix('=')))
-                    .and_then(|v| v.parse().ok())
-                    .ok_or_else(|| format!("no {name}= in embree output `{}`", line.trim()))
-            };
-            mrays.push(field("mrays_per_s")?);
-            builds.push(field("build_s")? * 1e3);
-        }
-        runs.push(EmbreeRun {
-            mode: if packet {
-                "packet8".into()
-            } else {
-                "single".into()
-            },
-            median_mrays_per_s: median(&mrays),
-            mrays_per_s: mrays,
-            build_ms: median(&builds),
-            threads,
-        });
+    let mut cmd = Command::new(binary);
+    cmd.arg(mesh)
+        .arg("--eye")
+        .args(v(cam.eye))
+        .arg("--at")
+        .args(v(at))
+        .arg("--up")
+        .args(v(cam.up));
+    cmd.arg("--half-fov").arg(format!("{half_fov:.17e}"));
+    cmd.arg("--size")
+        .arg(opts.width.to_string())
+        .arg(opts.height.to_string());
+    cmd.arg("--threads")
+        .arg(threads.to_string())
+        .arg("--repeat")
+        .arg("1");
+    if packet {
+        cmd.arg("--packet");
     }
-    Ok(runs)
+    if let Some(d) = depth_out {
+        cmd.arg("--depth").arg(d);
+    }
+    let out = cmd
+        .output()
+        .map_err(|e| format!("running {}: {e}", binary.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{} failed: {}",
+            binary.display(),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let line = String::from_utf8_lossy(&out.stdout).to_string();
+    let field = |name: &str| -> Result<f64, String> {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(name).and_then(|v| v.strip_prefix('=')))
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| format!("no {name}= in embree output `{}`", line.trim()))
+    };
+    Ok((field("mrays_per_s")?, field("build_s")? * 1e3))
 }
 
 /// Compare a depth image from Embree (f32 per pixel, +∞ for a miss) with GPU AOV depths:

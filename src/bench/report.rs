@@ -108,8 +108,8 @@ pub fn scene_table(s: &SceneReport) -> String {
 }
 
 /// Embree's figures for a scene (`bench --embree`), as `bench` prints them and `report.md`
-/// holds them: each mode's rate with pinhole's against it (pinhole's base configuration timed
-/// again right after Embree, so that the ratio comes from one stretch of the run), Embree as an
+/// holds them: each mode's rate with pinhole's against it (the median of the rounds' ratios,
+/// each of pinhole's base configuration timed between Embree's two modes), Embree as an
 /// oracle for the hits, and, with `--embree-occluded`, its any-hit query on the kernel's shadow
 /// rays against `shadows`, the kernel's own.
 pub fn embree_text(e: &EmbreeComparison, shadows: Option<&ShadowTiming>) -> String {
@@ -117,13 +117,18 @@ pub fn embree_text(e: &EmbreeComparison, shadows: Option<&ShadowTiming>) -> Stri
     for r in &e.runs {
         let _ = writeln!(
             t,
-            "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3}",
+            "embree {:<8} {:>8.2} Mrays/s (median of {}, {} threads, build {:.1} ms)   pinhole/embree ×{:.3} (median of the rounds' ×{})",
             r.mode,
             r.median_mrays_per_s,
             r.mrays_per_s.len(),
             r.threads,
             r.build_ms,
-            e.pinhole_again.mrays_per_s / r.median_mrays_per_s
+            r.median_ratio,
+            r.ratios
+                .iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ×")
         );
     }
     let _ = writeln!(
@@ -397,22 +402,21 @@ mod tests {
     use crate::bench::{EmbreeRun, KernelTiming};
     use crate::gpu::renderer::TimeSource;
 
-    /// The ratio is pinhole's rate timed again after Embree over each mode's median, a line a
-    /// mode, as `report.md` and `bench`'s output both carry it.
+    /// The ratio is the median of the rounds' ratios, each pinhole's rate in that round over
+    /// the mode's run beside it (not one median over the other), a line a mode, as `report.md`
+    /// and `bench`'s output both carry it.
     #[test]
     fn embree_text_gives_each_mode_its_ratio() {
-        let run = |mode: &str, rates: &[f64], median| EmbreeRun {
-            mode: mode.into(),
-            mrays_per_s: rates.to_vec(),
-            median_mrays_per_s: median,
-            build_ms: 80.0,
-            threads: 2,
-        };
+        let rounds = |rates: &[f64]| rates.iter().map(|&r| (r, 80.0)).collect::<Vec<_>>();
+        // pinhole at 40, 30 and 60 Mrays/s in its three rounds.
+        let pin = [40.0, 30.0, 60.0];
+        let single = EmbreeRun::from_rounds("single", &rounds(&[40.0, 50.0, 60.0]), &pin, 2);
+        // Ratios 1.0, 0.6, 1.0: the median 1.0, where the medians' ratio would say 0.8.
+        assert_eq!(single.ratios, vec![1.0, 0.6, 1.0]);
+        assert_eq!(single.median_mrays_per_s, 50.0);
+        let packet = EmbreeRun::from_rounds("packet8", &rounds(&[80.0, 60.0, 120.0]), &pin, 2);
         let e = EmbreeComparison {
-            runs: vec![
-                run("single", &[40.0, 50.0, 60.0], 50.0),
-                run("packet8", &[80.0], 80.0),
-            ],
+            runs: vec![single, packet],
             pinhole_again: KernelTiming {
                 kernel: "k".into(),
                 compile_ms: 0.0,
@@ -436,10 +440,16 @@ mod tests {
         assert_eq!(lines.len(), 3, "{t}");
         assert!(
             lines[0].starts_with("embree single      50.00 Mrays/s (median of 3, 2 threads")
-                && lines[0].ends_with("pinhole/embree ×0.800"),
+                && lines[0].ends_with(
+                    "pinhole/embree ×1.000 (median of the rounds' ×1.000, ×0.600, ×1.000)"
+                ),
             "{t}"
         );
-        assert!(lines[1].ends_with("pinhole/embree ×0.500"), "{t}");
+        assert!(
+            lines[1]
+                .ends_with("pinhole/embree ×0.500 (median of the rounds' ×0.500, ×0.500, ×0.500)"),
+            "{t}"
+        );
         assert!(lines[2].contains("hit/miss differ on 3 pixels"), "{t}");
     }
 }

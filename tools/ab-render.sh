@@ -1,7 +1,7 @@
 #!/bin/bash
 # Wall-clock comparison of two pinhole binaries on one scene, in an order that cancels the drift
 # of a noisy machine: QUADS times A B B A, each one `pinhole render` (GPU time plus the block
-# entries' CPU time, as the render prints it). Per quad the ratio sqrt(B1*B2 / (A1*A2)); prints
+# entries' CPU time where the render prints one). Per quad the ratio sqrt(B1*B2 / (A1*A2)); prints
 # every quad's times, each binary's median and the median of the quad ratios (B against A).
 #
 #   bash tools/ab-render.sh QUADS BIN_A BIN_B SCENE [render flags...]
@@ -15,7 +15,7 @@ n=$1; a=$2; b=$3; shift 3
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 ms() {
-    "$@" -o "$tmp/out.png" 2>&1 | grep -o 'in [0-9.]* ms GPU + [0-9.]* ms CPU' | awk '{print $2 + $5}'
+    "$@" -o "$tmp/out.png" 2>&1 | grep -o 'in [0-9.]* ms GPU\( + [0-9.]* ms CPU\)\?' | awk '{print $2 + $5}'
 }
 for _ in $(seq "$n"); do
     a1=$(ms "$a" render "$@"); b1=$(ms "$b" render "$@")

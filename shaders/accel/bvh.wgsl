@@ -133,19 +133,32 @@ fn bvh_fetched_triangle(f: BvhFetch) -> Triangle {
 }
 // #endif
 
+// How far beyond a ray's closest hit a pending item's entry may lie and the item still be taken
+// at its pop (bvh_continue, packet_pop): more than SLAB_ROBUST, so that a popped interior node
+// is dropped exactly where its children's slab tests would all fail (their boxes lie in its box,
+// and so are entered no nearer, in f32 as in reals), and wide enough that a popped leaf is
+// dropped only where none of its triangles can come nearer than the hit (a triangle's computed
+// t lies within a few ulps of its exact t, and the box's entry at or before it).
+const POP_MARGIN: f32 = 1.00002;
+
 // Walk from the item `root` (a fresh walk) or from the state in spill_in at `resume` (a resumed
 // one).
 fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_hit: bool, budget: u32, may_spill: bool, root: u32, resume: u32) -> Hit {
     var hit = hit_in;
     var left = budget;
-    // Pending items. Their entry distances are not kept: a popped node entered beyond the
-    // closest hit is visited, and its children, whose boxes lie in its box and so are entered no
-    // earlier, are dropped by their slab tests against that hit (a popped leaf's primitives are
-    // tested, and cannot be closer). On llvmpipe this costs no kernel time (the extra visits
-    // balance the saved stores and loads) and saves a fifth of the compile (README, Benchmarks).
-    // The packet walks keep them (packet_pop), where a dropped pop saves the whole subgroup's
-    // fetch and tests.
+    // Pending items, and in kernels without a packet walk the entry distance of each: a popped
+    // item entered beyond the closest hit (POP_MARGIN) is dropped, which saves its visit or its
+    // leaf's tests. That is where this walk is the kernel's only walk: the bunny at 1920x1080
+    // one ray a lane takes a fifth less time (README, Pops that no ray needs). Where it is a
+    // packet walk's fallback (resumed rays, shadow rays the packets left unknown), the same
+    // distances made the whole frame slower, so those kernels keep items only: a popped node
+    // entered beyond the hit is visited, and its children, whose boxes lie in its box, fail
+    // their slab tests against it (a popped leaf's primitives are tested, and cannot be
+    // closer). A resumed walk's items come back without distances (0: taken).
     var stack_node: array<u32, STACK_SIZE>;
+    // #if !PACKET
+    var stack_t: array<f32, STACK_SIZE>;
+    // #endif
     var sp = 0u;
     // The pair of children to visit next, or BVH_NO_NODE.
     var index = BVH_NO_NODE;
@@ -163,6 +176,9 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
         leaf_end = spill_in[resume + 3u];
         for (var i = 0u; i < sp; i++) {
             stack_node[i] = spill_in[resume + 4u + i];
+            // #if !PACKET
+            stack_t[i] = 0.0;
+            // #endif
         }
     }
     // #endif
@@ -206,6 +222,11 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             index = BVH_NO_NODE;
             if t_near < MISS {
                 if t_far < MISS {
+                    // #if !PACKET
+                    if sp < STACK_SIZE {
+                        stack_t[sp] = t_far;
+                    }
+                    // #endif
                     bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
                 }
                 bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
@@ -219,9 +240,16 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             if sp == 0u {
                 break;
             }
-            // Pop the nearest pending item.
+            // Pop the nearest pending item; without a packet walk, one entered beyond the hit
+            // is dropped, and the next iteration pops again.
             sp -= 1u;
+            // #if PACKET
             bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            // #else
+            if stack_t[sp] <= hit.t * POP_MARGIN {
+                bvh_take(stack_node[sp], &leaf, &leaf_end, &index);
+            }
+            // #endif
         }
         left -= 1u;
         if left == 0u {
@@ -401,18 +429,10 @@ fn packet_visit(votes: u32, item_a: u32, item_b: u32, enter_a: f32, enter_b: f32
     }
 }
 
-// How far beyond a lane's closest hit (`reach`, below) a pending item's entry may lie and the
-// item still be taken: more than SLAB_ROBUST, so that a popped interior node is dropped exactly
-// where its children's slab tests would all fail (their boxes lie in its box, and so are entered
-// no nearer, in f32 as in reals), and wide enough that a popped leaf is dropped only where none
-// of its triangles can come nearer than the hit (a triangle's computed t lies within a few ulps
-// of its exact t, and the box's entry at or before it).
-const PACKET_POP_MARGIN: f32 = 1.00002;
-
 // A lane's reach for packet_pop: its rays' closest hits that still take part, the farthest of
-// them, widened by PACKET_POP_MARGIN; -1 where none takes part (it then needs no item).
+// them, widened by POP_MARGIN; -1 where none takes part (it then needs no item).
 fn packet_reach(t: f32, live: bool) -> f32 {
-    return select(-1.0, t * PACKET_POP_MARGIN, live);
+    return select(-1.0, t * POP_MARGIN, live);
 }
 
 // Pop the next pending item that some lane still needs (its entry distance there within the

@@ -78,6 +78,15 @@ fn bvh_push(item: u32, stack: ptr<function, array<u32, STACK_SIZE>>, sp: ptr<fun
     }
 }
 
+// bvh_push with the item's entry distance in `stack_t` beside it (bvh_continue without a packet
+// walk, packet_visit), for the pop to drop an item no ray can still reach (POP_MARGIN).
+fn bvh_push_entered(item: u32, enter: f32, stack: ptr<function, array<u32, STACK_SIZE>>, stack_t: ptr<function, array<f32, STACK_SIZE>>, sp: ptr<function, u32>) {
+    if *sp < STACK_SIZE {
+        (*stack_t)[*sp] = enter;
+    }
+    bvh_push(item, stack, sp);
+}
+
 // The item of the root, if the ray enters its box.
 fn bvh_root_item(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32) -> u32 {
     return select(BVH_NO_ITEM, bvh_item(bvh_root.index, bvh_root.count), bvh_enter_root(o, inv_d, t_max) < MISS);
@@ -222,12 +231,11 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
             index = BVH_NO_NODE;
             if t_near < MISS {
                 if t_far < MISS {
-                    // #if !PACKET
-                    if sp < STACK_SIZE {
-                        stack_t[sp] = t_far;
-                    }
-                    // #endif
+                    // #if PACKET
                     bvh_push(select(item_a, item_b, a_first), &stack_node, &sp);
+                    // #else
+                    bvh_push_entered(select(item_a, item_b, a_first), t_far, &stack_node, &stack_t, &sp);
+                    // #endif
                 }
                 bvh_take(select(item_b, item_a, a_first), &leaf, &leaf_end, &index);
             }
@@ -419,10 +427,7 @@ fn packet_visit(votes: u32, item_a: u32, item_b: u32, enter_a: f32, enter_b: f32
     let go_b = (votes & 0xff00u) != 0u;
     let a_first = ((votes >> 16u) & 0xffu) >= (votes >> 24u);
     if go_a && go_b {
-        if *sp < STACK_SIZE {
-            (*stack_t)[*sp] = select(enter_a, enter_b, a_first);
-        }
-        bvh_push(select(item_a, item_b, a_first), stack, sp);
+        bvh_push_entered(select(item_a, item_b, a_first), select(enter_a, enter_b, a_first), stack, stack_t, sp);
         bvh_take(select(item_b, item_a, a_first), leaf, leaf_end, index);
     } else if go_a || go_b {
         bvh_take(select(item_b, item_a, go_a), leaf, leaf_end, index);

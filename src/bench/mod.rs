@@ -1057,13 +1057,16 @@ fn compare_embree(
         EmbreeRun::from_rounds("packet8", &packet, &pin, plan.threads),
     ];
     let last = timings.last().expect("at least one round");
-    let pinhole_again = KernelTiming::from_frames(
-        last.kernel.clone(),
-        last.compile_ms,
-        last.source,
-        timings.iter().flat_map(|t| t.frames_ms.clone()).collect(),
-        opts.width as f64 * opts.height as f64,
-    );
+    let pinhole_again = KernelTiming {
+        culled_pixels: last.culled_pixels,
+        ..KernelTiming::from_frames(
+            last.kernel.clone(),
+            last.compile_ms,
+            last.source,
+            timings.iter().flat_map(|t| t.frames_ms.clone()).collect(),
+            opts.width as f64 * opts.height as f64,
+        )
+    };
     let bytes =
         std::fs::read(&depth).map_err(|e| output(format!("reading {}: {e}", depth.display())))?;
     let _ = std::fs::remove_file(&depth);

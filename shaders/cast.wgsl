@@ -47,6 +47,9 @@ fn cast_rays(
     // #if ACCEL
     accel_prologue();
     // #endif
+    // #if SHADED
+    shade_prologue();
+    // #endif
     // #if PACKET_PAIR
     cast_pair(gid.xy, lane);
     // #else
@@ -88,6 +91,9 @@ fn resume_rays(
     tile = tile_buffer.tile;
     // #if ACCEL
     accel_prologue();
+    // #endif
+    // #if SHADED
+    shade_prologue();
     // #endif
     cast_main(gid.xy, lane, group.x, true);
 }

@@ -6,6 +6,48 @@
 // that does not reach the point), through the `occluded` any-hit query. The kernel is assembled
 // with only the light kinds, highlights and shadows the scene needs.
 
+// #if SHADED
+// #if ONE_MATERIAL
+// The material of every shape (src/gpu/kernel.rs LightSet::one_material), read once.
+var<private> material_one: Material;
+// #endif
+
+// What the shading reads all over, copied before any control flow by the cast entry points
+// (shaders/cast.wgsl): on llvmpipe a storage read at one address for all lanes is a single load
+// only there, and elsewhere a loop over the lanes for each word. The lights (LIGHT_TABLE: up to
+// src/gpu/kernel.rs LIGHT_TABLE_MAX of them, into the generated light_table) and the one
+// material. callgrind, 256x256 rays of scenes/floor/sphere-hit.ray without shadows: 54.6 M
+// kernel instructions before, 39.3 M after (README, Benchmarks).
+fn shade_prologue() {
+    // #if LIGHT_TABLE
+    light_table_fill();
+    // #endif
+    // #if ONE_MATERIAL
+    material_one = materials[ONE_MATERIAL_INDEX];
+    // #endif
+}
+
+// The material at `index`.
+fn material(index: u32) -> Material {
+    // #if ONE_MATERIAL
+    return material_one;
+    // #else
+    return materials[index];
+    // #endif
+}
+// #endif
+
+// #if LIGHTS
+// Light i.
+fn light(i: u32) -> Light {
+    // #if LIGHT_TABLE
+    return light_table[i];
+    // #else
+    return lights[i];
+    // #endif
+}
+// #endif
+
 // The normal turned to face the viewer, so that both sides of open surfaces are lit.
 fn facing(n: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
     return select(n, -n, dot(n, d) > 0.0);
@@ -63,7 +105,7 @@ struct LightRay {
 }
 
 fn light_ray(i: u32, p: vec3<f32>, n: vec3<f32>) -> LightRay {
-    let l = lights[i];
+    let l = light(i);
     var to_light: vec3<f32>;
     var intensity = l.color;
     var dist = MISS;
@@ -140,8 +182,8 @@ fn packet_shadows(o: vec3<f32>, d: vec3<f32>, hit: Hit, lit: bool) {
 // #endif
 
 // #if SHADED
-fn shade_surface(material: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
-    let m = materials[material];
+fn shade_surface(material_index: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
+    let m = material(material_index);
     let n = facing(n_in, d);
     var c = m.base;
     // #if LIGHTS

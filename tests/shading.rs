@@ -82,6 +82,68 @@ fn colours_agree_with_the_f64_shading() {
     }
 }
 
+/// The shading's two ways to each input (src/gpu/kernel.rs LIGHT_TABLE_MAX, LightSet's
+/// one_material): more lights than the kernel copies into its table and fewer, one material
+/// and two, each against the f64 shading. Two spheres on a floor, lit by coloured point lights
+/// around them, so that every light shades and shadows something.
+#[test]
+fn colours_agree_with_and_without_the_light_table_and_one_material() {
+    let table = pinhole::gpu::kernel::LIGHT_TABLE_MAX as usize;
+    for (lights, materials) in [(table + 1, 1), (table + 1, 2), (table, 2), (2, 1)] {
+        let bulbs = (0..lights)
+            .map(|i| {
+                let a = i as f64 / lights as f64 * std::f64::consts::TAU;
+                Light::Point {
+                    position: DVec3::new(4.0 * a.cos(), 3.0 + (i % 3) as f64, 4.0 * a.sin()),
+                    color: DVec3::new(0.2, 0.1 + 0.05 * (i % 4) as f64, 0.15) * 12.0
+                        / lights as f64,
+                    attenuation: DVec3::new(1.0, 0.0, 0.02),
+                }
+            })
+            .collect();
+        let mut scene = lit(
+            vec![
+                Geometry::Sphere {
+                    center: DVec3::new(-1.0, 1.0, 0.0),
+                    radius: 1.0,
+                },
+                Geometry::Sphere {
+                    center: DVec3::new(1.2, 0.8, 0.5),
+                    radius: 0.8,
+                },
+                Geometry::Plane {
+                    normal: DVec3::Y,
+                    offset: 0.0,
+                },
+            ],
+            bulbs,
+            DVec3::new(0.0, 4.0, 7.0),
+            DVec3::new(0.0, 0.8, 0.0),
+        );
+        if materials == 2 {
+            scene.materials.push(pinhole::scene::Material {
+                diffuse: DVec3::new(0.2, 0.6, 0.9),
+                specular: DVec3::splat(0.5),
+                shininess: 20.0,
+                ..Default::default()
+            });
+            scene.shapes[1].material = 1;
+        }
+        let set = pinhole::gpu::pack::Prepared::new(&scene).light_set;
+        assert_eq!(set.one_material, (materials == 1).then_some(0));
+        assert_eq!(
+            pinhole::gpu::pack::Prepared::generic(&scene)
+                .light_set
+                .one_material,
+            None
+        );
+        assert_colours(
+            &format!("{lights} lights, {materials} materials"),
+            &colour(&scene, &opts(160, 120), AccelKind::Bvh),
+        );
+    }
+}
+
 /// Every structure's `occluded` walk gives the same shadows.
 #[test]
 fn colours_agree_on_every_structure() {

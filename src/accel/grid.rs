@@ -1034,6 +1034,7 @@ mod tests {
                 directional: true,
                 spot: false,
                 specular: true,
+                one_material: None,
             },
             shadows: true,
             aov: false,

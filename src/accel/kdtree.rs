@@ -1439,6 +1439,7 @@ mod tests {
                 directional: true,
                 spot: true,
                 specular: true,
+                one_material: None,
             },
             shadows: true,
             aov: entry == Entry::Cast,

@@ -1152,6 +1152,7 @@ mod tests {
                     directional: true,
                     spot: true,
                     specular: true,
+                    one_material: None,
                 },
                 shadows: true,
                 aov: false,

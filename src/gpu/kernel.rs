@@ -114,6 +114,8 @@ pub const FLAGS: &[&str] = &[
     "LIGHT_DIRECTIONAL",
     "LIGHT_SPOT",
     "SPECULAR",
+    "LIGHT_TABLE",
+    "ONE_MATERIAL",
     "SHADOWS",
     "RESUME",
     "PACKET",
@@ -212,7 +214,7 @@ impl Entry {
     }
 }
 
-/// The light kinds a scene has, which decide the shading code.
+/// The light kinds a scene has, and what of its materials decides the shading code.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct LightSet {
     /// Number of lights.
@@ -223,7 +225,15 @@ pub struct LightSet {
     pub spot: bool,
     /// Any material with a Phong highlight (specular colour not black).
     pub specular: bool,
+    /// The one material every shape uses, where they all use the same (the `ONE_MATERIAL`
+    /// flag: the shading reads it once, not at each lane's own index).
+    pub one_material: Option<u32>,
 }
+
+/// The most lights a kernel copies into a private table before any control flow (the
+/// `LIGHT_TABLE` flag, shaders/shade.wgsl `light`); with more, the shading reads each at its
+/// use, as each lane's own read.
+pub const LIGHT_TABLE_MAX: u32 = 16;
 
 /// Everything that decides what code a kernel contains.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -672,8 +682,14 @@ impl KernelSpec {
                 if shaded || self.shade == ShadeMode::Id || self.aov {
                     f.insert("HIT_INFO");
                 }
+                if shaded && self.lights.one_material.is_some() {
+                    f.insert("ONE_MATERIAL");
+                }
                 if shaded && self.lights.count > 0 {
                     f.insert("LIGHTS");
+                    if self.lights.count <= LIGHT_TABLE_MAX {
+                        f.insert("LIGHT_TABLE");
+                    }
                     if self.lights.directional {
                         f.insert("LIGHT_DIRECTIONAL");
                     }
@@ -929,6 +945,23 @@ impl KernelSpec {
             // (shaders/cast.wgsl says why), and every module reads these copies.
             s.push_str("var<private> frame: Frame;\nvar<private> tile: Tile;\n");
         }
+        let flags = self.flags();
+        if flags.contains("LIGHT_TABLE") {
+            // The lights, copied by shade_prologue before any control flow: on llvmpipe each
+            // word read under control flow is a loop over the lanes (shaders/cast.wgsl says
+            // more), and the shading reads every light for every pixel. Unrolled, so that each
+            // read is at a constant index.
+            let n = self.lights.count;
+            let _ = writeln!(s, "var<private> light_table: array<Light, {n}>;");
+            s.push_str("fn light_table_fill() {\n");
+            for i in 0..n {
+                let _ = writeln!(s, "    light_table[{i}] = lights[{i}];");
+            }
+            s.push_str("}\n");
+        }
+        if let (true, Some(m)) = (flags.contains("ONE_MATERIAL"), self.lights.one_material) {
+            let _ = writeln!(s, "const ONE_MATERIAL_INDEX: u32 = {m}u;");
+        }
         s
     }
 
@@ -1115,6 +1148,7 @@ mod tests {
                 directional: true,
                 spot: false,
                 specular: true,
+                one_material: None,
             },
             shadows: true,
             aov: false,
@@ -1259,6 +1293,37 @@ mod tests {
         }
     }
 
+    /// The lights go into the private table up to LIGHT_TABLE_MAX of them, the one material
+    /// into its copy only where the scene has one, and neither where nothing is shaded.
+    #[test]
+    fn light_table_and_one_material_where_they_apply() {
+        let kinds = [Kind::Sphere];
+        let mut s = spec(&kinds);
+        let f = |s: &KernelSpec, flag| s.flags().contains(flag);
+        s.lights.count = LIGHT_TABLE_MAX;
+        s.lights.one_material = Some(3);
+        assert!(f(&s, "LIGHT_TABLE") && f(&s, "ONE_MATERIAL"));
+        assert!(
+            s.source()
+                .unwrap()
+                .contains("const ONE_MATERIAL_INDEX: u32 = 3u;")
+        );
+        s.lights.count = LIGHT_TABLE_MAX + 1;
+        s.lights.one_material = None;
+        assert!(!f(&s, "LIGHT_TABLE") && !f(&s, "ONE_MATERIAL"));
+        s.lights.count = 1;
+        s.lights.one_material = Some(0);
+        for shade in [
+            ShadeMode::Normal,
+            ShadeMode::Depth,
+            ShadeMode::Id,
+            ShadeMode::Cost,
+        ] {
+            s.shade = shade;
+            assert!(!f(&s, "LIGHT_TABLE") && !f(&s, "ONE_MATERIAL"), "{shade:?}");
+        }
+    }
+
     /// Every kernel a scene can get is valid WGSL: sets of kinds with each shading mode,
     /// output and entry point, and each intersection method, checked by naga without a GPU.
     #[test]
@@ -1274,11 +1339,18 @@ mod tests {
                             s.shade = shade;
                             s.aov = aov;
                             s.smooth = smooth;
+                            // A light table (3 lights) and none (more than it holds),
+                            // one material and many.
                             s.lights = LightSet {
-                                count: 3,
+                                count: if smooth && aov {
+                                    LIGHT_TABLE_MAX + 1
+                                } else {
+                                    3
+                                },
                                 directional: true,
                                 spot: smooth,
                                 specular: aov,
+                                one_material: smooth.then_some(1),
                             };
                             s.shadows = !aov || smooth;
                             s.triangles_at = aov.then_some(64);

@@ -300,6 +300,14 @@ impl Prepared {
                 .shapes
                 .iter()
                 .any(|s| scene.materials[s.material as usize].specular != DVec3::ZERO),
+            one_material: match scene.shapes.split_first() {
+                Some((first, rest))
+                    if !generic && rest.iter().all(|s| s.material == first.material) =>
+                {
+                    Some(first.material)
+                }
+                _ => None,
+            },
             ..LightSet::default()
         };
         for l in &scene.lights {

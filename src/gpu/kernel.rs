@@ -903,6 +903,7 @@ impl KernelSpec {
     }
 
     fn prelude(&self) -> String {
+        let flags = self.flags();
         let mut s = String::from("\n// ---- generated prelude (src/gpu/kernel.rs) ----\n");
         let _ = writeln!(
             s,
@@ -918,10 +919,10 @@ impl KernelSpec {
         let (walk, shadow) = self.budgets();
         let _ = writeln!(s, "const WALK_BUDGET: u32 = {walk}u;");
         let _ = writeln!(s, "const SHADOW_BUDGET: u32 = {shadow}u;");
-        if self.flags().contains("RESUME") {
+        if flags.contains("RESUME") {
             let _ = writeln!(s, "const SPILL_STRIDE: u32 = {}u;", self.spill_stride());
         }
-        if let (true, Some(at)) = (self.flags().contains("WALK_TRIANGLES"), self.triangles_at) {
+        if let (true, Some(at)) = (flags.contains("WALK_TRIANGLES"), self.triangles_at) {
             let _ = writeln!(s, "const BVH_TRIANGLES_AT: u32 = {at}u;");
         }
         if self.kinds.contains(&Kind::Plane) {
@@ -945,7 +946,6 @@ impl KernelSpec {
             // (shaders/cast.wgsl says why), and every module reads these copies.
             s.push_str("var<private> frame: Frame;\nvar<private> tile: Tile;\n");
         }
-        let flags = self.flags();
         if flags.contains("LIGHT_TABLE") {
             // The lights, copied by shade_prologue before any control flow: on llvmpipe each
             // word read under control flow is a loop over the lanes (shaders/cast.wgsl says

@@ -1023,33 +1023,23 @@ fn compare_embree(
     let mut single = Vec::with_capacity(rounds);
     let mut packet = Vec::with_capacity(rounds);
     let mut timings: Vec<KernelTiming> = Vec::with_capacity(rounds);
+    let embree = |packet: bool, depth_out: Option<&Path>| {
+        embree_once(
+            &plan.binary,
+            &scene.path,
+            scene,
+            opts,
+            packet,
+            plan.threads,
+            depth_out,
+        )
+        .map_err(output)
+    };
     for i in 0..rounds {
-        let d = (i == 0).then_some(depth.as_path());
-        single.push(
-            embree_once(
-                &plan.binary,
-                &scene.path,
-                scene,
-                opts,
-                false,
-                plan.threads,
-                d,
-            )
-            .map_err(output)?,
-        );
+        // Embree's depth image for the oracle, from the first single-ray run.
+        single.push(embree(false, (i == 0).then_some(depth.as_path()))?);
         timings.push(time_frames(device, queue, caster, scene, opts, runs)?);
-        packet.push(
-            embree_once(
-                &plan.binary,
-                &scene.path,
-                scene,
-                opts,
-                true,
-                plan.threads,
-                None,
-            )
-            .map_err(output)?,
-        );
+        packet.push(embree(true, None)?);
     }
     let pin: Vec<f64> = timings.iter().map(|t| t.mrays_per_s).collect();
     let runs_e = vec![

@@ -17,12 +17,21 @@ fn near_start(d: vec3<f32>) -> f32 {
 }
 
 // Rays whose BVH walk runs out of its budget (bvh.wgsl says why it has one) are spilled to
-// `spill_out` as records of SPILL_STRIDE words: the pixel, the start offset t0, the hit so far,
-// the cost counters, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
-// shade.wgsl), the colour shaded so far, the shadow counters, then the walk's own state. The renderer then dispatches this
-// kernel's resume_rays entry point (a tile record whose width is the record count) over
-// `spill_in`, each pass with a fresh loop count, until no ray is left or its pass limit is hit.
-const SPILL_HEAD: u32 = 15u;
+// `spill_out` as records of SPILL_STRIDE rows of four words (kept in sync with src/gpu/kernel.rs
+// SPILL_HEAD), SPILL_HEAD rows of the ray, then the walk's own state:
+//   0: pixel x, pixel y, the start offset t0, the hit's t;
+//   1: the hit's slot, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
+//      shade.wgsl), cost_steps, cost_tests;
+//   2: cost_stack, cost_overflows, cost_shadow_rays, cost_shadow_blocked (rows 1 and 2 carry
+//      zeros for counters the kernel lacks);
+//   3: the colour shaded so far, 0.
+// The renderer then dispatches this kernel's resume_rays entry point (a tile record whose width
+// is the record count) over `spill_in`, each pass with a fresh loop count, until no ray is left
+// or its pass limit is hit.
+// Why rows: on llvmpipe a store is a loop over the lanes, run whether or not any lane stores
+// (a branch no lane takes still runs, under an empty mask), and a vec4 is one such loop where
+// four words were four: every walk pays for the spill code it almost never takes.
+const SPILL_HEAD: u32 = 4u;
 
 // Both entry points first copy the frame and tile records from their storage buffers into the
 // private `frame` and `tile` (the generated prelude declares both), and the structure its
@@ -114,29 +123,28 @@ fn cast_main(gid: vec2<u32>, lane: u32, group: u32, resume: bool) {
             return;
         }
         let base = i * SPILL_STRIDE;
-        px = vec2<u32>(spill_in[base], spill_in[base + 1u]);
-        t0 = bitcast<f32>(spill_in[base + 2u]);
-        hit = Hit(bitcast<f32>(spill_in[base + 3u]), spill_in[base + 4u]);
+        let row0 = spill_in[base];
+        let row1 = spill_in[base + 1u];
+        px = row0.xy;
+        t0 = bitcast<f32>(row0.z);
+        hit = Hit(bitcast<f32>(row0.w), row1.x);
         // #if COST
-        cost_steps = spill_in[base + 5u];
-        cost_tests = spill_in[base + 6u];
-        cost_stack = spill_in[base + 7u];
-        cost_overflows = spill_in[base + 8u];
+        let row2 = spill_in[base + 2u];
+        cost_steps = row1.z;
+        cost_tests = row1.w;
+        cost_stack = row2.x;
+        cost_overflows = row2.y;
         // #endif
         // #if SHADOWS
         // #if COST
-        cost_shadow_rays = spill_in[base + 13u];
-        cost_shadow_blocked = spill_in[base + 14u];
+        cost_shadow_rays = row2.z;
+        cost_shadow_blocked = row2.w;
         // #endif
         // A shadow walk's record: the camera ray's hit is final; shading resumes at its light.
-        let phase = spill_in[base + 9u];
+        let phase = row1.y;
         if phase > 0u {
             shade_from_light = phase;
-            shade_from_color = vec3<f32>(
-                bitcast<f32>(spill_in[base + 10u]),
-                bitcast<f32>(spill_in[base + 11u]),
-                bitcast<f32>(spill_in[base + 12u]),
-            );
+            shade_from_color = bitcast<vec3<f32>>(spill_in[base + 3u].xyz);
             shade_from_record = i + 1u;
         }
         // #endif
@@ -288,26 +296,19 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit, phase: u32, color: vec3<f32>) -> 
         return false;
     }
     let base = walk_spill_record * SPILL_STRIDE;
-    spill_out[base] = px.x;
-    spill_out[base + 1u] = px.y;
-    spill_out[base + 2u] = bitcast<u32>(t0);
-    spill_out[base + 3u] = bitcast<u32>(hit.t);
-    spill_out[base + 4u] = hit.slot;
+    spill_out[base] = vec4<u32>(px, bitcast<u32>(t0), bitcast<u32>(hit.t));
     // #if COST
-    spill_out[base + 5u] = cost_steps;
-    spill_out[base + 6u] = cost_tests;
-    spill_out[base + 7u] = cost_stack;
-    spill_out[base + 8u] = cost_overflows;
-    // #endif
-    spill_out[base + 9u] = phase;
-    spill_out[base + 10u] = bitcast<u32>(color.x);
-    spill_out[base + 11u] = bitcast<u32>(color.y);
-    spill_out[base + 12u] = bitcast<u32>(color.z);
+    var shadow_counts = vec2<u32>(0u);
     // #if SHADOWS
-    // #if COST
-    spill_out[base + 13u] = cost_shadow_rays;
-    spill_out[base + 14u] = cost_shadow_blocked;
+    shadow_counts = vec2<u32>(cost_shadow_rays, cost_shadow_blocked);
     // #endif
+    spill_out[base + 1u] = vec4<u32>(hit.slot, phase, cost_steps, cost_tests);
+    spill_out[base + 2u] = vec4<u32>(cost_stack, cost_overflows, shadow_counts);
+    // #else
+    spill_out[base + 1u] = vec4<u32>(hit.slot, phase, 0u, 0u);
+    // #endif
+    // #if SHADOWS
+    spill_out[base + 3u] = vec4<u32>(bitcast<vec3<u32>>(color), 0u);
     // #endif
     // Anything this invocation cut short before the spill (llvmpipe's loop limit) is lost to
     // the resumed ray: count it now.

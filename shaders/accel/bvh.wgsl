@@ -179,12 +179,13 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
     }
     // #if RESUME
     if resume != BVH_NO_RECORD {
-        sp = min(spill_in[resume], STACK_SIZE);
-        index = spill_in[resume + 1u];
-        leaf = spill_in[resume + 2u];
-        leaf_end = spill_in[resume + 3u];
+        let at = spill_in[resume];
+        sp = min(at.x, STACK_SIZE);
+        index = at.y;
+        leaf = at.z;
+        leaf_end = at.w;
         for (var i = 0u; i < sp; i++) {
-            stack_node[i] = spill_in[resume + 4u + i];
+            stack_node[i] = spill_in[resume + 1u + (i >> 2u)][i & 3u];
             // #if !PACKET
             stack_t[i] = 0.0;
             // #endif
@@ -276,19 +277,18 @@ fn bvh_continue(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, any_h
 // #if RESUME
 // Writes a walk's state (its pending items, the next pair of children, the current leaf's
 // untested slots) into a spill record for a resume dispatch, if the buffer has one left;
-// walk_spill_record says which. The per-ray walk and the packet walk (each live lane its own record) share it, and so
-// the record's layout, which accel_trace_from reads back.
+// walk_spill_record says which. The per-ray walk and the packet walk (each live lane its own
+// record) share it, and so the record's layout, which bvh_continue reads back: after the ray's
+// SPILL_HEAD rows (cast.wgsl), a row (sp, index, leaf, leaf_end), then the stack four entries a
+// row (cast.wgsl says why rows). A last row's words past sp repeat an entry; they are not read.
 fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<function, array<u32, STACK_SIZE>>) {
     let record = atomicAdd(&status[1], 1u);
     if record < arrayLength(&spill_out) / SPILL_STRIDE {
         walk_spill_record = record;
         let base = record * SPILL_STRIDE + SPILL_HEAD;
-        spill_out[base] = sp;
-        spill_out[base + 1u] = index;
-        spill_out[base + 2u] = leaf;
-        spill_out[base + 3u] = leaf_end;
+        spill_out[base] = vec4<u32>(sp, index, leaf, leaf_end);
         for (var i = 0u; i < sp; i++) {
-            spill_out[base + 4u + i] = (*stack_node)[i];
+            spill_out[base + 1u + (i >> 2u)][i & 3u] = (*stack_node)[i];
         }
     }
 }

@@ -135,10 +135,12 @@ pub const MAX_STACK: u32 = 256;
 /// kernel behaves the same everywhere.
 pub const LOOP_LIMIT: u32 = 65_535;
 
-/// Words of a spill record before the walk's own state, kept in sync with shaders/cast.wgsl
-/// SPILL_HEAD: pixel x and y, t0, hit t and slot, four cost counters, the phase (0: the camera
-/// ray's walk; k + 1: the shadow walk of light k), the colour shaded so far, two shadow counters.
-pub const SPILL_HEAD: u32 = 15;
+/// 16-byte rows of a spill record before the walk's own state, kept in sync with
+/// shaders/cast.wgsl SPILL_HEAD: pixel x and y, t0, hit t; hit slot, the phase (0: the camera
+/// ray's walk; k + 1: the shadow walk of light k), two cost counters; two more and two shadow
+/// counters; the colour shaded so far. Rows, not words, because on llvmpipe each store is a
+/// loop over the lanes whether or not a lane stores: a vec4 is one loop, four words four.
+pub const SPILL_HEAD: u32 = 4;
 
 /// Bit position of the kind code in a primitive reference (`kind << KIND_SHIFT | local index`).
 pub const KIND_SHIFT: u32 = 28;
@@ -537,8 +539,14 @@ pub const BINDINGS: &[Binding] = &[
         "array<atomic<u32>, 4>",
         WRITE,
     ),
-    b(26, Resource::SpillOut, "spill_out", "array<u32>", WRITE),
-    b(27, Resource::SpillIn, "spill_in", "array<u32>", READ),
+    b(
+        26,
+        Resource::SpillOut,
+        "spill_out",
+        "array<vec4<u32>>",
+        WRITE,
+    ),
+    b(27, Resource::SpillIn, "spill_in", "array<vec4<u32>>", READ),
     b(
         28,
         Resource::NodeWords,
@@ -896,10 +904,16 @@ impl KernelSpec {
         }
     }
 
-    /// Words per spill record: the ray's head (cast.wgsl SPILL_HEAD) and the BVH walk's state
-    /// (bvh.wgsl accel_spill).
+    /// 16-byte rows per spill record: the ray's head (cast.wgsl SPILL_HEAD), then the BVH
+    /// walk's state (bvh.wgsl bvh_spill): a row of its position, and its stack four entries a
+    /// row.
     pub fn spill_stride(&self) -> u32 {
-        SPILL_HEAD + 4 + self.stack_size.clamp(1, MAX_STACK)
+        SPILL_HEAD + 1 + self.stack_size.clamp(1, MAX_STACK).div_ceil(4)
+    }
+
+    /// Bytes per spill record (spill_stride rows of 16 bytes).
+    pub fn spill_record_bytes(&self) -> u64 {
+        16 * u64::from(self.spill_stride())
     }
 
     fn prelude(&self) -> String {

@@ -940,7 +940,7 @@ impl Renderer {
             culled,
         };
         let resumable = kernel.spec.flags().contains("RESUME");
-        let stride = 4 * kernel.spec.spill_stride() as u64;
+        let stride = kernel.spec.spill_record_bytes();
         let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
         timing.entry_ms = entry_ms;
         if resumable {
@@ -1060,7 +1060,7 @@ impl Renderer {
         let resumed = pending;
         let mut passes = 0;
         let mut extra_ms = 0.0;
-        let capacity = self.spill[0].size() / (4 * kernel.spec.spill_stride() as u64);
+        let capacity = self.spill[0].size() / kernel.spec.spill_record_bytes();
         while pending > 0 && kernel.spec.flags().contains("RESUME") {
             let start = Instant::now();
             let count = pending.min(capacity) as u32;

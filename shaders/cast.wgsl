@@ -249,13 +249,19 @@ fn cast_pair(gid: vec2<u32>, lane: u32) {
     let oa = frame.eye + da * t0a;
     let ob = frame.eye + db * t0b;
     walk_may_spill = true;
-    let hit_a = bvh_packet_pair(oa, da, ob, db, live_a, live_b, WALK_BUDGET, true, entry);
+    let hit_a = bvh_packet_pair(oa, da, ob, db, live_a, live_b, WALK_BUDGET, true, entry, MISS, MISS, false);
     let hit_b = pair_hit_b;
     let unfinished_b = pair_unfinished_b;
     let record_b = pair_spill_record_b;
     let q0_b = pair_q0_b;
     let q1_b = pair_q1_b;
     let q2_b = pair_q2_b;
+    // #if PACKET_SHADOWS
+    // Both rays' shadow rays, a pair walk a light (shade.wgsl packet_shadows_pair).
+    packet_shadows_pair(oa, da, hit_a, live_a && !walk_unfinished, ob, db, hit_b, live_b && !unfinished_b, q0_b, q1_b, q2_b);
+    let shadow_known_b = pair_shadow_known_b;
+    let shadow_blocked_b = pair_shadow_blocked_b;
+    // #endif
     // Ray A, with what the walk left in its own globals, then ray B. Written out twice: as a
     // loop of two passes the compiler cannot unroll, it compiles to one copy, but the bunny's
     // 1920x1080 frame took 6 % more kernel instructions without shadows and 18 % more with them
@@ -266,6 +272,10 @@ fn cast_pair(gid: vec2<u32>, lane: u32) {
     packet_hit_q0 = q0_b;
     packet_hit_q1 = q1_b;
     packet_hit_q2 = q2_b;
+    // #if PACKET_SHADOWS
+    packet_shadow_known = shadow_known_b;
+    packet_shadow_blocked = shadow_blocked_b;
+    // #endif
     ray_unfinished = false;
     // #if RESUME
     // #if SHADOWS
@@ -275,12 +285,9 @@ fn cast_pair(gid: vec2<u32>, lane: u32) {
     finish_pair_ray(px_b, ob, db, t0b, hit_b, live_b);
 }
 
-// One ray of a pair after the walk: walk_unfinished, walk_spill_record and packet_hit_q0..q2
-// hold its own. Called in uniform control flow; `live`: whether its pixel is in the tile.
+// One ray of a pair after the walk: walk_unfinished, walk_spill_record, packet_hit_q0..q2 and
+// the packet shadow answers hold its own. `live`: whether its pixel is in the tile.
 fn finish_pair_ray(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit: Hit, live: bool) {
-    // #if PACKET_SHADOWS
-    packet_shadows(o, d, hit, live && !walk_unfinished);
-    // #endif
     if live && !(walk_unfinished && spill_ray(px, t0, hit, 0u, vec3<f32>(0.0))) {
         finish_pixel(px, o, d, t0, hit, true, true);
     }

@@ -179,6 +179,50 @@ fn packet_shadows(o: vec3<f32>, d: vec3<f32>, hit: Hit, lit: bool) {
     walk_unfinished = unfinished;
     walk_spill_record = record;
 }
+
+// #if PACKET_PAIR
+// packet_shadows for the two rays of each lane of a pair walk (cast.wgsl cast_pair): the
+// shadow rays of both walk each light as one pair walk (bvh.wgsl bvh_packet_pair, any hit),
+// so that each fetch, vote, push and pop serves 16 rays, not 8. Ray A's answers are left in
+// packet_shadow_known and packet_shadow_blocked, ray B's in the two below; the answers are the
+// per-ray walk's, as packet_shadows' are. `q0_b`..`q2_b`: ray B's triangle (ray A's is in
+// packet_hit_q0..q2). Must be called in uniform control flow, by every lane of the subgroup.
+var<private> pair_shadow_known_b: u32;
+var<private> pair_shadow_blocked_b: u32;
+
+fn packet_shadows_pair(oa: vec3<f32>, da: vec3<f32>, hit_a: Hit, lit_a: bool, ob: vec3<f32>, db: vec3<f32>, hit_b: Hit, lit_b: bool, q0_b: vec4<u32>, q1_b: vec4<u32>, q2_b: vec4<u32>) {
+    packet_shadow_known = 0u;
+    packet_shadow_blocked = 0u;
+    pair_shadow_known_b = 0u;
+    pair_shadow_blocked_b = 0u;
+    // Ray A's camera walk outcome, which cast.wgsl reads after this.
+    let unfinished = walk_unfinished;
+    let record = walk_spill_record;
+    let found_a = lit_a && hit_a.slot != NO_HIT;
+    let found_b = lit_b && hit_b.slot != NO_HIT;
+    let pa = oa + da * hit_a.t;
+    let pb = ob + db * hit_b.t;
+    let tri_b = Triangle(bitcast<vec3<f32>>(q0_b.xyz), 0u, bitcast<vec3<f32>>(q1_b.xyz), 0u, bitcast<vec3<f32>>(q2_b.xyz), 0u);
+    let na = facing(triangle_normal_tri(packet_hit_triangle(), select(0u, hit_a.slot, found_a), pa), da);
+    let nb = facing(triangle_normal_tri(tri_b, select(0u, hit_b.slot, found_b), pb), db);
+    let oa_shadow = offset_ray(pa, na);
+    let ob_shadow = offset_ray(pb, nb);
+    for (var i = 0u; i < LIGHT_COUNT; i++) {
+        let la = light_ray(i, pa, na);
+        let lb = light_ray(i, pb, nb);
+        let need_a = found_a && la.reaches;
+        let need_b = found_b && lb.reaches;
+        let h = bvh_packet_pair(oa_shadow, la.to_light, ob_shadow, lb.to_light, need_a, need_b, SHADOW_BUDGET, false, BVH_NO_ITEM, la.dist, lb.dist, true);
+        let bit = 1u << i;
+        packet_shadow_known |= select(0u, bit, need_a && !walk_unfinished);
+        packet_shadow_blocked |= select(0u, bit, h.slot != NO_HIT);
+        pair_shadow_known_b |= select(0u, bit, need_b && !pair_unfinished_b);
+        pair_shadow_blocked_b |= select(0u, bit, pair_hit_b.slot != NO_HIT);
+    }
+    walk_unfinished = unfinished;
+    walk_spill_record = record;
+}
+// #endif
 // #endif
 
 // #if SHADED

@@ -621,7 +621,7 @@ var<private> pair_q2_b: vec4<u32>;
 var<private> pair_unfinished_b: bool;
 var<private> pair_spill_record_b: u32;
 
-fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, live_a: bool, live_b: bool, budget: u32, may_spill: bool, entry: u32) -> Hit {
+fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, live_a: bool, live_b: bool, budget: u32, may_spill: bool, entry: u32, ta_max: f32, tb_max: f32, any_hit: bool) -> Hit {
     let inv_a = safe_inverse(da);
     let inv_b = safe_inverse(db);
     // A ray with a component parallel to the slabs takes no part: the walk's box tests leave
@@ -629,14 +629,14 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
     // walk from the root, for the per-ray walk of the resume dispatch.
     let par_a = live_a && has_parallel(inv_a);
     let par_b = live_b && has_parallel(inv_b);
-    let walk_a = live_a && !par_a;
-    let walk_b = live_b && !par_b;
+    var walk_a = live_a && !par_a;
+    var walk_b = live_b && !par_b;
     triangle_setup(ob, db);
     let ray_b = triangle_ray();
     triangle_setup(oa, da);
     let ray_a = triangle_ray();
-    var hit_a = Hit(MISS, NO_HIT);
-    var hit_b = Hit(MISS, NO_HIT);
+    var hit_a = Hit(ta_max, NO_HIT);
+    var hit_b = Hit(tb_max, NO_HIT);
     var left = budget;
     var stack_node: array<u32, STACK_SIZE>;
     // Each pending item's entry distance in this lane (packet_visit).
@@ -704,17 +704,30 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
             let t = triangle_intersect_tri(tri, oa, da, hit_a.t);
             if t < hit_a.t {
                 hit_a = Hit(t, slot);
-                packet_hit_q0 = f.q0;
-                packet_hit_q1 = f.q1;
-                packet_hit_q2 = f.q2;
+                if !any_hit {
+                    packet_hit_q0 = f.q0;
+                    packet_hit_q1 = f.q1;
+                    packet_hit_q2 = f.q2;
+                }
             }
             triangle_use_ray(ray_b);
             let u = triangle_intersect_tri(tri, ob, db, hit_b.t);
             if u < hit_b.t {
                 hit_b = Hit(u, slot);
-                pair_q0_b = f.q0;
-                pair_q1_b = f.q1;
-                pair_q2_b = f.q2;
+                if !any_hit {
+                    pair_q0_b = f.q0;
+                    pair_q1_b = f.q1;
+                    pair_q2_b = f.q2;
+                }
+            }
+            if any_hit {
+                // A ray with a hit before its limit has its answer and leaves the walk.
+                walk_a = walk_a && hit_a.slot == NO_HIT;
+                walk_b = walk_b && hit_b.slot == NO_HIT;
+                if !packet_any(walk_a || walk_b) {
+                    leaf = leaf_end;
+                    sp = 0u;
+                }
             }
             if leaf >= leaf_end {
                 packet_pop(max(packet_reach(hit_a.t, walk_a), packet_reach(hit_b.t, walk_b)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);

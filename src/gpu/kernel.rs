@@ -870,7 +870,9 @@ impl KernelSpec {
     ///
     /// With two rays a lane (`PACKET_PAIR`), the lane's camera walk is shared, but it spills
     /// twice, runs both rays' light loops (the 1,024 passes for all else are a ray's) and
-    /// casts both rays' shadow rays.
+    /// casts both rays' shadow rays: a light's packet walk is one for both rays
+    /// (shaders/shade.wgsl `packet_shadows_pair`), each ray's own walk its own, three walks
+    /// where the shares allow four.
     pub fn budgets(&self) -> (u32, u32) {
         let f = self.flags();
         let rays = if f.contains("PACKET_PAIR") { 2 } else { 1 };

@@ -328,8 +328,9 @@ fn spill_ray(px: vec2<u32>, t0: f32, hit: Hit, phase: u32, color: vec3<f32>) -> 
 // #endif
 
 // Shade and write one pixel whose closest hit is known (or, if ray_unfinished, is not).
-// `walked`: the hit came from the closest-hit packet walk, which kept its triangle
-// (bvh.wgsl packet_hit_q0; only with PACKET_HIT). `traced`: false for fill_rays, which runs no
+// `walked`: the hit came from the closest-hit packet walk of cast_rays, which kept its triangle
+// (bvh.wgsl packet_hit_q0; only with PACKET_HIT), and ran the shadow packets for it
+// (shade_surface's `packets`). `traced`: false for fill_rays, which runs no
 // loop and no walk, so that nothing can be unfinished: its pipeline then has neither the loop
 // check nor the count (each a loop over the lanes on llvmpipe; bunny 1920x1080, where fill_rays
 // writes 71 % of the pixels: README, Benchmarks). Both are constants at every call.
@@ -367,7 +368,7 @@ fn finish_pixel(px: vec2<u32>, o: vec3<f32>, d: vec3<f32>, t0: f32, hit_in: Hit,
         prim = info.x;
         // #endif
         // #if SHADED
-        color = shade_surface(info.y, p, normal, d);
+        color = shade_surface(info.y, p, normal, d, walked);
         // #if RESUME
         // #if SHADOWS
         if shade_suspended && spill_ray(px, t0, hit_in, shade_suspended_light + 1u, color) {

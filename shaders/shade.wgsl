@@ -140,9 +140,11 @@ fn light_ray(i: u32, p: vec3<f32>, n: vec3<f32>) -> LightRay {
 // packet walk, while every lane of the subgroup is still there, the shadow ray of each light
 // from each lane's hit walks the BVH as a packet too (an any-hit walk, shaders/accel/bvh.wgsl
 // bvh_packet), and its answer is kept here, a bit a light: known, and blocked. The shading
-// takes a known answer; a lane whose camera ray missed, was cut short or was resumed, or whose
-// packet shadow walk ran out of budget, has none, and casts that shadow ray itself as before
-// (occluded, with its own budget, spill and resume). The answers are the per-ray walk's: both
+// takes a known answer. A lane whose packet shadow walk ran out of budget (or whose ray has a
+// component parallel to the slabs) has none, and leaves that shadow ray to the resume pass
+// (shade_surface); a lane of the resume pass (its camera ray was cut short and resumed) has
+// none either, and casts it itself (occluded, with its own budget, spill and resume). A lane
+// whose camera ray missed shades nothing. The answers are the per-ray walk's: both
 // test the same triangles with the same test, and a blocked ray is one with any hit before the
 // light. Only for kernels without planes (their test comes before the walk in `occluded`) and
 // with at most 32 lights (src/gpu/kernel.rs).
@@ -226,7 +228,9 @@ fn packet_shadows_pair(oa: vec3<f32>, da: vec3<f32>, hit_a: Hit, lit_a: bool, ob
 // #endif
 
 // #if SHADED
-fn shade_surface(material_index: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
+// `packets`: whether the cast's shadow packets ran for this ray (cast_rays, not resume_rays): a
+// shadow ray they left unknown is then left to the resume pass (below). A constant at its call.
+fn shade_surface(material_index: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32>, packets: bool) -> vec3<f32> {
     let m = material(material_index);
     let n = facing(n_in, d);
     var c = m.base;
@@ -256,6 +260,21 @@ fn shade_surface(material_index: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32
             // The cast's packet pass answered it (packet_shadows above).
             blocked = (packet_shadow_blocked & (1u << i)) != 0u;
             walk_unfinished = false;
+        } else if packets {
+            // One the packets left unknown (its walk ran out of budget, or its ray has a
+            // component parallel to the slabs): the shading is suspended here and the resume
+            // pass casts it, with the per-ray walk from the root (bvh.wgsl bvh_spill_fresh).
+            // Why not here: on llvmpipe the per-ray walk would run in every invocation, an
+            // iteration of its loop at least even where no lane needs it, and be compiled into
+            // the cast pipeline (the bunny at 512x512 with shadows: 10 % of the kernel's
+            // instructions, a third of the compile; README, Shadow rays the packets leave).
+            // A camera ray that could not finish is counted already; its shading is not kept.
+            walk_unfinished = !ray_unfinished;
+            walk_spill_record = 0xffffffffu;
+            if walk_unfinished {
+                bvh_spill_fresh();
+                ray_unfinished = walk_spill_record == 0xffffffffu;
+            }
         } else {
         // #endif
         // #if RESUME

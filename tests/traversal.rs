@@ -64,6 +64,50 @@ fn urchin_camera() -> Camera {
     .expect("camera")
 }
 
+/// A quad at z = −1, seen from (−3, 0, 4), lit by a point light at (7, 0, 4) beyond a stack of
+/// 20,000 slivers (as the urchin's) over x in [0, 6], z in [0, 1]: the camera rays never enter
+/// the slivers' boxes and finish at once, but every shadow ray crosses the stack and outruns its
+/// budget. With the packet walks, such a shadow ray is left by the cast pass to the resume pass
+/// (shaders/shade.wgsl shade_surface).
+fn shadow_urchin() -> (Scene, Camera) {
+    let mut obj = String::new();
+    let n = 20_000;
+    for i in 0..n {
+        let z = (i as f64 + 0.5) / n as f64;
+        let _ = writeln!(obj, "v 0 -2 {z}\nv 6 2 {z}\nv 6.0001 1.9999 {z}");
+    }
+    for i in 0..n {
+        let _ = writeln!(obj, "f {} {} {}", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    let b = 3 * n;
+    let _ = writeln!(obj, "v -3 -3 -1\nv 3 -3 -1\nv 3 3 -1\nv -3 3 -1");
+    let _ = writeln!(
+        obj,
+        "f {} {} {}\nf {} {} {}",
+        b + 1,
+        b + 2,
+        b + 3,
+        b + 1,
+        b + 3,
+        b + 4
+    );
+    let mut scene = Scene::from_bytes(Path::new("shadow-urchin.obj"), obj.as_bytes())
+        .unwrap_or_else(|e| panic!("{e}"));
+    scene.lights = vec![pinhole::scene::Light::Point {
+        position: DVec3::new(7.0, 0.0, 4.0),
+        color: DVec3::splat(0.9),
+        attenuation: DVec3::new(1.0, 0.0, 0.0),
+    }];
+    let camera = Camera::look_at(
+        DVec3::new(-3.0, 0.0, 4.0),
+        DVec3::new(-1.0, 0.0, -1.0),
+        DVec3::Y,
+        20f64.to_radians(),
+    )
+    .expect("camera");
+    (scene, camera)
+}
+
 /// `n` triangles around one vertex, a unit disk in z = 0. Boxes of thin sectors overlap most
 /// of the disk, so rays near the centre meet a large share of them.
 fn fan(n: usize) -> Scene {
@@ -241,7 +285,8 @@ fn urchin_with_shadows_shades_as_the_reference() {
 
 /// The packet walk (a subgroup's 8 rays through the BVH together) gives the per-ray walk's
 /// image, AOVs and primitive ids bit for bit: on the urchin, whose walks run out of budget and
-/// are resumed from the packet's shared state, and on a mesh, at an odd size (partial tiles and
+/// are resumed from the packet's shared state, on the shadow urchin, whose shadow rays the
+/// packets leave to the resume pass, and on a mesh, at an odd size (partial tiles and
 /// subgroups), with shadows and without. Both walks are asked for by name, whichever `auto`
 /// would pick by the ratio of pixels to primitives (`gpu::packet_pays`).
 #[test]
@@ -253,6 +298,7 @@ fn the_packet_walk_gives_the_per_ray_image() {
         return;
     }
     let spot = spot();
+    let (shadow_urchin, shadow_urchin_camera) = shadow_urchin();
     let mesh = |name: &str| {
         Scene::load(
             &Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -274,6 +320,14 @@ fn the_packet_walk_gives_the_per_ray_image() {
             "urchin",
             urchin(),
             Some(urchin_camera()),
+            48,
+            40,
+            Methods::default(),
+        ),
+        (
+            "shadow urchin",
+            shadow_urchin,
+            Some(shadow_urchin_camera),
             48,
             40,
             Methods::default(),
@@ -331,6 +385,16 @@ fn the_packet_walk_gives_the_per_ray_image() {
                     assert!(
                         packet.timing.resumed > 0,
                         "the urchin's packet walks were resumed"
+                    );
+                }
+                if name == "shadow urchin" {
+                    // Its camera rays never spill; its shadow rays all outrun the packets'
+                    // budget, and the resume pass casts them.
+                    assert_eq!(
+                        packet.timing.resumed > 0,
+                        shadows,
+                        "{name}, {walk:?}, shadows {shadows}: {} resumed",
+                        packet.timing.resumed
                     );
                 }
             }

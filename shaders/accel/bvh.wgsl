@@ -293,6 +293,23 @@ fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<func
     }
 }
 
+// #if PACKET_SHADOWS
+// A spill record for a walk from the root's item with an empty stack, where the buffer has one
+// left (walk_spill_record says which): a shadow ray the cast pass's packets left unknown, which
+// the resume pass casts (shade.wgsl shade_surface).
+fn bvh_spill_fresh() {
+    var root_index = BVH_NO_NODE;
+    var root_leaf = 0u;
+    var root_end = 0u;
+    bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
+    let record = atomicAdd(&status[1], 1u);
+    if record < arrayLength(&spill_out) / SPILL_STRIDE {
+        walk_spill_record = record;
+        spill_out[record * SPILL_STRIDE + SPILL_HEAD] = vec4<u32>(0u, root_index, root_leaf, root_end);
+    }
+}
+// #endif
+
 // bvh_spill for a packet walk's ray: the walk's state, or where `fresh` (the ray took no part,
 // bvh_packet) a walk from the root's item with an empty stack.
 fn bvh_spill_packet(fresh: bool, sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<function, array<u32, STACK_SIZE>>) {

@@ -865,14 +865,15 @@ impl KernelSpec {
     /// rest). A walk that needs more, camera or shadow ray, is spilled and resumed in another
     /// dispatch (a probe ray's is counted as unfinished).
     ///
-    /// Where shadow rays walk as packets first (`PACKET_SHADOWS`), each shadow ray may take two
-    /// walks, the packet's and its own, so each gets half of its share.
+    /// Where shadow rays walk as packets first (`PACKET_SHADOWS`), each gets half of its share,
+    /// from when a shadow ray could take two walks in one pass, the packet's and its own. Now
+    /// the cast pass leaves a ray the packets did not answer to the resume pass
+    /// (shaders/shade.wgsl `shade_surface`), so the halves are spare there.
     ///
     /// With two rays a lane (`PACKET_PAIR`), the lane's camera walk is shared, but it spills
     /// twice, runs both rays' light loops (the 1,024 passes for all else are a ray's) and
-    /// casts both rays' shadow rays: a light's packet walk is one for both rays
-    /// (shaders/shade.wgsl `packet_shadows_pair`), each ray's own walk its own, three walks
-    /// where the shares allow four.
+    /// casts both rays' shadow rays, one pair walk a light (shaders/shade.wgsl
+    /// `packet_shadows_pair`).
     pub fn budgets(&self) -> (u32, u32) {
         let f = self.flags();
         let rays = if f.contains("PACKET_PAIR") { 2 } else { 1 };

@@ -25,15 +25,24 @@ fn spot() -> Scene {
     .unwrap()
 }
 
-/// A quad at z = −1 behind 40,000 slivers (zero-width in effect) whose boxes all cover the
-/// view: every ray tests every sliver before it reaches the quad.
-fn urchin() -> Scene {
+/// `n` slivers (zero-width in effect) from (x0, y0) to (x1, y1), spread evenly in z over
+/// z0..z1 (so that the BVH has something to split on), and a quad at z = −1 over [−3, 3]².
+fn slivers_and_quad(
+    name: &str,
+    n: usize,
+    (x0, y0): (f64, f64),
+    (x1, y1): (f64, f64),
+    (z0, z1): (f64, f64),
+) -> Scene {
     let mut obj = String::new();
-    let n = 40_000;
     for i in 0..n {
-        // Spread in z so that the BVH has something to split on; all in front of the quad.
-        let z = -0.5 + (i as f64 + 0.5) / n as f64;
-        let _ = writeln!(obj, "v -2 -2 {z}\nv 2 2 {z}\nv 2.0001 1.9999 {z}");
+        let z = z0 + (z1 - z0) * (i as f64 + 0.5) / n as f64;
+        let _ = writeln!(
+            obj,
+            "v {x0} {y0} {z}\nv {x1} {y1} {z}\nv {} {} {z}",
+            x1 + 0.0001,
+            y1 - 0.0001
+        );
     }
     for i in 0..n {
         let _ = writeln!(obj, "f {} {} {}", 3 * i + 1, 3 * i + 2, 3 * i + 3);
@@ -50,7 +59,13 @@ fn urchin() -> Scene {
         b + 3,
         b + 4
     );
-    Scene::from_bytes(Path::new("urchin.obj"), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
+    Scene::from_bytes(Path::new(name), obj.as_bytes()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A quad at z = −1 behind 40,000 slivers whose boxes all cover the view: every ray tests every
+/// sliver before it reaches the quad.
+fn urchin() -> Scene {
+    slivers_and_quad("urchin.obj", 40_000, (-2.0, -2.0), (2.0, 2.0), (-0.5, 0.5))
 }
 
 /// The view of the urchin: `--eye=0,0,5 --look-at=0,0,0 --fov 20`.
@@ -70,29 +85,13 @@ fn urchin_camera() -> Camera {
 /// budget. With the packet walks, such a shadow ray is left by the cast pass to the resume pass
 /// (shaders/shade.wgsl shade_surface).
 fn shadow_urchin() -> (Scene, Camera) {
-    let mut obj = String::new();
-    let n = 20_000;
-    for i in 0..n {
-        let z = (i as f64 + 0.5) / n as f64;
-        let _ = writeln!(obj, "v 0 -2 {z}\nv 6 2 {z}\nv 6.0001 1.9999 {z}");
-    }
-    for i in 0..n {
-        let _ = writeln!(obj, "f {} {} {}", 3 * i + 1, 3 * i + 2, 3 * i + 3);
-    }
-    let b = 3 * n;
-    let _ = writeln!(obj, "v -3 -3 -1\nv 3 -3 -1\nv 3 3 -1\nv -3 3 -1");
-    let _ = writeln!(
-        obj,
-        "f {} {} {}\nf {} {} {}",
-        b + 1,
-        b + 2,
-        b + 3,
-        b + 1,
-        b + 3,
-        b + 4
+    let mut scene = slivers_and_quad(
+        "shadow-urchin.obj",
+        20_000,
+        (0.0, -2.0),
+        (6.0, 2.0),
+        (0.0, 1.0),
     );
-    let mut scene = Scene::from_bytes(Path::new("shadow-urchin.obj"), obj.as_bytes())
-        .unwrap_or_else(|e| panic!("{e}"));
     scene.lights = vec![pinhole::scene::Light::Point {
         position: DVec3::new(7.0, 0.0, 4.0),
         color: DVec3::splat(0.9),

@@ -298,15 +298,9 @@ fn bvh_spill(sp: u32, index: u32, leaf: u32, leaf_end: u32, stack_node: ptr<func
 // left (walk_spill_record says which): a shadow ray the cast pass's packets left unknown, which
 // the resume pass casts (shade.wgsl shade_surface).
 fn bvh_spill_fresh() {
-    var root_index = BVH_NO_NODE;
-    var root_leaf = 0u;
-    var root_end = 0u;
-    bvh_take(bvh_item(bvh_root.index, bvh_root.count), &root_leaf, &root_end, &root_index);
-    let record = atomicAdd(&status[1], 1u);
-    if record < arrayLength(&spill_out) / SPILL_STRIDE {
-        walk_spill_record = record;
-        spill_out[record * SPILL_STRIDE + SPILL_HEAD] = vec4<u32>(0u, root_index, root_leaf, root_end);
-    }
+    // No stack entry is written (sp is 0), so the compiler drops the array and the loop.
+    var empty: array<u32, STACK_SIZE>;
+    bvh_spill_packet(true, 0u, 0u, 0u, 0u, &empty);
 }
 // #endif
 

@@ -22,9 +22,10 @@ fn near_start(d: vec3<f32>) -> f32 {
 //   0: pixel x, pixel y, the start offset t0, the hit's t;
 //   1: the hit's slot, the phase (0: the camera ray's walk; k + 1: the shadow walk of light k,
 //      shade.wgsl), cost_steps, cost_tests;
-//   2: cost_stack, cost_overflows, cost_shadow_rays, cost_shadow_blocked (rows 1 and 2 carry
-//      zeros for counters the kernel lacks);
+//   2: cost_stack, cost_overflows, cost_shadow_rays, cost_shadow_blocked;
 //   3: the colour shaded so far, 0.
+// Row 1 carries zeros for counters the kernel lacks; a kernel without COST leaves row 2
+// unwritten, one without SHADOWS row 3, and neither reads them back.
 // The renderer then dispatches this kernel's resume_rays entry point (a tile record whose width
 // is the record count) over `spill_in`, each pass with a fresh loop count, until no ray is left
 // or its pass limit is hit.

@@ -267,7 +267,7 @@ fn shade_surface(material_index: u32, p: vec3<f32>, n_in: vec3<f32>, d: vec3<f32
             // Why not here: on llvmpipe the per-ray walk would run in every invocation, an
             // iteration of its loop at least even where no lane needs it, and be compiled into
             // the cast pipeline (the bunny at 512x512 with shadows: 10 % of the kernel's
-            // instructions, a third of the compile; README, Shadow rays the packets leave).
+            // instructions, a third of the compile; README, Shadow rays the packets leave unknown).
             // A camera ray that could not finish is counted already; its shading is not kept.
             walk_unfinished = !ray_unfinished;
             walk_spill_record = 0xffffffffu;

@@ -68,8 +68,10 @@ fn cast_rays(
 }
 
 // Pixels whose rays cannot reach the structure's bounds: the renderer works out the rectangle
-// of pixels the bounds' box can cover (src/gpu/renderer.rs cull_rect) and dispatches this entry
-// point over the rest of each tile. It writes what cast_rays writes for a ray that misses
+// of pixels the bounds' box can cover (src/gpu/renderer.rs cull_rect) and, where the target has
+// AOVs, dispatches this entry point over the rest of each tile (without AOVs every such pixel
+// gets the one miss colour, and the renderer clears the image to it instead: renderer.rs
+// miss_color, the Rust twin of what this writes). It writes what cast_rays writes for a ray that misses
 // everything (one finish_pixel for both), without tracing: on llvmpipe every instruction of a
 // kernel runs for every SIMD group whatever its lanes decide (README, Benchmarks), so a ray that
 // misses the root box still pays for one whole step of the walk, and its shading.

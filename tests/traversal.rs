@@ -509,6 +509,73 @@ fn assert_same_pixels(
     assert!(bits(a) == bits(b), "{what}: t or normals differ");
 }
 
+/// Without AOVs the culled pixels are not filled by `fill_rays` but cleared to the miss colour
+/// before the casts (src/gpu/renderer.rs miss_color): the colours equal those of casting every
+/// pixel and of filling (a target with AOVs), for the shaded view (the background, here one
+/// that needs rounding and one beyond 1 that the kernel clamps) and the normal view (black),
+/// with small tiles so that several dispatches write one cleared image.
+#[test]
+fn cleared_pixels_match_filled_and_cast_ones() {
+    use pinhole::gpu::kernel::ShadeMode;
+    let g = common::gpu();
+    let mut spot = spot();
+    let b = spot.bounds();
+    let c = (b.min + b.max) / 2.0;
+    let r = (b.max - b.min).length() / 2.0;
+    let camera = Camera::look_at(
+        c + DVec3::new(0.3, 0.2, 3.0) * r,
+        c,
+        DVec3::Y,
+        30f64.to_radians(),
+    )
+    .unwrap();
+    let (w, h) = (97, 61);
+    for background in [DVec3::new(0.2, 0.45, 0.7), DVec3::new(1.5, -0.25, 0.5)] {
+        spot.background = background;
+        let mut caster = Caster::new(&g.device, &g.queue, &spot).unwrap_or_else(|e| panic!("{e}"));
+        for shade in [ShadeMode::Shaded, ShadeMode::Normal] {
+            let render = |caster: &mut Caster, cull, aov| {
+                let opts = RenderOptions {
+                    camera: Some(camera),
+                    shade,
+                    aov,
+                    cull,
+                    tile: 32,
+                    ..common::opts(w, h)
+                };
+                caster
+                    .render(&g.device, &g.queue, &spot, &opts)
+                    .unwrap_or_else(|e| panic!("{e}"))
+            };
+            let cast = render(&mut caster, false, false);
+            let filled = render(&mut caster, true, true);
+            let cleared = render(&mut caster, true, false);
+            g.errors
+                .check("test render")
+                .unwrap_or_else(|e| panic!("{e}"));
+            let what = format!("{shade:?}, background {background}");
+            assert!(cleared.timing.culled > 0, "{what}: nothing culled");
+            assert_eq!(cleared.timing.culled, filled.timing.culled, "{what}");
+            assert!(
+                cleared.readback.rgba == cast.readback.rgba,
+                "{what}: cleared differ from cast"
+            );
+            assert!(
+                cleared.readback.rgba == filled.readback.rgba,
+                "{what}: cleared differ from filled"
+            );
+            let corner = &cleared.readback.rgba[..4];
+            let expect = match shade {
+                ShadeMode::Shaded => [51, 115, 178, 255],
+                _ => [0, 0, 0, 255],
+            };
+            if background.x < 1.0 {
+                assert_eq!(corner, expect, "{what}: the corner pixel");
+            }
+        }
+    }
+}
+
 /// A triangle-only scene's walk fetches its triangles from the BVH's node buffer, where they are
 /// copied after the nodes (`Prepared::fetch_triangles_with_nodes`), and on a device whose
 /// binding limit leaves no room for the copy, reads them from the triangle array: both give the

@@ -181,7 +181,8 @@ pub struct Target {
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
-    /// rgba8 colour; storage (written by the kernel), sampled (by the viewer), copy source.
+    /// rgba8 colour; storage (written by the kernel), sampled (by the viewer), copy source,
+    /// and render attachment (cleared to the miss colour where a frame culls pixels).
     pub color: wgpu::Texture,
     /// View of `color`.
     pub color_view: wgpu::TextureView,
@@ -221,7 +222,8 @@ impl Target {
                 format: wgpu::TextureFormat::Rgba8Unorm,
                 usage: wgpu::TextureUsages::STORAGE_BINDING
                     | wgpu::TextureUsages::TEXTURE_BINDING
-                    | wgpu::TextureUsages::COPY_SRC,
+                    | wgpu::TextureUsages::COPY_SRC
+                    | wgpu::TextureUsages::RENDER_ATTACHMENT,
                 // The kernel writes display (sRGB-encoded) values, and egui 0.37 takes texture
                 // bytes as such, so the viewer samples this very view; no sRGB view is needed.
                 view_formats: &[],
@@ -378,12 +380,12 @@ const SPILL_START_BYTES: u64 = 256 << 10;
 pub const MIN_TILE: u32 = 8;
 
 /// The tile edge a `width`×`height` frame is cast in when `requested` is asked for: at least
-/// [`MIN_TILE`], and with timestamp queries (two per tile, one query set) large enough that
-/// the tiles fit wgpu's [`wgpu::QUERY_SET_MAX_QUERIES`].
+/// [`MIN_TILE`], and with timestamp queries (two per tile and two for the clear, one query set)
+/// large enough that they fit wgpu's [`wgpu::QUERY_SET_MAX_QUERIES`].
 pub fn tile_edge(requested: u32, width: u32, height: u32, timestamps: bool) -> u32 {
     let mut edge = requested.max(MIN_TILE);
     let tiles = |e: u32| width.div_ceil(e) as u64 * height.div_ceil(e) as u64;
-    while timestamps && 2 * tiles(edge) > wgpu::QUERY_SET_MAX_QUERIES as u64 {
+    while timestamps && 2 * tiles(edge) + 2 > wgpu::QUERY_SET_MAX_QUERIES as u64 {
         edge += 1;
     }
     edge
@@ -856,6 +858,13 @@ impl Renderer {
             .entry_tree
             .as_ref()
             .filter(|_| flags.contains("PACKET"));
+        // Where the target has no AOVs, every pixel a cast skips gets the same colour (the miss
+        // colour: cast.wgsl finish_pixel), so the frame clears the whole image to it first, a
+        // memory fill, and dispatches only the casts. With AOVs, fill_rays writes the misses'
+        // AOVs too. callgrind, the bunny at 1920x1080 without shadows (71 % of its pixels
+        // culled): README, *Culled pixels cleared, not filled*.
+        let clear =
+            (rect.is_some() && !target.has_aov()).then(|| miss_color(&flags, frame.background));
         let mut entry_ms = 0.0;
         let mut jobs = Vec::new();
         let mut culled = 0;
@@ -879,6 +888,12 @@ impl Renderer {
                 };
                 let mut push = |r: [u32; 4], fill: bool, job: &mut Vec<Dispatch>| {
                     if r[0] < r[2] && r[1] < r[3] {
+                        if fill {
+                            culled += (r[2] - r[0]) as u64 * (r[3] - r[1]) as u64;
+                            if clear.is_some() {
+                                return;
+                            }
+                        }
                         job.push(Dispatch {
                             record: records.len() as u32,
                             fill,
@@ -907,11 +922,6 @@ impl Renderer {
                 } else {
                     push(tile, true, &mut job);
                 }
-                culled += job
-                    .iter()
-                    .filter(|d| d.fill)
-                    .map(|d| d.size[0] as u64 * d.size[1] as u64)
-                    .sum::<u64>();
                 jobs.push(job);
             }
         }
@@ -922,10 +932,12 @@ impl Renderer {
             self.tiles = Self::tile_buffer(device, resume_record + 1);
             self.tile_capacity = resume_record + 1;
         }
+        // Two timestamps a tile, and two for the clear.
+        let queries = 2 * n + 2 * clear.is_some() as u32;
         if let Some(ts) = &self.timestamps
-            && ts.capacity < 2 * n
+            && ts.capacity < queries
         {
-            self.timestamps = Some(Self::timestamp_buffers(device, 2 * n));
+            self.timestamps = Some(Self::timestamp_buffers(device, queries));
         }
         let mut bytes = vec![0u8; (TILE_STRIDE * resume_record as u64) as usize];
         for (i, record) in records.iter().enumerate() {
@@ -938,6 +950,7 @@ impl Renderer {
             resume_record,
             edge,
             culled,
+            clear,
         };
         let resumable = kernel.spec.flags().contains("RESUME");
         let stride = kernel.spec.spill_record_bytes();
@@ -986,7 +999,7 @@ impl Renderer {
         // the fill pipeline's only once a frame fills pixels, so that frames that fill none (no
         // culling, planes, counted kernels) never compile it.
         use std::sync::atomic::Ordering::Relaxed;
-        let fills = tiles.culled > 0;
+        let fills = tiles.jobs.iter().flatten().any(|d| d.fill);
         let cold: Vec<&wgpu::ComputePipeline> = [
             (!kernel.warmed.swap(true, Relaxed)).then_some(&kernel.pipeline),
             (fills && !kernel.fill_warmed.swap(true, Relaxed)).then_some(fill_pipeline),
@@ -1011,6 +1024,33 @@ impl Renderer {
                 start.elapsed().as_secs_f64() * 1e3;
         }
         let start = Instant::now();
+        let queries = 2 * n + 2 * tiles.clear.is_some() as u32;
+        if let Some(color) = tiles.clear {
+            let mut enc = device.create_command_encoder(&Default::default());
+            enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("clear"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &target.color_view,
+                    resolve_target: None,
+                    depth_slice: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(color),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: self.timestamps.as_ref().map(|ts| {
+                    wgpu::RenderPassTimestampWrites {
+                        query_set: &ts.set,
+                        beginning_of_pass_write_index: Some(2 * n),
+                        end_of_pass_write_index: Some(2 * n + 1),
+                    }
+                }),
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            queue.submit([enc.finish()]);
+        }
         for (i, job) in tiles.jobs.iter().enumerate() {
             let mut enc = device.create_command_encoder(&Default::default());
             {
@@ -1038,8 +1078,8 @@ impl Renderer {
             if i as u32 + 1 == n
                 && let Some(ts) = &self.timestamps
             {
-                enc.resolve_query_set(&ts.set, 0..2 * n, &ts.resolve, 0);
-                enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.read, 0, 8 * 2 * n as u64);
+                enc.resolve_query_set(&ts.set, 0..queries, &ts.resolve, 0);
+                enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.read, 0, 8 * queries as u64);
             }
             queue.submit([enc.finish()]);
         }
@@ -1048,7 +1088,7 @@ impl Renderer {
         let gpu_ms = match &self.timestamps {
             Some(ts) => {
                 let raw = read_buffer(device, &ts.read, "reading timestamps")?;
-                let stamps: &[u64] = bytemuck::cast_slice(&raw[..16 * n as usize]);
+                let stamps: &[u64] = bytemuck::cast_slice(&raw[..8 * queries as usize]);
                 let ticks: u64 = stamps.chunks(2).map(|p| p[1].saturating_sub(p[0])).sum();
                 ticks as f64 * self.period_ns * 1e-6
             }
@@ -1335,13 +1375,38 @@ struct Tiles<'a> {
     jobs: &'a [Vec<Dispatch>],
     resume_record: u32,
     edge: u32,
+    /// Pixels outside the cast rectangle, filled or cleared.
     culled: u64,
+    /// The colour the whole image is cleared to before the casts, where the culled pixels are
+    /// cleared rather than filled by `fill_rays`.
+    clear: Option<wgpu::Color>,
+}
+
+/// The colour `fill_rays` writes (cast.wgsl finish_pixel for a miss; kept in sync with it): the
+/// background in shaded kernels, black otherwise, clamped as the kernel clamps it, alpha 1. Not
+/// for the cost view, whose misses are coloured by their counts (its frames cull nothing).
+fn miss_color(
+    flags: &std::collections::BTreeSet<&'static str>,
+    background: [f32; 3],
+) -> wgpu::Color {
+    let c = if flags.contains("SHADED") {
+        background.map(|v| f64::from(v.clamp(0.0, 1.0)))
+    } else {
+        [0.0; 3]
+    };
+    wgpu::Color {
+        r: c[0],
+        g: c[1],
+        b: c[2],
+        a: 1.0,
+    }
 }
 
 /// The pixels `[x0, y0, x1, y1)` whose camera rays may meet the box `bounds` (in the frame of
 /// `eye`), or `None` where that cannot be told (the box reaches behind the eye's plane, or the
 /// camera is degenerate). Every other pixel's ray misses the box, and so the structure inside
-/// it: the renderer fills those pixels as misses without casting them (`fill_rays`), which on
+/// it: the renderer fills those pixels as misses without casting them (`fill_rays` where the
+/// target has AOVs, a clear of the image to the miss colour where it has none), which on
 /// llvmpipe saves a whole step of the walk per ray (README, Benchmarks).
 ///
 /// The ray through pixel (x, y) has the direction `towards + u·right + v·up` with

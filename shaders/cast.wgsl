@@ -51,8 +51,16 @@ fn cast_rays(
 ) {
     frame = frame_buffer;
     tile = tile_buffer.tile;
+    var g = gid.xy;
     // #if PACKET
     packet_blocks = vec2<u32>(tile_buffer.entry_shift, tile_buffer.entry_columns);
+    // The renderer dispatches a row of the workgroups it lists (src/gpu/entry.rs cast_blocks),
+    // leaving out those whose rays all miss: each reads its block, x | y << 16 in workgroup
+    // blocks from the tile's origin, and takes the invocation ids a 2D dispatch would have
+    // given it. One address for the whole workgroup, outside all control flow: a single load
+    // on llvmpipe.
+    let block = cast_blocks[tile_buffer.blocks_at + group.x];
+    g = vec2<u32>(block & 0xffffu, block >> 16u) * 8u + vec2<u32>(lane & 7u, lane >> 3u);
     // #endif
     // #if ACCEL
     accel_prologue();
@@ -61,9 +69,9 @@ fn cast_rays(
     shade_prologue();
     // #endif
     // #if PACKET_PAIR
-    cast_pair(gid.xy, lane);
+    cast_pair(g, lane);
     // #else
-    cast_main(gid.xy, lane, group.x, false);
+    cast_main(g, lane, group.x, false);
     // #endif
 }
 

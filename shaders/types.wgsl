@@ -41,7 +41,8 @@ struct TileRecord {
     tile: Tile,
     entry_shift: u32,
     entry_columns: u32,
-    _pad0: u32,
+    // Packet kernels: this dispatch's first workgroup in cast_blocks (cast.wgsl cast_rays).
+    blocks_at: u32,
     _pad1: u32,
     // Kept in sync with src/gpu/layout.rs TILE_ENTRIES.
     entries: array<u32, 4096>,

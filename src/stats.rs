@@ -178,8 +178,9 @@ pub struct RenderStats {
     pub resumed_rays: u64,
     /// Resume dispatches the frame needed.
     pub resume_passes: u32,
-    /// Pixels filled as misses without a cast: their rays cannot reach the scene's bounds
-    /// (`--no-cull` casts them too).
+    /// Pixels written as misses without a cast: their rays cannot reach the scene's bounds, or
+    /// (packet walks into an image without AOVs) any box of a cut through its BVH (`--no-cull`
+    /// casts them too).
     pub culled_pixels: u64,
     /// The kernel's name.
     pub kernel: String,

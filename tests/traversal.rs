@@ -510,12 +510,16 @@ fn assert_same_pixels(
 }
 
 /// Without AOVs the culled pixels are not filled by `fill_rays` but cleared to the miss colour
-/// before the casts (src/gpu/renderer.rs miss_color): the colours equal those of casting every
-/// pixel and of filling (a target with AOVs), for the shaded view (the background, here one
-/// that needs rounding and one beyond 1 that the kernel clamps) and the normal view (black),
-/// with small tiles so that several dispatches write one cleared image.
+/// before the casts (src/gpu/renderer.rs miss_color), and packet kernels leave out the
+/// workgroups whose rays all miss (src/gpu/entry.rs `fill_record`): the colours equal those of
+/// casting every pixel and of filling (a target with AOVs, which skips no workgroup), for the
+/// shaded view (the background, here one that needs rounding and one beyond 1 that the kernel
+/// clamps) and the normal view (black), per ray, a ray a lane and two, with small tiles so that
+/// several dispatches write one cleared image. Spot seen from close by leaves gaps between its
+/// legs and around its head inside its box's picture: the packet walks skip workgroups there.
 #[test]
 fn cleared_pixels_match_filled_and_cast_ones() {
+    use pinhole::gpu::Walk;
     use pinhole::gpu::kernel::ShadeMode;
     let g = common::gpu();
     let mut spot = spot();
@@ -523,24 +527,31 @@ fn cleared_pixels_match_filled_and_cast_ones() {
     let c = (b.min + b.max) / 2.0;
     let r = (b.max - b.min).length() / 2.0;
     let camera = Camera::look_at(
-        c + DVec3::new(0.3, 0.2, 3.0) * r,
+        c + DVec3::new(0.9, 0.1, 1.6) * r,
         c,
         DVec3::Y,
-        30f64.to_radians(),
+        40f64.to_radians(),
     )
     .unwrap();
-    let (w, h) = (97, 61);
+    let (w, h) = (197, 131);
+    let mut skipped = 0;
     for background in [DVec3::new(0.2, 0.45, 0.7), DVec3::new(1.5, -0.25, 0.5)] {
         spot.background = background;
         let mut caster = Caster::new(&g.device, &g.queue, &spot).unwrap_or_else(|e| panic!("{e}"));
-        for shade in [ShadeMode::Shaded, ShadeMode::Normal] {
+        for (shade, walk) in [
+            (ShadeMode::Shaded, Walk::PerRay),
+            (ShadeMode::Shaded, Walk::Packet),
+            (ShadeMode::Shaded, Walk::Pair),
+            (ShadeMode::Normal, Walk::Pair),
+        ] {
             let render = |caster: &mut Caster, cull, aov| {
                 let opts = RenderOptions {
                     camera: Some(camera),
                     shade,
                     aov,
                     cull,
-                    tile: 32,
+                    walk,
+                    tile: 64,
                     ..common::opts(w, h)
                 };
                 caster
@@ -553,9 +564,13 @@ fn cleared_pixels_match_filled_and_cast_ones() {
             g.errors
                 .check("test render")
                 .unwrap_or_else(|e| panic!("{e}"));
-            let what = format!("{shade:?}, background {background}");
-            assert!(cleared.timing.culled > 0, "{what}: nothing culled");
-            assert_eq!(cleared.timing.culled, filled.timing.culled, "{what}");
+            let what = format!("{shade:?}, {walk:?}, background {background}");
+            assert!(filled.timing.culled > 0, "{what}: nothing culled");
+            assert!(cleared.timing.culled >= filled.timing.culled, "{what}");
+            if walk == Walk::PerRay {
+                assert_eq!(cleared.timing.culled, filled.timing.culled, "{what}");
+            }
+            skipped += cleared.timing.culled - filled.timing.culled;
             assert!(
                 cleared.readback.rgba == cast.readback.rgba,
                 "{what}: cleared differ from cast"
@@ -574,6 +589,7 @@ fn cleared_pixels_match_filled_and_cast_ones() {
             }
         }
     }
+    assert!(skipped > 0, "no workgroup was left out");
 }
 
 /// A triangle-only scene's walk fetches its triangles from the BVH's node buffer, where they are

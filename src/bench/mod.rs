@@ -64,8 +64,10 @@ pub struct KernelTiming {
     pub mrays_min: f64,
     /// At the fastest frame.
     pub mrays_max: f64,
-    /// Pixels of a frame filled as misses without a cast (they cannot see the scene's bounds:
-    /// [`crate::gpu::renderer::cull_rect`]); they count as rays in the Mrays/s.
+    /// Pixels of a frame written as misses without a cast (they cannot see the scene's bounds,
+    /// [`crate::gpu::renderer::cull_rect`], or they lie in a packet kernel's workgroup whose
+    /// rays all miss, [`crate::gpu::entry::EntryTree::fill_record`]); they count as rays in the
+    /// Mrays/s.
     pub culled_pixels: u64,
 }
 

@@ -87,7 +87,7 @@ pub fn scene_table(s: &SceneReport) -> String {
         let pixels = s.width as u64 * s.height as u64;
         let _ = writeln!(
             t,
-            "\n{} of the {pixels} pixels ({:.1} %) cannot see the scene's bounds and are filled as misses without a cast (`PINHOLE_CULL=0` casts them); the Mrays/s count them as rays.",
+            "\n{} of the {pixels} pixels ({:.1} %) are written as misses without a cast: they cannot see the scene's bounds, or they lie in a workgroup whose rays all miss every box of a cut through the BVH (`PINHOLE_CULL=0` casts them); the Mrays/s count them as rays.",
             r.timing.culled_pixels,
             100.0 * r.timing.culled_pixels as f64 / pixels as f64
         );

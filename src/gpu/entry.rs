@@ -101,28 +101,64 @@ impl EntryTree {
         Some(EntryTree { nodes: out })
     }
 
-    /// The item where the packets of pixels `block` start: descend from the root while exactly
-    /// one child's box meets the block's pyramid. `eye` is in the structure's frame.
-    pub fn block_entry(&self, cam: &CameraFrame, eye: DVec3, block: [u32; 4]) -> u32 {
-        let sides = sides(cam, block);
+    /// Whether some kept node below `at` (or `at` itself) with no kept children meets the
+    /// pyramid of `sides`: if none does, no ray through the pyramid can hit anything, since
+    /// every primitive lies in the box of one such node (a leaf, or a node on the last kept
+    /// level).
+    fn meets_any(&self, at: usize, sides: &[DVec3; 4], eye: DVec3) -> bool {
+        let n = &self.nodes[at];
+        if !meets(sides, eye, n) {
+            return false;
+        }
+        let c = n.children as usize;
+        n.children == u32::MAX || self.meets_any(c, sides, eye) || self.meets_any(c + 1, sides, eye)
+    }
+
+    /// The descent from the root for the pyramid of `sides`, while exactly one child's box meets
+    /// it: the kept index where it ends, and whether it ended because neither child's box meets
+    /// the pyramid (then no ray through it can hit anything).
+    fn descend(&self, sides: &[DVec3; 4], eye: DVec3) -> (usize, bool) {
         let mut at = 0usize;
         while let Some(c) = self.nodes.get(at).map(|n| n.children as usize) {
             let (Some(a), Some(b)) = (self.nodes.get(c), self.nodes.get(c + 1)) else {
                 break;
             };
-            match (meets(&sides, eye, a), meets(&sides, eye, b)) {
+            match (meets(sides, eye, a), meets(sides, eye, b)) {
                 (true, false) => at = c,
                 (false, true) => at = c + 1,
-                _ => break,
+                (true, true) => break,
+                (false, false) => return (at, true),
             }
         }
+        (at, false)
+    }
+
+    /// The item where the packets of pixels `block` start: descend from the root while exactly
+    /// one child's box meets the block's pyramid. `eye` is in the structure's frame.
+    pub fn block_entry(&self, cam: &CameraFrame, eye: DVec3, block: [u32; 4]) -> u32 {
+        let (at, _) = self.descend(&sides(cam, block), eye);
         self.nodes.get(at).map_or(u32::MAX, |n| n.item)
     }
 
-    /// Give the cast dispatch of `record` its blocks' entries: the smallest block edge whose
-    /// blocks fit the record, and each block's entry, row by row, as the kernel reads them
-    /// (cast.wgsl `cast_main`).
-    pub fn fill_record(&self, record: &mut GpuTileRecord, cam: &CameraFrame, eye: DVec3) {
+    /// Give the cast dispatch of `record` its blocks' entries (the smallest block edge whose
+    /// blocks fit the record, and each block's entry, row by row, as the kernel reads them:
+    /// cast.wgsl `cast_main`), and append its workgroups' blocks of `group` pixels to `out`, row
+    /// by row, as `x | y << 16` in such blocks from the record's origin (cast.wgsl `cast_rays`
+    /// reads them from `record.blocks_at`, which the caller sets). With `skip_empty`, a
+    /// workgroup whose pyramid meets no box of a cut through the tree is left out: every ray
+    /// through it misses. Returns the pixels of the workgroups left out.
+    ///
+    /// A workgroup inside one entry block tests only what lies below that block's entry: the
+    /// boxes the descent passed by miss the larger pyramid, so they miss its own.
+    pub fn fill_record(
+        &self,
+        record: &mut GpuTileRecord,
+        cam: &CameraFrame,
+        eye: DVec3,
+        group: (u32, u32),
+        skip_empty: bool,
+        out: &mut Vec<u32>,
+    ) -> u64 {
         let GpuTile { origin, size } = record.tile;
         let shift = block_shift(size[0], size[1], TILE_ENTRIES as u32);
         let rect = [
@@ -131,11 +167,37 @@ impl EntryTree {
             origin[0] + size[0],
             origin[1] + size[1],
         ];
-        let entries = self.rect_entries(cam, eye, rect, shift);
-        let n = entries.len().min(TILE_ENTRIES);
-        record.entries[..n].copy_from_slice(&entries[..n]);
+        let descents = self.rect_descents(cam, eye, rect, shift);
+        for (e, &(at, _)) in record.entries.iter_mut().zip(&descents) {
+            *e = self.nodes.get(at).map_or(u32::MAX, |n| n.item);
+        }
         record.entry_shift = shift;
-        record.entry_columns = size[0].div_ceil(1 << shift);
+        let columns = size[0].div_ceil(1 << shift);
+        record.entry_columns = columns;
+        let (gw, gh) = group;
+        let inside = gw <= 1 << shift && gh <= 1 << shift;
+        let mut skipped = 0;
+        for by in 0..size[1].div_ceil(gh) {
+            for bx in 0..size[0].div_ceil(gw) {
+                let (x0, y0) = (rect[0] + bx * gw, rect[1] + by * gh);
+                let pixels = [x0, y0, (x0 + gw).min(rect[2]), (y0 + gh).min(rect[3])];
+                let empty = skip_empty && {
+                    let (from, empty) = if inside {
+                        let e = ((by * gh) >> shift) * columns + ((bx * gw) >> shift);
+                        descents[e as usize]
+                    } else {
+                        (0, false)
+                    };
+                    empty || !self.meets_any(from, &sides(cam, pixels), eye)
+                };
+                if empty {
+                    skipped += (pixels[2] - x0) as u64 * (pixels[3] - y0) as u64;
+                } else {
+                    out.push(bx | (by << 16));
+                }
+            }
+        }
+        skipped
     }
 
     /// The entries of the blocks of `1 << shift` pixels of the dispatch `rect` (image pixels
@@ -147,6 +209,20 @@ impl EntryTree {
         rect: [u32; 4],
         shift: u32,
     ) -> Vec<u32> {
+        self.rect_descents(cam, eye, rect, shift)
+            .into_iter()
+            .map(|(at, _)| self.nodes.get(at).map_or(u32::MAX, |n| n.item))
+            .collect()
+    }
+
+    /// [`EntryTree::descend`] for each block of `1 << shift` pixels of `rect`, row by row.
+    fn rect_descents(
+        &self,
+        cam: &CameraFrame,
+        eye: DVec3,
+        rect: [u32; 4],
+        shift: u32,
+    ) -> Vec<(usize, bool)> {
         let edge = 1u32 << shift;
         let (w, h) = (rect[2] - rect[0], rect[3] - rect[1]);
         let mut out = Vec::with_capacity((w.div_ceil(edge) * h.div_ceil(edge)) as usize);
@@ -155,10 +231,21 @@ impl EntryTree {
                 let x0 = rect[0] + bx * edge;
                 let y0 = rect[1] + by * edge;
                 let block = [x0, y0, (x0 + edge).min(rect[2]), (y0 + edge).min(rect[3])];
-                out.push(self.block_entry(cam, eye, block));
+                out.push(self.descend(&sides(cam, block), eye));
             }
         }
         out
+    }
+}
+
+/// Every workgroup block of `block` pixels of the cast dispatch `rect`, appended to `out` as
+/// [`EntryTree::fill_record`] lists them (for a packet kernel whose scene has no tree to skip
+/// by).
+pub fn all_blocks(rect: [u32; 4], (bw, bh): (u32, u32), out: &mut Vec<u32>) {
+    for by in 0..(rect[3] - rect[1]).div_ceil(bh) {
+        for bx in 0..(rect[2] - rect[0]).div_ceil(bw) {
+            out.push(bx | (by << 16));
+        }
     }
 }
 
@@ -280,6 +367,95 @@ mod tests {
             deeper * 10 > blocks,
             "{deeper} of {blocks} blocks start below the root"
         );
+    }
+
+    /// Every workgroup `fill_record` leaves out is one whose rays all miss: each ray through
+    /// its pixel centres misses every box of the cut it tested (the kept nodes without kept
+    /// children), even widened by 10⁻⁶ of its size and distance; the list holds every other
+    /// workgroup, in order, and the pixels left out are counted; spot seen from close by leaves
+    /// some out, for pair and single-ray workgroups, in dispatches whose entry blocks hold
+    /// whole workgroups and in ones whose do not.
+    #[test]
+    fn workgroups_left_out_are_missed_by_every_ray() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/meshes/spot.obj");
+        let scene = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let prepared = Prepared::new(&scene);
+        let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
+            .expect("a root");
+        let cut: Vec<Aabb> = tree
+            .nodes
+            .iter()
+            .filter(|n| n.children == u32::MAX)
+            .map(|n| Aabb::new(n.lo, n.hi))
+            .collect();
+        let b = scene.bounds();
+        let c = (b.min + b.max) / 2.0;
+        let r = (b.max - b.min).length() / 2.0;
+        let mut left_out = 0;
+        for (w, h, group, offset) in [
+            (197, 131, (8, 16), DVec3::new(0.9, 0.1, 1.6)),
+            (197, 131, (8, 8), DVec3::new(-0.4, 0.5, 1.5)),
+            (600, 500, (8, 16), DVec3::new(0.9, 0.1, 1.6)),
+        ] {
+            let cam = crate::scene::Camera::look_at(c + offset * r, c, DVec3::Y, 0.7).unwrap();
+            let frame = cam.frame(w, h);
+            let eye = prepared.accel.to_frame(frame.eye);
+            let rect = [3, 5, w, h];
+            let mut record = GpuTileRecord::new(GpuTile {
+                origin: [rect[0], rect[1]],
+                size: [rect[2] - rect[0], rect[3] - rect[1]],
+            });
+            let (mut listed, mut all) = (Vec::new(), Vec::new());
+            let skipped = tree.fill_record(&mut record, &frame, eye, group, true, &mut listed);
+            // Pair workgroups lie in one entry block once the dispatch needs 16-pixel ones.
+            if group.1 == 16 {
+                let whole = group.1 <= 1 << record.entry_shift;
+                assert_eq!(
+                    whole,
+                    w > 512,
+                    "{w}x{h}: entry blocks of {}",
+                    1 << record.entry_shift
+                );
+            }
+            all_blocks(rect, group, &mut all);
+            let mut kept = listed.iter().peekable();
+            let mut pixels = 0;
+            for &block in &all {
+                if kept.peek() == Some(&&block) {
+                    kept.next();
+                    continue;
+                }
+                let (x0, y0) = (
+                    rect[0] + (block & 0xffff) * group.0,
+                    rect[1] + (block >> 16) * group.1,
+                );
+                for x in x0..(x0 + group.0).min(rect[2]) {
+                    for y in y0..(y0 + group.1).min(rect[3]) {
+                        pixels += 1;
+                        let u = 2.0 * (x as f64 + 0.5) / w as f64 - 1.0;
+                        let v = 1.0 - 2.0 * (y as f64 + 0.5) / h as f64;
+                        let d = frame.towards + frame.right * u + frame.up * v;
+                        let ray = Ray::new(eye, d.normalize());
+                        for n in &cut {
+                            let pad = 1e-6 * ((n.max - n.min).length() + (n.min - eye).length());
+                            let b = Aabb::new(n.min - DVec3::splat(pad), n.max + DVec3::splat(pad));
+                            assert!(
+                                b.hit(&ray, f64::INFINITY).is_none(),
+                                "pixel ({x}, {y}) of a workgroup left out meets the cut"
+                            );
+                        }
+                    }
+                }
+            }
+            assert!(kept.next().is_none(), "the list is the blocks in order");
+            assert_eq!(pixels, skipped);
+            assert!(skipped > 0, "{w}x{h}: no workgroup left out");
+            left_out += skipped;
+            let mut again = Vec::new();
+            tree.fill_record(&mut record, &frame, eye, group, false, &mut again);
+            assert_eq!(again, all, "without skipping, every workgroup");
+        }
+        assert!(left_out > 1000, "{left_out}");
     }
 
     /// Far from the structure's origin the eye's f32 rounding outgrows a margin relative to the

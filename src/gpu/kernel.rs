@@ -337,6 +337,10 @@ pub enum Resource {
     /// The BVH's nodes again, as `array<vec4<u32>>` (the walk's fetch of a pair of children, or
     /// of a triangle where the node buffer holds them too).
     NodeQuads,
+    /// Packet kernels' cast dispatches: each workgroup's block, `x | y << 16` in workgroup
+    /// blocks from the tile's origin, from the record's `blocks_at` on (src/gpu/entry.rs
+    /// `cast_blocks`: blocks whose rays all miss are left out).
+    CastBlocks,
 }
 
 impl Resource {
@@ -561,6 +565,7 @@ pub const BINDINGS: &[Binding] = &[
         "array<vec4<u32>>",
         READ,
     ),
+    b(30, Resource::CastBlocks, "cast_blocks", "array<u32>", READ),
 ];
 
 /// Per kind: its flag, its modules (after the method choice; shared ones are included once)
@@ -745,6 +750,7 @@ impl KernelSpec {
                 Resource::SpillOut | Resource::SpillIn => has("RESUME"),
                 Resource::NodeWords => has("PACKET_WORDS"),
                 Resource::NodeQuads => has("ACCEL") && self.accel == AccelKind::Bvh,
+                Resource::CastBlocks => self.entry == Entry::Cast && has("PACKET"),
             })
             .collect()
     }
@@ -1275,7 +1281,15 @@ mod tests {
                             "{}",
                             s.name()
                         );
-                        assert_eq!(src.contains("cast_pair(gid.xy"), f.contains("PACKET_PAIR"));
+                        assert_eq!(
+                            src.contains("cast_pair(g, lane)"),
+                            f.contains("PACKET_PAIR")
+                        );
+                        // Packet kernels take their workgroups' blocks from the list.
+                        assert_eq!(
+                            src.contains("cast_blocks[tile_buffer.blocks_at + group.x]"),
+                            packet
+                        );
                         assert_eq!(
                             s.cast_block(),
                             if f.contains("PACKET_PAIR") {
@@ -1434,7 +1448,7 @@ mod tests {
             cast,
             "TileRecord",
             GpuTileRecord,
-            [tile, entry_shift, entry_columns, entries]
+            [tile, entry_shift, entry_columns, blocks_at, entries]
         );
         twin!(
             cast,

@@ -68,8 +68,12 @@ pub struct GpuTileRecord {
     pub entry_shift: u32,
     /// Blocks a row.
     pub entry_columns: u32,
+    /// Packet kernels: where this dispatch's workgroups start in the cast-block list (one
+    /// `x | y << 16` per workgroup, in workgroup blocks from the tile's origin; src/gpu/entry.rs
+    /// `cast_blocks`).
+    pub blocks_at: u32,
     /// Unused.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
     /// Each block's walk entry item (shaders/accel/bvh.wgsl `bvh_item`), or all ones.
     pub entries: [u32; TILE_ENTRIES],
 }
@@ -82,7 +86,8 @@ impl GpuTileRecord {
             tile,
             entry_shift: 16,
             entry_columns: 1,
-            _pad: [0; 2],
+            blocks_at: 0,
+            _pad: 0,
             entries: [u32::MAX; TILE_ENTRIES],
         }
     }

@@ -361,7 +361,8 @@ pub struct FrameTiming {
     pub resumed: u64,
     /// Resume dispatches this frame needed (0 when every walk finished in its first).
     pub resume_passes: u32,
-    /// Pixels filled without a cast: they lie outside [`cull_rect`].
+    /// Pixels written as misses without a cast: they lie outside [`cull_rect`], or in a
+    /// packet kernel's workgroup whose rays all miss (src/gpu/entry.rs `fill_record`).
     pub culled: u64,
     /// CPU time spent before the dispatches working out where each block's packets start
     /// ([`super::entry`]); not in `gpu_ms`, and `bench` adds it to each frame's time.
@@ -432,6 +433,9 @@ pub struct Renderer {
     spill: [wgpu::Buffer; 2],
     /// Unfinished rays of the last probe.
     probe_unfinished: u64,
+    /// Packet kernels' cast-block list: each workgroup's block, `x | y << 16` (entry.rs
+    /// `cast_blocks`), each dispatch's from its record's `blocks_at`.
+    blocks: wgpu::Buffer,
 }
 
 fn wait(device: &wgpu::Device, what: &str) -> Result<(), GpuError> {
@@ -506,11 +510,21 @@ impl Renderer {
                 Self::spill_buffer(device, SPILL_START_BYTES),
             ],
             probe_unfinished: 0,
+            blocks: Self::blocks_buffer(device, 4 * 4096),
         };
         if device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
             r.timestamps = Some(Self::timestamp_buffers(device, 2));
         }
         r
+    }
+
+    fn blocks_buffer(device: &wgpu::Device, bytes: u64) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("cast blocks"),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
     }
 
     fn spill_buffer(device: &wgpu::Device, bytes: u64) -> wgpu::Buffer {
@@ -727,6 +741,7 @@ impl Renderer {
                 },
                 Resource::Rays => rays.as_ref().ok_or_else(missing)?.rays.as_entire_binding(),
                 Resource::Status => self.status.as_entire_binding(),
+                Resource::CastBlocks => self.blocks.as_entire_binding(),
                 Resource::SpillOut => self.spill[swap as usize].as_entire_binding(),
                 Resource::SpillIn => self.spill[!swap as usize].as_entire_binding(),
                 Resource::Counters => match (&rays, target.and_then(|t| t.counters.as_ref())) {
@@ -834,37 +849,43 @@ impl Renderer {
         let flags = kernel.spec.flags();
         // Counted traversal (the cost view, per-pixel counters) is left whole: the tests check
         // its counts against the CPU walk's, ray for ray.
-        let rect = (params.cull
+        let cull = params.cull
             && std::env::var("PINHOLE_CULL").map_or(true, |v| v != "0")
             && scene.prepared.planes == 0
             && !scene.prepared.bounds.is_empty()
-            && !flags.contains("COST"))
-        .then(|| {
-            cull_rect(
-                &scene.prepared.bounds,
-                eye,
-                cam,
-                target.width,
-                target.height,
-            )
-        })
-        .flatten();
+            && !flags.contains("COST");
+        let rect = cull
+            .then(|| {
+                cull_rect(
+                    &scene.prepared.bounds,
+                    eye,
+                    cam,
+                    target.width,
+                    target.height,
+                )
+            })
+            .flatten();
         // Record 0 is an empty tile: the first dispatch of a new kernel runs on it, untimed, so
         // that a driver's compile-on-first-use does not count as casting time.
         let mut records = vec![GpuTileRecord::new(GpuTile::default())];
         // Packet kernels start each block of a cast dispatch's camera rays at its entry
-        // (super::entry), which the dispatch's record carries.
-        let tree = scene
-            .entry_tree
-            .as_ref()
-            .filter(|_| flags.contains("PACKET"));
+        // (super::entry), which the dispatch's record carries, and take their workgroups' blocks
+        // from a list (cast.wgsl cast_rays).
+        let packet = flags.contains("PACKET");
+        let tree = scene.entry_tree.as_ref().filter(|_| packet);
         // Where the target has no AOVs, every pixel a cast skips gets the same colour (the miss
         // colour: cast.wgsl finish_pixel), so the frame clears the whole image to it first, a
         // memory fill, and dispatches only the casts. With AOVs, fill_rays writes the misses'
         // AOVs too. callgrind, the bunny at 1920x1080 without shadows (71 % of its pixels
-        // culled): README, *Culled pixels cleared, not filled*.
-        let clear =
-            (rect.is_some() && !target.has_aov()).then(|| miss_color(&flags, frame.background));
+        // culled): README, *Culled pixels cleared, not filled*. The cleared image also lets
+        // packet kernels leave out the workgroups whose rays all miss (entry.rs cast_blocks):
+        // README, *Workgroups whose rays all miss, left out*.
+        let skip_empty = cull && !target.has_aov() && tree.is_some();
+        let clear = (!target.has_aov() && (rect.is_some() || skip_empty))
+            .then(|| miss_color(&flags, frame.background));
+        let cast_block = kernel.spec.cast_block();
+        let max_groups = device.limits().max_compute_workgroups_per_dimension.max(1) as usize;
+        let mut blocks = Vec::new();
         let mut entry_ms = 0.0;
         let mut jobs = Vec::new();
         let mut culled = 0;
@@ -894,21 +915,49 @@ impl Renderer {
                                 return;
                             }
                         }
-                        job.push(Dispatch {
-                            record: records.len() as u32,
-                            fill,
-                            size: [r[2] - r[0], r[3] - r[1]],
-                        });
+                        let size = [r[2] - r[0], r[3] - r[1]];
                         let mut record = GpuTileRecord::new(GpuTile {
                             origin: [r[0], r[1]],
-                            size: [r[2] - r[0], r[3] - r[1]],
+                            size,
                         });
-                        if let (Some(tree), false) = (tree, fill) {
-                            let start = Instant::now();
-                            tree.fill_record(&mut record, cam, eye);
-                            entry_ms += start.elapsed().as_secs_f64() * 1e3;
+                        if fill || !packet {
+                            job.push(Dispatch {
+                                record: records.len() as u32,
+                                fill,
+                                size,
+                                listed: None,
+                            });
+                            records.push(record);
+                            return;
                         }
-                        records.push(record);
+                        let start = Instant::now();
+                        let first = blocks.len();
+                        match tree {
+                            Some(tree) => {
+                                culled += tree.fill_record(
+                                    &mut record,
+                                    cam,
+                                    eye,
+                                    cast_block,
+                                    skip_empty,
+                                    &mut blocks,
+                                );
+                            }
+                            None => super::entry::all_blocks(r, cast_block, &mut blocks),
+                        }
+                        entry_ms += start.elapsed().as_secs_f64() * 1e3;
+                        // A dispatch holds at most max_groups workgroups: more take records of
+                        // their own, the same but for where their blocks start.
+                        for at in (first..blocks.len()).step_by(max_groups) {
+                            record.blocks_at = at as u32;
+                            job.push(Dispatch {
+                                record: records.len() as u32,
+                                fill,
+                                size,
+                                listed: Some((blocks.len() - at).min(max_groups) as u32),
+                            });
+                            records.push(record);
+                        }
                     }
                 };
                 if cast[0] < cast[2] && cast[1] < cast[3] {
@@ -945,6 +994,13 @@ impl Renderer {
             bytes[at..at + size_of::<GpuTileRecord>()].copy_from_slice(bytemuck::bytes_of(record));
         }
         queue.write_buffer(&self.tiles, 0, &bytes);
+        if !blocks.is_empty() {
+            let need = 4 * blocks.len() as u64;
+            if self.blocks.size() < need {
+                self.blocks = Self::blocks_buffer(device, need.next_power_of_two());
+            }
+            queue.write_buffer(&self.blocks, 0, bytemuck::cast_slice(&blocks));
+        }
         let tiles = Tiles {
             jobs: &jobs,
             resume_record,
@@ -1071,8 +1127,17 @@ impl Renderer {
                         &kernel.pipeline
                     });
                     pass.set_bind_group(0, &bind_group, &[(d.record as u64 * TILE_STRIDE) as u32]);
-                    let (x, y) = if d.fill { (wx, wy) } else { (bx, by) };
-                    pass.dispatch_workgroups(d.size[0].div_ceil(x), d.size[1].div_ceil(y), 1);
+                    match d.listed {
+                        Some(groups) => pass.dispatch_workgroups(groups, 1, 1),
+                        None => {
+                            let (x, y) = if d.fill { (wx, wy) } else { (bx, by) };
+                            pass.dispatch_workgroups(
+                                d.size[0].div_ceil(x),
+                                d.size[1].div_ceil(y),
+                                1,
+                            );
+                        }
+                    }
                 }
             }
             if i as u32 + 1 == n
@@ -1368,6 +1433,9 @@ struct Dispatch {
     record: u32,
     fill: bool,
     size: [u32; 2],
+    /// Packet kernels' casts: the workgroups listed for it in the cast-block buffer, from its
+    /// record's `blocks_at` (dispatched as a row of that many).
+    listed: Option<u32>,
 }
 
 /// A frame's dispatches, a list per tile (each tile one timed pass).
@@ -1375,7 +1443,7 @@ struct Tiles<'a> {
     jobs: &'a [Vec<Dispatch>],
     resume_record: u32,
     edge: u32,
-    /// Pixels outside the cast rectangle, filled or cleared.
+    /// Pixels outside the cast rectangle, filled or cleared, and those of workgroups left out.
     culled: u64,
     /// The colour the whole image is cleared to before the casts, where the culled pixels are
     /// cleared rather than filled by `fill_rays`.

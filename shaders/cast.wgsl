@@ -54,11 +54,11 @@ fn cast_rays(
     var g = gid.xy;
     // #if PACKET
     packet_blocks = vec2<u32>(tile_buffer.entry_shift, tile_buffer.entry_columns);
-    // The renderer dispatches a row of the workgroups it lists (src/gpu/entry.rs cast_blocks),
-    // leaving out those whose rays all miss: each reads its block, x | y << 16 in workgroup
-    // blocks from the tile's origin, and takes the invocation ids a 2D dispatch would have
-    // given it. One address for the whole workgroup, outside all control flow: a single load
-    // on llvmpipe.
+    // The renderer dispatches a row of the workgroups it lists (src/gpu/entry.rs
+    // EntryTree::fill_record), leaving out those whose rays all miss: each reads its block,
+    // x | y << 16 in workgroup blocks from the tile's origin, and takes the invocation ids a 2D
+    // dispatch would have given it. One address for the whole workgroup, outside all control
+    // flow: a single load on llvmpipe.
     let block = cast_blocks[tile_buffer.blocks_at + group.x];
     g = vec2<u32>(block & 0xffffu, block >> 16u) * 8u + vec2<u32>(lane & 7u, lane >> 3u);
     // #endif

@@ -300,6 +300,23 @@ mod tests {
     use crate::scene::Scene;
     use std::path::Path;
 
+    /// The f64 ray through the centre of pixel (x, y), as cast.wgsl camera_dir casts it.
+    fn pixel_ray(frame: &CameraFrame, eye: DVec3, x: u32, y: u32) -> Ray {
+        let u = 2.0 * (x as f64 + 0.5) / frame.width as f64 - 1.0;
+        let v = 1.0 - 2.0 * (y as f64 + 0.5) / frame.height as f64;
+        Ray::new(
+            eye,
+            (frame.towards + frame.right * u + frame.up * v).normalize(),
+        )
+    }
+
+    /// Whether `ray` misses the box `[lo, hi]` widened by 10⁻⁶ of its size and distance.
+    fn misses_widened(ray: &Ray, eye: DVec3, lo: DVec3, hi: DVec3) -> bool {
+        let pad = 1e-6 * ((hi - lo).length() + (lo - eye).length());
+        let b = Aabb::new(lo - DVec3::splat(pad), hi + DVec3::splat(pad));
+        b.hit(ray, f64::INFINITY).is_none()
+    }
+
     /// Every box the descent to a block's entry passes by (the sibling of each node it took)
     /// is missed by every ray through the block's pixel centres, even widened by 10⁻⁶ of its
     /// size and distance, so that the walk would never have entered it; and the entries go below
@@ -345,15 +362,10 @@ mod tests {
                 }
                 for x in block[0]..block[2] {
                     for y in block[1]..block[3] {
-                        let u = 2.0 * (x as f64 + 0.5) / w as f64 - 1.0;
-                        let v = 1.0 - 2.0 * (y as f64 + 0.5) / h as f64;
-                        let d = frame.towards + frame.right * u + frame.up * v;
-                        let ray = Ray::new(eye, d.normalize());
+                        let ray = pixel_ray(&frame, eye, x, y);
                         for n in &skipped {
-                            let pad = 1e-6 * ((n.hi - n.lo).length() + (n.lo - eye).length());
-                            let b = Aabb::new(n.lo - DVec3::splat(pad), n.hi + DVec3::splat(pad));
                             assert!(
-                                b.hit(&ray, f64::INFINITY).is_none(),
+                                misses_widened(&ray, eye, n.lo, n.hi),
                                 "pixel ({x}, {y}) enters a box its block's entry passed by"
                             );
                             passed += 1;
@@ -382,11 +394,10 @@ mod tests {
         let prepared = Prepared::new(&scene);
         let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
             .expect("a root");
-        let cut: Vec<Aabb> = tree
+        let cut: Vec<&Node> = tree
             .nodes
             .iter()
             .filter(|n| n.children == u32::MAX)
-            .map(|n| Aabb::new(n.lo, n.hi))
             .collect();
         let b = scene.bounds();
         let c = (b.min + b.max) / 2.0;
@@ -432,15 +443,10 @@ mod tests {
                 for x in x0..(x0 + group.0).min(rect[2]) {
                     for y in y0..(y0 + group.1).min(rect[3]) {
                         pixels += 1;
-                        let u = 2.0 * (x as f64 + 0.5) / w as f64 - 1.0;
-                        let v = 1.0 - 2.0 * (y as f64 + 0.5) / h as f64;
-                        let d = frame.towards + frame.right * u + frame.up * v;
-                        let ray = Ray::new(eye, d.normalize());
+                        let ray = pixel_ray(&frame, eye, x, y);
                         for n in &cut {
-                            let pad = 1e-6 * ((n.max - n.min).length() + (n.min - eye).length());
-                            let b = Aabb::new(n.min - DVec3::splat(pad), n.max + DVec3::splat(pad));
                             assert!(
-                                b.hit(&ray, f64::INFINITY).is_none(),
+                                misses_widened(&ray, eye, n.lo, n.hi),
                                 "pixel ({x}, {y}) of a workgroup left out meets the cut"
                             );
                         }

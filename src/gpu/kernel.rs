@@ -339,7 +339,7 @@ pub enum Resource {
     NodeQuads,
     /// Packet kernels' cast dispatches: each workgroup's block, `x | y << 16` in workgroup
     /// blocks from the tile's origin, from the record's `blocks_at` on (src/gpu/entry.rs
-    /// `cast_blocks`: blocks whose rays all miss are left out).
+    /// `EntryTree::fill_record`: blocks whose rays all miss are left out).
     CastBlocks,
 }
 

@@ -70,7 +70,7 @@ pub struct GpuTileRecord {
     pub entry_columns: u32,
     /// Packet kernels: where this dispatch's workgroups start in the cast-block list (one
     /// `x | y << 16` per workgroup, in workgroup blocks from the tile's origin; src/gpu/entry.rs
-    /// `cast_blocks`).
+    /// `EntryTree::fill_record`).
     pub blocks_at: u32,
     /// Unused.
     pub _pad: u32,

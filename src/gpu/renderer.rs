@@ -434,7 +434,7 @@ pub struct Renderer {
     /// Unfinished rays of the last probe.
     probe_unfinished: u64,
     /// Packet kernels' cast-block list: each workgroup's block, `x | y << 16` (entry.rs
-    /// `cast_blocks`), each dispatch's from its record's `blocks_at`.
+    /// `EntryTree::fill_record`), each dispatch's from its record's `blocks_at`.
     blocks: wgpu::Buffer,
 }
 
@@ -878,7 +878,7 @@ impl Renderer {
         // memory fill, and dispatches only the casts. With AOVs, fill_rays writes the misses'
         // AOVs too. callgrind, the bunny at 1920x1080 without shadows (71 % of its pixels
         // culled): README, *Culled pixels cleared, not filled*. The cleared image also lets
-        // packet kernels leave out the workgroups whose rays all miss (entry.rs cast_blocks):
+        // packet kernels leave out the workgroups whose rays all miss (entry.rs EntryTree::fill_record):
         // README, *Workgroups whose rays all miss, left out*.
         let skip_empty = cull && !target.has_aov() && tree.is_some();
         let clear = (!target.has_aov() && (rect.is_some() || skip_empty))
@@ -974,15 +974,20 @@ impl Renderer {
                 jobs.push(job);
             }
         }
-        let n = jobs.len() as u32;
         // The last record is the resume dispatches': width = their spill records.
         let resume_record = records.len() as u32;
         if resume_record + 1 > self.tile_capacity {
             self.tiles = Self::tile_buffer(device, resume_record + 1);
             self.tile_capacity = resume_record + 1;
         }
-        // Two timestamps a tile, and two for the clear.
-        let queries = 2 * n + 2 * clear.is_some() as u32;
+        let tiles = Tiles {
+            jobs: &jobs,
+            resume_record,
+            edge,
+            culled,
+            clear,
+        };
+        let queries = tiles.queries();
         if let Some(ts) = &self.timestamps
             && ts.capacity < queries
         {
@@ -1001,13 +1006,6 @@ impl Renderer {
             }
             queue.write_buffer(&self.blocks, 0, bytemuck::cast_slice(&blocks));
         }
-        let tiles = Tiles {
-            jobs: &jobs,
-            resume_record,
-            edge,
-            culled,
-            clear,
-        };
         let resumable = kernel.spec.flags().contains("RESUME");
         let stride = kernel.spec.spill_record_bytes();
         let mut timing = self.cast_tiles(device, queue, &kernel, scene, target, &tiles)?;
@@ -1080,7 +1078,7 @@ impl Renderer {
                 start.elapsed().as_secs_f64() * 1e3;
         }
         let start = Instant::now();
-        let queries = 2 * n + 2 * tiles.clear.is_some() as u32;
+        let queries = tiles.queries();
         if let Some(color) = tiles.clear {
             let mut enc = device.create_command_encoder(&Default::default());
             enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1448,6 +1446,13 @@ struct Tiles<'a> {
     /// The colour the whole image is cleared to before the casts, where the culled pixels are
     /// cleared rather than filled by `fill_rays`.
     clear: Option<wgpu::Color>,
+}
+
+impl Tiles<'_> {
+    /// The frame's timestamp queries: two a tile, and two for the clear.
+    fn queries(&self) -> u32 {
+        2 * self.jobs.len() as u32 + 2 * self.clear.is_some() as u32
+    }
 }
 
 /// The colour `fill_rays` writes (cast.wgsl finish_pixel for a miss; kept in sync with it): the

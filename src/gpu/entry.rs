@@ -300,6 +300,16 @@ mod tests {
     use crate::scene::Scene;
     use std::path::Path;
 
+    /// spot (`scenes/meshes/spot.obj`), packed, and the top of its BVH.
+    fn spot_tree() -> (Scene, Prepared, EntryTree) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/meshes/spot.obj");
+        let scene = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let prepared = Prepared::new(&scene);
+        let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
+            .expect("a root");
+        (scene, prepared, tree)
+    }
+
     /// The f64 ray through the centre of pixel (x, y), as cast.wgsl camera_dir casts it.
     fn pixel_ray(frame: &CameraFrame, eye: DVec3, x: u32, y: u32) -> Ray {
         let u = 2.0 * (x as f64 + 0.5) / frame.width as f64 - 1.0;
@@ -323,11 +333,7 @@ mod tests {
     /// the root for some blocks (spot, several cameras and block sizes).
     #[test]
     fn entries_pass_only_boxes_no_ray_enters() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/meshes/spot.obj");
-        let scene = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let prepared = Prepared::new(&scene);
-        let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
-            .expect("a root");
+        let (scene, prepared, tree) = spot_tree();
         let accel = &prepared.accel;
         let (mut blocks, mut deeper, mut passed) = (0, 0, 0);
         for (w, h, shift, turn) in [(200, 150, 3, 0.0), (321, 203, 5, 0.7), (96, 96, 4, -1.3)] {
@@ -389,11 +395,7 @@ mod tests {
     /// whole workgroups and in ones whose do not.
     #[test]
     fn workgroups_left_out_are_missed_by_every_ray() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/meshes/spot.obj");
-        let scene = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let prepared = Prepared::new(&scene);
-        let tree = EntryTree::new(&prepared.buffers[&Resource::Accel(AccelBuffer::Nodes)])
-            .expect("a root");
+        let (scene, prepared, tree) = spot_tree();
         let cut: Vec<&Node> = tree
             .nodes
             .iter()

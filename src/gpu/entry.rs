@@ -136,7 +136,11 @@ impl EntryTree {
     /// The item where the packets of pixels `block` start: descend from the root while exactly
     /// one child's box meets the block's pyramid. `eye` is in the structure's frame.
     pub fn block_entry(&self, cam: &CameraFrame, eye: DVec3, block: [u32; 4]) -> u32 {
-        let (at, _) = self.descend(&sides(cam, block), eye);
+        self.item(self.descend(&sides(cam, block), eye).0)
+    }
+
+    /// The item of kept node `at`, as the kernel takes it up (all ones if there is none).
+    fn item(&self, at: usize) -> u32 {
         self.nodes.get(at).map_or(u32::MAX, |n| n.item)
     }
 
@@ -169,7 +173,7 @@ impl EntryTree {
         ];
         let descents = self.rect_descents(cam, eye, rect, shift);
         for (e, &(at, _)) in record.entries.iter_mut().zip(&descents) {
-            *e = self.nodes.get(at).map_or(u32::MAX, |n| n.item);
+            *e = self.item(at);
         }
         record.entry_shift = shift;
         let columns = size[0].div_ceil(1 << shift);
@@ -177,24 +181,20 @@ impl EntryTree {
         let (gw, gh) = group;
         let inside = gw <= 1 << shift && gh <= 1 << shift;
         let mut skipped = 0;
-        for by in 0..size[1].div_ceil(gh) {
-            for bx in 0..size[0].div_ceil(gw) {
-                let (x0, y0) = (rect[0] + bx * gw, rect[1] + by * gh);
-                let pixels = [x0, y0, (x0 + gw).min(rect[2]), (y0 + gh).min(rect[3])];
-                let empty = skip_empty && {
-                    let (from, empty) = if inside {
-                        let e = ((by * gh) >> shift) * columns + ((bx * gw) >> shift);
-                        descents[e as usize]
-                    } else {
-                        (0, false)
-                    };
-                    empty || !self.meets_any(from, &sides(cam, pixels), eye)
-                };
-                if empty {
-                    skipped += (pixels[2] - x0) as u64 * (pixels[3] - y0) as u64;
+        for (bx, by, pixels) in blocks(rect, group) {
+            let empty = skip_empty && {
+                let (from, empty) = if inside {
+                    let e = ((by * gh) >> shift) * columns + ((bx * gw) >> shift);
+                    descents[e as usize]
                 } else {
-                    out.push(bx | (by << 16));
-                }
+                    (0, false)
+                };
+                empty || !self.meets_any(from, &sides(cam, pixels), eye)
+            };
+            if empty {
+                skipped += (pixels[2] - pixels[0]) as u64 * (pixels[3] - pixels[1]) as u64;
+            } else {
+                out.push(bx | (by << 16));
             }
         }
         skipped
@@ -211,7 +211,7 @@ impl EntryTree {
     ) -> Vec<u32> {
         self.rect_descents(cam, eye, rect, shift)
             .into_iter()
-            .map(|(at, _)| self.nodes.get(at).map_or(u32::MAX, |n| n.item))
+            .map(|(at, _)| self.item(at))
             .collect()
     }
 
@@ -224,29 +224,33 @@ impl EntryTree {
         shift: u32,
     ) -> Vec<(usize, bool)> {
         let edge = 1u32 << shift;
-        let (w, h) = (rect[2] - rect[0], rect[3] - rect[1]);
-        let mut out = Vec::with_capacity((w.div_ceil(edge) * h.div_ceil(edge)) as usize);
-        for by in 0..h.div_ceil(edge) {
-            for bx in 0..w.div_ceil(edge) {
-                let x0 = rect[0] + bx * edge;
-                let y0 = rect[1] + by * edge;
-                let block = [x0, y0, (x0 + edge).min(rect[2]), (y0 + edge).min(rect[3])];
-                out.push(self.descend(&sides(cam, block), eye));
-            }
-        }
-        out
+        blocks(rect, (edge, edge))
+            .map(|(_, _, block)| self.descend(&sides(cam, block), eye))
+            .collect()
     }
 }
 
 /// Every workgroup block of `block` pixels of the cast dispatch `rect`, appended to `out` as
 /// [`EntryTree::fill_record`] lists them (for a packet kernel whose scene has no tree to skip
 /// by).
-pub fn all_blocks(rect: [u32; 4], (bw, bh): (u32, u32), out: &mut Vec<u32>) {
-    for by in 0..(rect[3] - rect[1]).div_ceil(bh) {
-        for bx in 0..(rect[2] - rect[0]).div_ceil(bw) {
-            out.push(bx | (by << 16));
-        }
-    }
+pub fn all_blocks(rect: [u32; 4], block: (u32, u32), out: &mut Vec<u32>) {
+    out.extend(blocks(rect, block).map(|(bx, by, _)| bx | (by << 16)));
+}
+
+/// The blocks of `bw × bh` pixels of `rect` (image pixels `[x0, x1) × [y0, y1)`) from its
+/// origin, row by row: each one's column and row in blocks, and its pixels within `rect`.
+fn blocks(rect: [u32; 4], (bw, bh): (u32, u32)) -> impl Iterator<Item = (u32, u32, [u32; 4])> {
+    let columns = (rect[2] - rect[0]).div_ceil(bw);
+    (0..(rect[3] - rect[1]).div_ceil(bh)).flat_map(move |by| {
+        (0..columns).map(move |bx| {
+            let (x0, y0) = (rect[0] + bx * bw, rect[1] + by * bh);
+            (
+                bx,
+                by,
+                [x0, y0, (x0 + bw).min(rect[2]), (y0 + bh).min(rect[3])],
+            )
+        })
+    })
 }
 
 /// The four inward side normals of the pyramid of the pixels `[x0, x1) × [y0, y1)` (pixel edges,

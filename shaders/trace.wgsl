@@ -32,13 +32,17 @@ var<private> ray_unfinished: bool;
 // the compiler (say 2u + (frame.width >> 31u)), so that the loop is not unrolled away. A group
 // that exhausts the counter exactly as its last loop ends is reported too (conservative); on
 // every other driver this is a loop of two iterations.
+// The test comes first in the loop's body. Written test last (k += 1, then the break), it
+// stopped telling: without naga's loop bounding (src/gpu/renderer.rs KERNEL_CHECKS) it returned
+// true where the counter had run out (tests/cli.rs unfinished_rays_fail_the_render_unless_allowed,
+// the grid's rays through 40,000 stacked triangles, failed).
 fn loops_intact(two: u32) -> bool {
     var k = 0u;
     loop {
-        k += 1u;
         if k >= two {
             break;
         }
+        k += 1u;
     }
     return k == 2u;
 }

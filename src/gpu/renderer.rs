@@ -26,6 +26,29 @@ const RESUME_ENTRY: &str = "resume_rays";
 /// The cast kernels' entry point for pixels outside [`cull_rect`].
 const FILL_ENTRY: &str = "fill_rays";
 
+/// The runtime checks naga writes into every kernel: all of wgpu's, less the loop bounding.
+///
+/// Why: the loop bounding gives every loop a 64-bit pass counter of its own (naga's SPIR-V
+/// writer, `write_force_bounded_loop_instructions`), read, tested and written back on every pass.
+/// On llvmpipe that is a few vector instructions more in each pass of the walk's node, leaf and
+/// pop loops. callgrind, kernel instructions at 1920x1080 without shadows: bunny 741.1 → 702.8 M
+/// (−5.2 %), dragon 2,172.7 → 2,068.1 M (−4.8 %); the compile falls by 6-8 % (README, *Loops
+/// without naga's pass counters*). Bounds checks stay: without them the same kernels took more
+/// instructions, and libLLVM 70 % more to compile them.
+///
+/// The bounding's one requirement (wgpu's `ShaderRuntimeChecks::force_loop_bounding`) is that no
+/// loop runs for ever. Every loop of the kernels ends: the BVH walks within their budgets
+/// (`WALK_BUDGET`, `SHADOW_BUDGET`: `left` falls on every pass), pops within the stack's depth,
+/// the octree and k-d tree walks visit each node of a finite tree at most once, the grid's march
+/// within its `bound` of cells, and every `for` counts to a bound fixed before it starts
+/// (lights, planes, polygon corners, a leaf's primitives, the stack's entries). On llvmpipe
+/// Mesa's own limit on loop passes (bvh.wgsl) ends any loop besides.
+pub const KERNEL_CHECKS: wgpu::ShaderRuntimeChecks = {
+    let mut checks = wgpu::ShaderRuntimeChecks::checked();
+    checks.force_loop_bounding = false;
+    checks
+};
+
 /// Stride between tile records in the tile buffer: a [`GpuTileRecord`], rounded up to the
 /// dynamic-offset alignment (256 bytes).
 const TILE_STRIDE: u64 = (size_of::<GpuTileRecord>() as u64).next_multiple_of(256);
@@ -621,10 +644,17 @@ impl Renderer {
         }
         let start = Instant::now();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(&name),
-            source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
-        });
+        // SAFETY: KERNEL_CHECKS turns off only the loop bounding, whose one requirement is that
+        // the kernel has no infinite loop; its comment says why every kernel's loops end.
+        let module = unsafe {
+            device.create_shader_module_trusted(
+                wgpu::ShaderModuleDescriptor {
+                    label: Some(&name),
+                    source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+                },
+                KERNEL_CHECKS,
+            )
+        };
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .map(|b| wgpu::BindGroupLayoutEntry {

@@ -478,18 +478,24 @@ fn packet_pop(reach: f32, stack: ptr<function, array<u32, STACK_SIZE>>, stack_t:
 // a loop of node visits, then a loop of the leaf's primitive tests, as long as there is work.
 // On llvmpipe every pass of a loop runs all of its body, under a mask where lanes differ, so
 // the flat loop pays a node visit and a primitive test on every iteration whichever it does;
-// here the walk's control flow is uniform, and each loop's body holds only its own work. Each
-// loop pops where its work runs out, and carries on if the item it took is its kind (a node
-// for the first, a leaf for the second), so that only a leaf's end that pops a node costs a
-// pass of the outer loop. Visits, tests and pops come in the flat loop's order, less the pending
+// here the walk's control flow is uniform, and each loop's body holds only its own work. Only
+// the leaf loop pops: where a visit leaves the walk nothing in hand (no ray enters either
+// child), the node loop ends, and the leaf loop's first pass tests nothing and pops. It carries
+// on while the item it took is a leaf, so that only a pop that takes a node costs a pass of the
+// outer loop. Why there alone: on llvmpipe a loop's pass runs the pop's code whether it pops or
+// not (its `if` is a mask), and the node loop's passes needed it after one visit in eighteen
+// (the dragon's frame at 1920x1080, two rays a lane: 68,822 of 1,235,237 visits); without it
+// there, callgrind counts 6.0 % fewer kernel instructions for the bunny's frame without shadows,
+// 6.7 % for the dragon's (README, *Pops in the leaf loop only*).
+// Visits, tests and pops come in the flat loop's order, less the pending
 // items that no lane needs any more (packet_pop drops them: a pop is uniform here, so one that
 // no ray needs saves the whole fetch, visit or leaf's tests), so the hits are the same, bit for
 // bit. (Kernels that count steps and tests take the per-ray walk: src/gpu/kernel.rs.)
 //
 // llvmpipe's loop counter (bvh_walk) falls by one on every pass of any of the loops; so
-// does `left`, except on at most two passes a walk (a leaf loop's pass that finds nothing to
-// test, at the walk's end or its budget's, and the outer loop's last), which the budget's spare
-// (src/gpu/kernel.rs budgets: 1,024 passes for all else) covers.
+// does `left`, except on at most two passes a walk (the leaf loop's pass that finds the budget
+// spent, and the outer loop's last), which the budget's spare (src/gpu/kernel.rs budgets: 1,024
+// passes for all else) covers.
 // `live_in`: whether this lane's ray takes part (a lane that does not still walks, and never
 // votes). With `any_hit` (shadow rays, shade.wgsl packet_shadows) a lane leaves the vote at its
 // first hit nearer than hit_in.t, and the walk ends when no lane is left. A walk out of budget
@@ -520,7 +526,8 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
     walk_unfinished = false;
     walk_spill_record = BVH_NO_RECORD;
     loop {
-        // Visit nodes until the walk holds a leaf, or nothing at all. `left` is at least 1 here.
+        // Visit nodes until the walk holds a leaf, or nothing at all (then the leaf loop pops).
+        // `left` is at least 1 here.
         loop {
             if index != BVH_NO_NODE {
                 let f = bvh_packet_fetch(index * 2u);
@@ -542,44 +549,44 @@ fn bvh_packet(o: vec3<f32>, d: vec3<f32>, inv_d: vec3<f32>, hit_in: Hit, live_in
                 index = BVH_NO_NODE;
                 packet_visit(packet_sum(vote), item_a, item_b, select(MISS, ta, in_a), select(MISS, tb, in_b), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index);
             }
-            if leaf >= leaf_end && index == BVH_NO_NODE {
-                packet_pop(packet_reach(hit.t, live), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
-            }
             left -= 1u;
             if index == BVH_NO_NODE || left == 0u {
                 break;
             }
         }
-        // Test the leaf's primitives, and those of every leaf popped after it.
+        // Test the leaf's primitives, and those of every leaf popped after it; where the node
+        // loop left nothing in hand, pop first.
         loop {
-            if leaf >= leaf_end || left == 0u {
+            if left == 0u {
                 break;
             }
-            let slot = leaf;
-            leaf += 1u;
-            // #if WALK_TRIANGLES
-            let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
-            let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
-            let nearer = t < hit.t;
-            if nearer {
-                hit = Hit(t, slot);
-                // #if PACKET_HIT
-                if !any_hit {
-                    packet_hit_q0 = f.q0;
-                    packet_hit_q1 = f.q1;
-                    packet_hit_q2 = f.q2;
+            if leaf < leaf_end {
+                let slot = leaf;
+                leaf += 1u;
+                // #if WALK_TRIANGLES
+                let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
+                let t = triangle_intersect_tri(bvh_fetched_triangle(f), o, d, hit.t);
+                let nearer = t < hit.t;
+                if nearer {
+                    hit = Hit(t, slot);
+                    // #if PACKET_HIT
+                    if !any_hit {
+                        packet_hit_q0 = f.q0;
+                        packet_hit_q1 = f.q1;
+                        packet_hit_q2 = f.q2;
+                    }
+                    // #endif
                 }
+                // #else
+                let nearer = closer(slot, o, d, &hit);
                 // #endif
-            }
-            // #else
-            let nearer = closer(slot, o, d, &hit);
-            // #endif
-            if any_hit {
-                live = live && !nearer;
-                if !packet_any(live) {
-                    // Every lane has its answer: nothing left to do.
-                    leaf = leaf_end;
-                    sp = 0u;
+                if any_hit {
+                    live = live && !nearer;
+                    if !packet_any(live) {
+                        // Every lane has its answer: nothing left to do.
+                        leaf = leaf_end;
+                        sp = 0u;
+                    }
                 }
             }
             if leaf >= leaf_end {
@@ -694,50 +701,50 @@ fn bvh_packet_pair(oa: vec3<f32>, da: vec3<f32>, ob: vec3<f32>, db: vec3<f32>, l
                 index = BVH_NO_NODE;
                 packet_visit(packet_sum(vote), item_a, item_b, min(select(MISS, ta, in_a), select(MISS, ua, in_a2)), min(select(MISS, tb, in_b), select(MISS, ub, in_b2)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index);
             }
-            if leaf >= leaf_end && index == BVH_NO_NODE {
-                packet_pop(max(packet_reach(hit_a.t, walk_a), packet_reach(hit_b.t, walk_b)), &stack_node, &stack_t, &sp, &leaf, &leaf_end, &index, &left);
-            }
             left -= 1u;
             if index == BVH_NO_NODE || left == 0u {
                 break;
             }
         }
-        // Test the leaf's triangles against both rays, and those of every leaf popped after it.
+        // Test the leaf's triangles against both rays, and those of every leaf popped after it;
+        // where the node loop left nothing in hand, pop first (bvh_packet's loops).
         loop {
-            if leaf >= leaf_end || left == 0u {
+            if left == 0u {
                 break;
             }
-            let slot = leaf;
-            leaf += 1u;
-            let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
-            let tri = bvh_fetched_triangle(f);
-            triangle_use_ray(ray_a);
-            let t = triangle_intersect_tri(tri, oa, da, hit_a.t);
-            if t < hit_a.t {
-                hit_a = Hit(t, slot);
-                if !any_hit {
-                    packet_hit_q0 = f.q0;
-                    packet_hit_q1 = f.q1;
-                    packet_hit_q2 = f.q2;
+            if leaf < leaf_end {
+                let slot = leaf;
+                leaf += 1u;
+                let f = bvh_packet_fetch(BVH_TRIANGLES_AT + slot * 3u);
+                let tri = bvh_fetched_triangle(f);
+                triangle_use_ray(ray_a);
+                let t = triangle_intersect_tri(tri, oa, da, hit_a.t);
+                if t < hit_a.t {
+                    hit_a = Hit(t, slot);
+                    if !any_hit {
+                        packet_hit_q0 = f.q0;
+                        packet_hit_q1 = f.q1;
+                        packet_hit_q2 = f.q2;
+                    }
                 }
-            }
-            triangle_use_ray(ray_b);
-            let u = triangle_intersect_tri(tri, ob, db, hit_b.t);
-            if u < hit_b.t {
-                hit_b = Hit(u, slot);
-                if !any_hit {
-                    pair_q0_b = f.q0;
-                    pair_q1_b = f.q1;
-                    pair_q2_b = f.q2;
+                triangle_use_ray(ray_b);
+                let u = triangle_intersect_tri(tri, ob, db, hit_b.t);
+                if u < hit_b.t {
+                    hit_b = Hit(u, slot);
+                    if !any_hit {
+                        pair_q0_b = f.q0;
+                        pair_q1_b = f.q1;
+                        pair_q2_b = f.q2;
+                    }
                 }
-            }
-            if any_hit {
-                // A ray with a hit before its limit has its answer and leaves the walk.
-                walk_a = walk_a && hit_a.slot == NO_HIT;
-                walk_b = walk_b && hit_b.slot == NO_HIT;
-                if !packet_any(walk_a || walk_b) {
-                    leaf = leaf_end;
-                    sp = 0u;
+                if any_hit {
+                    // A ray with a hit before its limit has its answer and leaves the walk.
+                    walk_a = walk_a && hit_a.slot == NO_HIT;
+                    walk_b = walk_b && hit_b.slot == NO_HIT;
+                    if !packet_any(walk_a || walk_b) {
+                        leaf = leaf_end;
+                        sp = 0u;
+                    }
                 }
             }
             if leaf >= leaf_end {

@@ -31,8 +31,8 @@ const FILL_ENTRY: &str = "fill_rays";
 /// Why: the loop bounding gives every loop a 64-bit pass counter of its own (naga's SPIR-V
 /// writer, `write_force_bounded_loop_instructions`), read, tested and written back on every pass.
 /// On llvmpipe that is a few vector instructions more in each pass of the walk's node, leaf and
-/// pop loops. callgrind, kernel instructions at 1920x1080 without shadows: bunny 741.1 → 702.8 M
-/// (−5.2 %), dragon 2,172.7 → 2,068.1 M (−4.8 %); the compile falls by 6-8 % (README, *Loops
+/// pop loops. callgrind, kernel instructions at 1920x1080 without shadows: bunny 741.1 → 704.5 M
+/// (−4.9 %), dragon 2,172.7 → 2,078.0 M (−4.4 %); the compile falls by 6-8 % (README, *Loops
 /// without naga's pass counters*). Bounds checks stay: without them the same kernels took more
 /// instructions, and libLLVM 70 % more to compile them.
 ///
